@@ -1,0 +1,105 @@
+"""Actuator limits and the split of (tau_x, tau_psi) into left/right thrust.
+
+tau_x = T_left + T_right and tau_psi = (T_left - T_right) * b / 2 with b the hull
+separation: body y points to starboard and z down, so more port thrust turns the boat to
+starboard (psi increasing).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import NamedTuple
+
+from usv_companion.model import VesselParams
+
+
+def clip(value: float, limit: float) -> float:
+    """Clamp `value` to [-limit, limit]."""
+    return -limit if value < -limit else (limit if value > limit else value)
+
+
+def saturate(p: VesselParams, tau_x: float, tau_psi: float) -> tuple[float, float]:
+    """The paper's actuator limits: |tau_x| <= tau_x_max, |tau_psi| <= tau_psi_max (Sec. V.B)."""
+    return clip(tau_x, p.tau_x_max_n), clip(tau_psi, p.tau_psi_max_nm)
+
+
+def allocate(p: VesselParams, tau_x: float, tau_psi: float) -> tuple[float, float]:
+    """Left and right thrust (N) for (tau_x, tau_psi), each within +-thruster_max_n.
+
+    Where both cannot be met the yaw moment keeps priority and surge gives way, as a skid
+    mixer does: tau_psi is first limited to what the pair can make alone.
+    """
+    half_b = 0.5 * p.thruster_separation_m
+    t_max = p.thruster_max_n
+    diff = clip(tau_psi / half_b, 2.0 * t_max)  # T_left - T_right
+    room = t_max - 0.5 * abs(diff)
+    common = clip(0.5 * tau_x, room)  # (T_left + T_right) / 2
+    return common + 0.5 * diff, common - 0.5 * diff
+
+
+def combine(p: VesselParams, t_left: float, t_right: float) -> tuple[float, float]:
+    """(tau_x, tau_psi) produced by left/right thrust: the inverse of `allocate`."""
+    return t_left + t_right, (t_left - t_right) * 0.5 * p.thruster_separation_m
+
+
+class Actuation(NamedTuple):
+    """What the thrusters can make of a command: forces (N, N m) and per-thruster thrust (N)."""
+
+    tau_x: float
+    tau_psi: float
+    t_left: float
+    t_right: float
+
+
+def actuate(p: VesselParams, tau_x: float, tau_psi: float) -> Actuation:
+    """Saturate a command to the paper's limits, split it, and recombine what the pair makes.
+
+    With the paper's 4500 N / 4500 N m limits and 2 x 2250 N thrusters the reachable set
+    is the diamond |tau_x|/2 + |tau_psi|/b <= 2250, smaller than the paper's box; the
+    paper's simulations behave as if each thruster could make 4500 N.
+    """
+    sx, spsi = saturate(p, tau_x, tau_psi)
+    t_left, t_right = allocate(p, sx, spsi)
+    return Actuation(*combine(p, t_left, t_right), t_left, t_right)
+
+
+@dataclass(frozen=True)
+class ThrusterMap:
+    """Thrust (N) <-> normalised setpoint in [-1, 1] <-> PWM (us), shared by SITL and service.
+
+    The normalised command n maps linearly to thrust outside the deadband |n| <= deadband:
+    n = deadband + (1 - deadband) * T / max_forward_n for T > 0, likewise in reverse.
+    """
+
+    max_forward_n: float = 2250.0
+    max_reverse_n: float = 2250.0
+    deadband: float = 0.0
+    pwm_min: int = 1100
+    pwm_trim: int = 1500
+    pwm_max: int = 1900
+
+    def normalised_from_thrust(self, thrust_n: float) -> float:
+        if thrust_n > 0:
+            n = self.deadband + (1.0 - self.deadband) * thrust_n / self.max_forward_n
+        elif thrust_n < 0:
+            n = -self.deadband + (1.0 - self.deadband) * thrust_n / self.max_reverse_n
+        else:
+            n = 0.0
+        return clip(n, 1.0)
+
+    def thrust_from_normalised(self, n: float) -> float:
+        n = clip(n, 1.0)
+        if abs(n) <= self.deadband:
+            return 0.0
+        scale = (abs(n) - self.deadband) / (1.0 - self.deadband)
+        return scale * (self.max_forward_n if n > 0 else -self.max_reverse_n)
+
+    def pwm_from_normalised(self, n: float) -> int:
+        n = clip(n, 1.0)
+        span = (self.pwm_max - self.pwm_trim) if n >= 0 else (self.pwm_trim - self.pwm_min)
+        return round(self.pwm_trim + n * span)
+
+    def normalised_from_pwm(self, pwm: float) -> float:
+        if pwm >= self.pwm_trim:
+            return clip((pwm - self.pwm_trim) / (self.pwm_max - self.pwm_trim), 1.0)
+        return clip((pwm - self.pwm_trim) / (self.pwm_trim - self.pwm_min), 1.0)

@@ -1,0 +1,143 @@
+"""One control step: state, time and targets -> (tau_x, tau_psi) with diagnostics.
+
+Stages, in the paper's order:
+1. kinematic tracking (23)-(24) in NED, rotated to body frame by (33): `tracking_command`;
+2. the safety filter (4)-(8) on the barrier (34): `barrier.safety_filter`;
+3. the dynamic stage (56) with DSC estimates of u_c-dot, v_c-dot (57) and r_c integrated
+   from r_c-dot: `dynamic_stage`;
+4. the actuator limits of Sec. V.B and the thrust split: `allocation.actuate`.
+
+The controller is pure: time and sample period are arguments, it reads no clock.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass
+from typing import NamedTuple
+
+from usv_companion.control.allocation import actuate
+from usv_companion.control.barrier import FilterResult, TargetState, safety_filter
+from usv_companion.control.dsc import DscFilter
+from usv_companion.control.trajectory import Trajectory, TrajectoryPoint
+from usv_companion.model import VesselParams, VesselState, hydro_accel, ned_to_body
+
+
+@dataclass(frozen=True)
+class Gains:
+    """Control parameters; defaults are Table II of the paper."""
+
+    alpha: float = 0.75
+    beta: float = 1.0
+    k: float = 5.0
+    kx: float = 0.5
+    ky: float = 0.5
+    ku: float = 0.075
+    kv: float = 0.075
+    kr: float = 0.075
+    t_d: float = 0.01
+
+
+class StepResult(NamedTuple):
+    """Everything one step computed. Forces in N, moments in N m, velocities body-frame."""
+
+    tau_x: float
+    tau_psi: float
+    tau_x_cmd: float
+    tau_psi_cmd: float
+    t_left: float
+    t_right: float
+    u_c: float
+    v_c: float
+    r_c: float
+    ex: float
+    ey: float
+    safety: FilterResult
+
+
+def tracking_command(
+    gains: Gains, x: float, y: float, d: TrajectoryPoint
+) -> tuple[float, float, float, float]:
+    """Position errors x~, y~ and the NED velocity command of (23)-(24)."""
+    ex, ey = x - d.x, y - d.y
+    return ex, ey, -gains.kx * ex + d.vx, -gains.ky * ey + d.vy
+
+
+def dynamic_stage(
+    p: VesselParams,
+    gains: Gains,
+    s: VesselState,
+    u_c: float,
+    v_c: float,
+    r_c: float,
+    u_c_dot: float,
+    v_c_dot: float,
+) -> tuple[float, float, float]:
+    """r_c-dot, tau_x and tau_psi of eq. (56), before saturation.
+
+    (56) feeds back u - u_c, v - v_c, r - r_c and uses the DSC estimates of u_c-dot and
+    v_c-dot as feedforward.
+    """
+    f_x, f_y, f_psi = hydro_accel(p, s.u, s.v, s.r)
+    a_psi = p.a_psi
+    r_c_dot = a_psi / p.a_y * (-gains.kv * (s.v - v_c) - f_y + v_c_dot) + f_psi
+    tau_x = p.m11 * (-gains.ku * (s.u - u_c) - f_x + u_c_dot)
+    tau_psi = p.m33 / a_psi * (-gains.kr * (s.r - r_c) - f_psi + r_c_dot)
+    return r_c_dot, tau_x, tau_psi
+
+
+class Controller:
+    """The paper's relaxed-CBF / backstepping / DSC controller (Sections IV-V).
+
+    `filter_start`: "zero" starts the DSC estimates at 0 as the paper does; "command" starts
+    them at the first command, so that engaging a moving boat gives no derivative kick.
+    """
+
+    def __init__(
+        self,
+        params: VesselParams,
+        gains: Gains,
+        trajectory: Trajectory,
+        filter_start: str = "zero",
+    ) -> None:
+        if filter_start not in ("zero", "command"):
+            raise ValueError(f"filter_start must be 'zero' or 'command', not {filter_start!r}")
+        self.params = params
+        self.gains = gains
+        self.trajectory = trajectory
+        self.filter_start = filter_start
+        self.reset()
+
+    def reset(self) -> None:
+        """Forget the filter states and r_c (on every engagement)."""
+        self._u_hat = DscFilter(self.gains.t_d)
+        self._v_hat = DscFilter(self.gains.t_d)
+        self._r_c: float | None = None
+
+    def step(
+        self, t: float, s: VesselState, targets: Sequence[TargetState], h: float
+    ) -> StepResult:
+        """Compute the command at time t (s) for state s; h (s) is the period until the next step."""
+        g = self.gains
+        d = self.trajectory.sample(t)
+        ex, ey, cmd_vx, cmd_vy = tracking_command(g, s.x, s.y, d)
+        filt = safety_filter(
+            s.x, s.y, ex, ey, cmd_vx, cmd_vy, d.vx, d.vy, targets, g.alpha, g.beta, g.k
+        )
+        u_c, v_c = ned_to_body(s.psi, filt.vx, filt.vy)
+        if self._r_c is None:
+            self._r_c = s.r
+            if self.filter_start == "command":
+                self._u_hat.value, self._v_hat.value = u_c, v_c
+        u_c_dot = self._u_hat.update(u_c, h)
+        v_c_dot = self._v_hat.update(v_c, h)
+        r_c = self._r_c
+        r_c_dot, tau_x_cmd, tau_psi_cmd = dynamic_stage(
+            self.params, g, s, u_c, v_c, r_c, u_c_dot, v_c_dot
+        )
+        self._r_c = r_c + h * r_c_dot
+        act = actuate(self.params, tau_x_cmd, tau_psi_cmd)
+        return StepResult(
+            act.tau_x, act.tau_psi, tau_x_cmd, tau_psi_cmd, act.t_left, act.t_right,
+            u_c, v_c, r_c, ex, ey, filt,
+        )  # fmt: skip

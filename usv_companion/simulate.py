@@ -1,0 +1,141 @@
+"""Lock-step offline simulation: the plant (15) integrated with RK4 at `physics_hz`, the
+controller sampled at `rate_hz` with its output held (zero-order hold) between samples.
+
+Deterministic: no clock is read except to time the controller steps.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from usv_companion.control.barrier import TargetState
+from usv_companion.control.controller import Controller
+from usv_companion.control.trajectory import Trajectory
+from usv_companion.model import VesselParams, VesselState, derivative, rk4_step
+
+#: Columns of the control-rate time series, in order.
+COLUMNS = (
+    "t", "x", "y", "psi", "u", "v", "r", "x_d", "y_d", "tracking_error",
+    "tau_x", "tau_psi", "tau_x_cmd", "tau_psi_cmd", "u_dot", "v_dot", "r_dot",
+    "u_c", "v_c", "r_c", "filter_active", "B", "I", "J", "multiplier", "nearest_distance",
+)  # fmt: skip
+
+
+@dataclass(frozen=True)
+class SimTarget:
+    """A simulated target: its motion (a trajectory in NED) and the radius to keep (m)."""
+
+    name: str
+    motion: Trajectory
+    r_min: float
+
+    def state(self, t: float) -> TargetState:
+        p = self.motion.sample(t)
+        return TargetState(p.x, p.y, p.vx, p.vy, self.r_min)
+
+
+#: Maps the true state and targets at a control sample to what the controller sees.
+Sensor = Callable[[float, VesselState, list[TargetState]], tuple[VesselState, list[TargetState]]]
+
+
+@dataclass
+class SimResult:
+    """The time series of a run (control rate) and ground-truth figures (physics rate)."""
+
+    series: dict[str, np.ndarray]
+    target_paths: dict[str, np.ndarray]
+    r_min: dict[str, float]
+    min_distance: float
+    min_clearance: float
+    rate_hz: float
+    physics_hz: float
+    duration_s: float
+    wall_time_s: float
+    step_ns: np.ndarray
+    finite: bool
+    limits: dict[str, float] = field(default_factory=dict)
+
+
+def simulate(
+    plant: VesselParams,
+    controller: Controller,
+    initial: VesselState,
+    targets: Sequence[SimTarget],
+    duration_s: float,
+    rate_hz: float,
+    physics_hz: float = 1000.0,
+    sensor: Sensor | None = None,
+) -> SimResult:
+    """Run the closed loop for `duration_s`; `sensor` may corrupt what the controller sees."""
+    ratio = physics_hz / rate_hz
+    sub = round(ratio)
+    if sub < 1 or abs(ratio - sub) > 1e-9:
+        raise ValueError(f"physics_hz {physics_hz} must be a whole multiple of rate_hz {rate_hz}")
+    h_phys = 1.0 / physics_hz
+    h_ctrl = sub * h_phys
+    n_ctrl = int(math.floor(duration_s * rate_hz + 1e-9))
+    rows = np.empty((n_ctrl, len(COLUMNS)))
+    paths = {tg.name: np.empty((n_ctrl, 2)) for tg in targets}
+    step_ns = np.empty(n_ctrl, dtype=np.int64)
+    s = initial
+    min_dist = math.inf
+    min_clear = math.inf
+    finite = True
+    wall0 = time.perf_counter()
+    traj = controller.trajectory
+    n_done = 0
+    for n in range(n_ctrl):
+        t = n * h_ctrl
+        true_targets = [tg.state(t) for tg in targets]
+        seen_state, seen_targets = (s, true_targets) if sensor is None else sensor(
+            t, s, true_targets
+        )
+        t0 = time.perf_counter_ns()
+        out = controller.step(t, seen_state, seen_targets, h_ctrl)
+        step_ns[n] = time.perf_counter_ns() - t0
+        tau_x, tau_psi = out.tau_x, out.tau_psi
+        acc = derivative(plant, s, tau_x, tau_psi)
+        d = traj.sample(t)
+        nearest = min(
+            (math.hypot(s.x - tg.x, s.y - tg.y) for tg in true_targets), default=math.inf
+        )
+        f = out.safety
+        rows[n] = (
+            t, s.x, s.y, s.psi, s.u, s.v, s.r, d.x, d.y, math.hypot(out.ex, out.ey),
+            tau_x, tau_psi, out.tau_x_cmd, out.tau_psi_cmd, acc.u, acc.v, acc.r,
+            out.u_c, out.v_c, out.r_c, float(f.active), f.B, f.I, f.J, f.multiplier, nearest,
+        )  # fmt: skip
+        for tg, st in zip(targets, true_targets):
+            paths[tg.name][n] = (st.x, st.y)
+        for k in range(sub):
+            tk = t + k * h_phys
+            for tg in targets:
+                p = tg.motion.sample(tk)
+                dist = math.hypot(s.x - p.x, s.y - p.y)
+                min_dist = min(min_dist, dist)
+                min_clear = min(min_clear, dist - tg.r_min)
+            s = rk4_step(plant, s, tau_x, tau_psi, h_phys)
+        n_done = n + 1
+        if not all(math.isfinite(v) for v in s) or abs(s.u) > 1e3:
+            finite = False
+            break
+    series = {name: rows[:n_done, i].copy() for i, name in enumerate(COLUMNS)}
+    return SimResult(
+        series=series,
+        target_paths={k: v[:n_done].copy() for k, v in paths.items()},
+        r_min={tg.name: tg.r_min for tg in targets},
+        min_distance=min_dist,
+        min_clearance=min_clear,
+        rate_hz=rate_hz,
+        physics_hz=physics_hz,
+        duration_s=duration_s,
+        wall_time_s=time.perf_counter() - wall0,
+        step_ns=step_ns[:n_done],
+        finite=finite and bool(np.all(np.isfinite(rows[:n_done]))),
+        limits={"tau_x": plant.tau_x_max_n, "tau_psi": plant.tau_psi_max_nm},
+    )
