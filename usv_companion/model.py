@@ -11,26 +11,36 @@ import math
 from dataclasses import dataclass, replace
 from typing import NamedTuple
 
+from usv_companion.schema import ConfigError, spec
+
 
 @dataclass(frozen=True)
 class VesselParams:
     """Inertia, drag (59) and actuator limits; defaults are the WAM-V 16 of Section V.B."""
 
-    m11: float = 189.0
-    m22: float = 1036.4
-    m33: float = 2411.1
-    m23: float = -543.5
-    m32: float = -543.5
-    drag_u_lin: float = 50.0
-    drag_u_quad: float = 70.0
-    drag_v_v: float = 948.2
-    drag_v_r: float = 385.4
-    drag_r_v: float = 385.4
-    drag_r_r: float = 1926.9
-    thruster_max_n: float = 2250.0
-    thruster_separation_m: float = 2.0
-    tau_x_max_n: float = 4500.0
-    tau_psi_max_nm: float = 4500.0
+    m11: float = spec(189.0, doc="surge mass incl. added mass", unit="kg", gt=0)
+    m22: float = spec(1036.4, doc="sway mass incl. added mass", unit="kg", gt=0)
+    m33: float = spec(2411.1, doc="yaw inertia incl. added inertia", unit="kg m^2", gt=0)
+    m23: float = spec(-543.5, doc="sway-yaw added mass", unit="kg m")
+    m32: float = spec(-543.5, doc="yaw-sway added mass", unit="kg m")
+    drag_u_lin: float = spec(50.0, doc="linear surge drag, eq. (59)", unit="N s/m", ge=0)
+    drag_u_quad: float = spec(70.0, doc="quadratic surge drag, eq. (59)", unit="N s^2/m^2", ge=0)
+    drag_v_v: float = spec(948.2, doc="sway drag from sway, eq. (59)", unit="N s/m", ge=0)
+    drag_v_r: float = spec(385.4, doc="sway drag from yaw rate, eq. (59)", unit="N s")
+    drag_r_v: float = spec(385.4, doc="yaw drag from sway, eq. (59)", unit="N s")
+    drag_r_r: float = spec(1926.9, doc="yaw drag from yaw rate, eq. (59)", unit="N m s", ge=0)
+    thruster_max_n: float = spec(
+        2250.0, doc="forward and reverse limit of each thruster", unit="N", gt=0
+    )
+    thruster_separation_m: float = spec(
+        2.0, doc="distance between the two thrusters", unit="m", gt=0
+    )
+    tau_x_max_n: float = spec(4500.0, doc="limit on the surge force tau_x", unit="N", gt=0)
+    tau_psi_max_nm: float = spec(4500.0, doc="limit on the yaw moment tau_psi", unit="N m", gt=0)
+
+    def check(self) -> None:
+        if self.m22 * self.m33 - self.m23 * self.m32 <= 0:
+            raise ConfigError("m23", "the sway-yaw mass matrix must be positive definite")
 
     @property
     def a_psi(self) -> float:
@@ -107,18 +117,39 @@ def derivative(p: VesselParams, s: VesselState, tau_x: float, tau_psi: float) ->
     )
 
 
-def rk4_step(p: VesselParams, s: VesselState, tau_x: float, tau_psi: float, h: float) -> VesselState:
+def rk4_step(
+    p: VesselParams, s: VesselState, tau_x: float, tau_psi: float, h: float
+) -> VesselState:
     """One classical Runge-Kutta step of eq. (15) with the inputs held over the step."""
-
-    def add(a: VesselState, k: VesselState, w: float) -> VesselState:
-        return VesselState(*(ai + w * ki for ai, ki in zip(a, k)))
-
+    x, y, psi, u, v, r = s
     k1 = derivative(p, s, tau_x, tau_psi)
-    k2 = derivative(p, add(s, k1, 0.5 * h), tau_x, tau_psi)
-    k3 = derivative(p, add(s, k2, 0.5 * h), tau_x, tau_psi)
-    k4 = derivative(p, add(s, k3, h), tau_x, tau_psi)
+    hh = 0.5 * h
+    k2 = derivative(
+        p,
+        VesselState(x + hh * k1[0], y + hh * k1[1], psi + hh * k1[2],
+                    u + hh * k1[3], v + hh * k1[4], r + hh * k1[5]),
+        tau_x, tau_psi,
+    )  # fmt: skip
+    k3 = derivative(
+        p,
+        VesselState(x + hh * k2[0], y + hh * k2[1], psi + hh * k2[2],
+                    u + hh * k2[3], v + hh * k2[4], r + hh * k2[5]),
+        tau_x, tau_psi,
+    )  # fmt: skip
+    k4 = derivative(
+        p,
+        VesselState(x + h * k3[0], y + h * k3[1], psi + h * k3[2],
+                    u + h * k3[3], v + h * k3[4], r + h * k3[5]),
+        tau_x, tau_psi,
+    )  # fmt: skip
+    w = h / 6.0
     return VesselState(
-        *(si + h / 6.0 * (a + 2.0 * b + 2.0 * c + d) for si, a, b, c, d in zip(s, k1, k2, k3, k4))
+        x + w * (k1[0] + 2.0 * (k2[0] + k3[0]) + k4[0]),
+        y + w * (k1[1] + 2.0 * (k2[1] + k3[1]) + k4[1]),
+        psi + w * (k1[2] + 2.0 * (k2[2] + k3[2]) + k4[2]),
+        u + w * (k1[3] + 2.0 * (k2[3] + k3[3]) + k4[3]),
+        v + w * (k1[4] + 2.0 * (k2[4] + k3[4]) + k4[4]),
+        r + w * (k1[5] + 2.0 * (k2[5] + k3[5]) + k4[5]),
     )
 
 

@@ -78,7 +78,7 @@ def simulate(
         raise ValueError(f"physics_hz {physics_hz} must be a whole multiple of rate_hz {rate_hz}")
     h_phys = 1.0 / physics_hz
     h_ctrl = sub * h_phys
-    n_ctrl = int(math.floor(duration_s * rate_hz + 1e-9))
+    n_ctrl = math.floor(duration_s * rate_hz + 1e-9)
     rows = np.empty((n_ctrl, len(COLUMNS)))
     paths = {tg.name: np.empty((n_ctrl, 2)) for tg in targets}
     step_ns = np.empty(n_ctrl, dtype=np.int64)
@@ -92,8 +92,8 @@ def simulate(
     for n in range(n_ctrl):
         t = n * h_ctrl
         true_targets = [tg.state(t) for tg in targets]
-        seen_state, seen_targets = (s, true_targets) if sensor is None else sensor(
-            t, s, true_targets
+        seen_state, seen_targets = (
+            (s, true_targets) if sensor is None else sensor(t, s, true_targets)
         )
         t0 = time.perf_counter_ns()
         out = controller.step(t, seen_state, seen_targets, h_ctrl)
@@ -101,16 +101,14 @@ def simulate(
         tau_x, tau_psi = out.tau_x, out.tau_psi
         acc = derivative(plant, s, tau_x, tau_psi)
         d = traj.sample(t)
-        nearest = min(
-            (math.hypot(s.x - tg.x, s.y - tg.y) for tg in true_targets), default=math.inf
-        )
+        nearest = min((math.hypot(s.x - tg.x, s.y - tg.y) for tg in true_targets), default=math.inf)
         f = out.safety
         rows[n] = (
             t, s.x, s.y, s.psi, s.u, s.v, s.r, d.x, d.y, math.hypot(out.ex, out.ey),
             tau_x, tau_psi, out.tau_x_cmd, out.tau_psi_cmd, acc.u, acc.v, acc.r,
             out.u_c, out.v_c, out.r_c, float(f.active), f.B, f.I, f.J, f.multiplier, nearest,
         )  # fmt: skip
-        for tg, st in zip(targets, true_targets):
+        for tg, st in zip(targets, true_targets, strict=True):
             paths[tg.name][n] = (st.x, st.y)
         for k in range(sub):
             tk = t + k * h_phys

@@ -11,6 +11,7 @@ from dataclasses import dataclass
 from typing import NamedTuple
 
 from usv_companion.model import VesselParams
+from usv_companion.schema import ConfigError, spec
 
 
 def clip(value: float, limit: float) -> float:
@@ -71,12 +72,16 @@ class ThrusterMap:
     n = deadband + (1 - deadband) * T / max_forward_n for T > 0, likewise in reverse.
     """
 
-    max_forward_n: float = 2250.0
-    max_reverse_n: float = 2250.0
-    deadband: float = 0.0
-    pwm_min: int = 1100
-    pwm_trim: int = 1500
-    pwm_max: int = 1900
+    max_forward_n: float = spec(2250.0, doc="thrust at setpoint +1", unit="N", gt=0)
+    max_reverse_n: float = spec(2250.0, doc="reverse thrust at setpoint -1", unit="N", gt=0)
+    deadband: float = spec(0.0, doc="setpoints with |n| below this give no thrust", ge=0, lt=1)
+    pwm_min: int = spec(1100, doc="PWM at setpoint -1", unit="us", ge=800, le=2200)
+    pwm_trim: int = spec(1500, doc="PWM at setpoint 0", unit="us", ge=800, le=2200)
+    pwm_max: int = spec(1900, doc="PWM at setpoint +1", unit="us", ge=800, le=2200)
+
+    def check(self) -> None:
+        if not self.pwm_min < self.pwm_trim < self.pwm_max:
+            raise ConfigError("pwm_trim", "need pwm_min < pwm_trim < pwm_max")
 
     def normalised_from_thrust(self, thrust_n: float) -> float:
         if thrust_n > 0:

@@ -55,9 +55,9 @@ def reciprocal_term(dist: float, r_min: float, k: float) -> tuple[float, float]:
     return 0.5 / d, -(dist ** (inv_k - 2.0)) / (2.0 * k * d * d)
 
 
-def barrier(ex: float, ey: float, x: float, y: float, targets: Sequence[TargetState], k: float) -> (
-    float
-):
+def barrier(
+    ex: float, ey: float, x: float, y: float, targets: Sequence[TargetState], k: float
+) -> float:
     """B of eq. (34), reciprocal terms summed over the targets; (ex, ey) = x~ = x - x_d."""
     total = 0.5 * (ex * ex + ey * ey)
     for tg in targets:

@@ -14,28 +14,33 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 from dataclasses import dataclass
-from typing import NamedTuple
+from typing import Literal, NamedTuple
 
 from usv_companion.control.allocation import actuate
 from usv_companion.control.barrier import FilterResult, TargetState, safety_filter
 from usv_companion.control.dsc import DscFilter
 from usv_companion.control.trajectory import Trajectory, TrajectoryPoint
 from usv_companion.model import VesselParams, VesselState, hydro_accel, ned_to_body
+from usv_companion.schema import spec
 
 
 @dataclass(frozen=True)
 class Gains:
     """Control parameters; defaults are Table II of the paper."""
 
-    alpha: float = 0.75
-    beta: float = 1.0
-    k: float = 5.0
-    kx: float = 0.5
-    ky: float = 0.5
-    ku: float = 0.075
-    kv: float = 0.075
-    kr: float = 0.075
-    t_d: float = 0.01
+    alpha: float = spec(0.75, doc="barrier relaxation gain alpha of (3b)", unit="1/s", ge=0)
+    beta: float = spec(1.0, doc="barrier relaxation offset beta of (3b)", unit="1/s", ge=0)
+    k: float = spec(5.0, doc="barrier shape exponent k of (34)", gt=0)
+    kx: float = spec(0.5, doc="north position gain k_x of (23)", unit="1/s", gt=0)
+    ky: float = spec(0.5, doc="east position gain k_y of (24)", unit="1/s", gt=0)
+    ku: float = spec(0.075, doc="surge speed gain k_u of (56)", unit="1/s", gt=0)
+    kv: float = spec(0.075, doc="sway speed gain k_v of (56)", unit="1/s", gt=0)
+    kr: float = spec(0.075, doc="yaw rate gain k_r of (56)", unit="1/s", gt=0)
+    t_d: float = spec(0.01, doc="DSC filter time constant T_d of (57)", unit="s", gt=0, lt=1)
+    filter_start: Literal["zero", "command"] = spec(
+        "command",
+        doc="initial DSC estimates: `zero` as in the paper, or the first command (no kick)",
+    )
 
 
 class StepResult(NamedTuple):
@@ -89,23 +94,14 @@ def dynamic_stage(
 class Controller:
     """The paper's relaxed-CBF / backstepping / DSC controller (Sections IV-V).
 
-    `filter_start`: "zero" starts the DSC estimates at 0 as the paper does; "command" starts
-    them at the first command, so that engaging a moving boat gives no derivative kick.
+    `gains.filter_start`: "zero" starts the DSC estimates at 0 as the paper does; "command"
+    starts them at the first command, so that engaging a moving boat gives no derivative kick.
     """
 
-    def __init__(
-        self,
-        params: VesselParams,
-        gains: Gains,
-        trajectory: Trajectory,
-        filter_start: str = "zero",
-    ) -> None:
-        if filter_start not in ("zero", "command"):
-            raise ValueError(f"filter_start must be 'zero' or 'command', not {filter_start!r}")
+    def __init__(self, params: VesselParams, gains: Gains, trajectory: Trajectory) -> None:
         self.params = params
         self.gains = gains
         self.trajectory = trajectory
-        self.filter_start = filter_start
         self.reset()
 
     def reset(self) -> None:
@@ -117,7 +113,7 @@ class Controller:
     def step(
         self, t: float, s: VesselState, targets: Sequence[TargetState], h: float
     ) -> StepResult:
-        """Compute the command at time t (s) for state s; h (s) is the period until the next step."""
+        """The command at time t (s) for state s; h (s) is the period until the next step."""
         g = self.gains
         d = self.trajectory.sample(t)
         ex, ey, cmd_vx, cmd_vy = tracking_command(g, s.x, s.y, d)
@@ -127,7 +123,7 @@ class Controller:
         u_c, v_c = ned_to_body(s.psi, filt.vx, filt.vy)
         if self._r_c is None:
             self._r_c = s.r
-            if self.filter_start == "command":
+            if self.gains.filter_start == "command":
                 self._u_hat.value, self._v_hat.value = u_c, v_c
         u_c_dot = self._u_hat.update(u_c, h)
         v_c_dot = self._v_hat.update(v_c, h)

@@ -11,6 +11,7 @@ as the line of eq. (58) does.
 from __future__ import annotations
 
 import bisect
+import itertools
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass
@@ -189,9 +190,9 @@ class PathTrajectory:
         return self.segments[i].at(s - self._starts[i], self.speed)
 
 
-def inspection_path(r_t: float = 5.0, offset: float = 0.5, speed: float = math.sqrt(2.0)) -> (
-    PathTrajectory
-):
+def inspection_path(
+    r_t: float = 5.0, offset: float = 0.5, speed: float = math.sqrt(2.0)
+) -> PathTrajectory:
     """The 360-degree inspection path of Table I / Fig. 3 around the origin.
 
     Lines 1 and 7 pass `offset` m from the origin; the four arcs have radius `r_t`.
@@ -221,14 +222,14 @@ def waypoint_path(
         raise ValueError("need at least two waypoints")
     pts = [(float(x), float(y)) for x, y in waypoints]
     headings, lengths = [], []
-    for (xa, ya), (xb, yb) in zip(pts, pts[1:]):
+    for (xa, ya), (xb, yb) in itertools.pairwise(pts):
         d = math.hypot(xb - xa, yb - ya)
         if d == 0:
             raise ValueError(f"waypoints repeat at ({xa}, {ya})")
         headings.append(math.atan2(yb - ya, xb - xa))
         lengths.append(d)
     turns = [
-        math.atan2(math.sin(h1 - h0), math.cos(h1 - h0)) for h0, h1 in zip(headings, headings[1:])
+        math.atan2(math.sin(h1 - h0), math.cos(h1 - h0)) for h0, h1 in itertools.pairwise(headings)
     ]
     cut = [radius * math.tan(abs(a) / 2.0) for a in turns]
     builder = PathBuilder(pts[0][0], pts[0][1], headings[0])
@@ -237,9 +238,7 @@ def waypoint_path(
         after = cut[i] if i < len(turns) else 0.0
         straight = length - before - after
         if straight < -1e-9:
-            raise ValueError(
-                f"leg {i + 1} is {length:.2f} m, too short for turn radius {radius} m"
-            )
+            raise ValueError(f"leg {i + 1} is {length:.2f} m, too short for turn radius {radius} m")
         if straight > 1e-9:
             builder.line(straight)
         if i < len(turns) and abs(turns[i]) > 1e-9:

@@ -1,0 +1,60 @@
+"""Run a mission offline: controller and plant in one process, simulated clock, no network.
+
+Writes a CSV time series and PNG figures into --out (default runs/<mission>-<time>/) and
+prints a short summary, or with --json exactly one JSON object.
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import json
+import sys
+import time
+from pathlib import Path
+
+from usv_companion.mission import Mission, load_mission
+from usv_companion.run_output import print_summary, write_run
+from usv_companion.runner import run_mission
+
+
+def add_arguments(p: argparse.ArgumentParser) -> None:
+    p.add_argument("mission", metavar="MISSION", help="mission YAML file")
+    p.add_argument(
+        "--rate", type=float, metavar="HZ", help="controller rate (overrides sim.rate_hz)"
+    )
+    p.add_argument(
+        "--duration", type=float, metavar="S", help="simulated time (overrides sim.duration_s)"
+    )
+    p.add_argument("--out", metavar="DIR", help="output folder (default: a new folder under runs/)")
+    p.add_argument(
+        "--json", action="store_true", help="print one JSON object instead of the summary"
+    )
+    p.add_argument("--no-plots", action="store_true", help="skip the PNG figures")
+
+
+def apply_overrides(m: Mission, rate: float | None, duration: float | None) -> Mission:
+    """The mission with --rate / --duration applied, validated again."""
+    sim = m.sim
+    if rate is not None:
+        sim = dataclasses.replace(sim, rate_hz=rate)
+    if duration is not None:
+        sim = dataclasses.replace(sim, duration_s=duration)
+    return m.with_sim(sim)
+
+
+def default_out_dir(name: str) -> Path:
+    return Path("runs") / f"{name}-{time.strftime('%Y%m%d-%H%M%S')}"
+
+
+def main(args: argparse.Namespace) -> int:
+    mission = apply_overrides(load_mission(args.mission), args.rate, args.duration)
+    result = run_mission(mission)
+    out = Path(args.out) if args.out else default_out_dir(mission.name)
+    summary = write_run(out, mission, result, plots=not args.no_plots)
+    if args.json:
+        json.dump(summary, sys.stdout)
+        sys.stdout.write("\n")
+    else:
+        print_summary(summary, out)
+    return 0 if summary["finite"] else 1

@@ -1,0 +1,189 @@
+"""The wire contract shared by the SITL and the service: modes, mixers, message mappings.
+
+Pure translation between domain values (SI, NED, radians) and MAVLink field values; no
+sockets. Both ends import these functions, so the SITL and the service cannot disagree.
+
+Radar tracks travel as FOLLOW_TARGET (common dialect), mapped as:
+
+| field | meaning |
+|---|---|
+| `custom_state` | radar track id |
+| `timestamp` | time of the measurement, ms since the sender's boot |
+| `est_capabilities` | 3 (bit 0 position, bit 1 velocity) |
+| `lat`, `lon` | absolute position, degE7 |
+| `vel[0]`, `vel[1]` | NED velocity north, east (m/s); `vel[2]` = 0 |
+| `position_cov[0]`, `position_cov[1]` | position variance north, east (m^2) |
+
+AIS targets travel as AIS_VESSEL with the standard units (degE7, cdeg, cm/s, s).
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Any, NamedTuple
+
+from pymavlink.dialects.v20 import ardupilotmega as mavlink
+
+#: ArduPilot Rover custom modes, by name (HEARTBEAT.custom_mode).
+ROVER_MODES: dict[str, int] = {
+    v.name.removeprefix("ROVER_MODE_"): k
+    for k, v in mavlink.enums["ROVER_MODE"].items()
+    if v.name != "ROVER_MODE_ENUM_END"
+}
+ROVER_MODE_NAMES: dict[int, str] = {v: k for k, v in ROVER_MODES.items()}
+
+#: est_capabilities bits of FOLLOW_TARGET we fill: position and velocity.
+RADAR_CAPABILITIES = 0b011
+#: AIS_VESSEL flags we set: COG, velocity and dimensions valid.
+AIS_FLAGS = (
+    mavlink.AIS_FLAGS_VALID_COG
+    | mavlink.AIS_FLAGS_VALID_VELOCITY
+    | mavlink.AIS_FLAGS_VALID_DIMENSIONS
+)
+#: AIS "heading not available".
+AIS_HEADING_UNKNOWN = 36000
+
+
+def skid_mix(throttle: float, steering: float) -> tuple[float, float]:
+    """ArduPilot's skid-steer mixer: normalised throttle and steering -> left, right in [-1, 1].
+
+    left = throttle + steering, right = throttle - steering (positive steering turns to
+    starboard); when a side exceeds 1 the throttle gives way so steering is kept.
+    """
+    steering = max(-1.0, min(1.0, steering))
+    room = 1.0 - abs(steering)
+    throttle = max(-room, min(room, throttle))
+    return throttle + steering, throttle - steering
+
+
+def skid_unmix(left: float, right: float) -> tuple[float, float]:
+    """Throttle and steering that `skid_mix` turns into (left, right)."""
+    return 0.5 * (left + right), 0.5 * (left - right)
+
+
+def deg_e7(value_deg: float) -> int:
+    return round(value_deg * 1e7)
+
+
+def cdeg(angle_rad: float) -> int:
+    """An angle as AIS centi-degrees in [0, 36000)."""
+    return round(math.degrees(angle_rad) % 360.0 * 100.0) % 36000
+
+
+class AisReport(NamedTuple):
+    """What an AIS_VESSEL message says, in SI units."""
+
+    mmsi: int
+    lat_deg: float
+    lon_deg: float
+    cog_rad: float
+    sog_mps: float
+    heading_rad: float | None
+    tslc_s: float
+    length_m: float
+    beam_m: float
+
+
+def ais_vessel_fields(
+    mmsi: int,
+    lat_deg: float,
+    lon_deg: float,
+    cog_rad: float,
+    sog_mps: float,
+    heading_rad: float | None,
+    tslc_s: float,
+    bow_m: int = 5,
+    stern_m: int = 5,
+    port_m: int = 2,
+    starboard_m: int = 2,
+    name: str = "",
+) -> dict[str, Any]:
+    """Keyword arguments of `MAVLink.ais_vessel_send` for one report."""
+    return {
+        "MMSI": int(mmsi),
+        "lat": deg_e7(lat_deg),
+        "lon": deg_e7(lon_deg),
+        "COG": cdeg(cog_rad),
+        "heading": AIS_HEADING_UNKNOWN if heading_rad is None else cdeg(heading_rad),
+        "velocity": min(65534, round(sog_mps * 100.0)),
+        "turn_rate": 0,
+        "navigational_status": 0,
+        "type": 0,
+        "dimension_bow": bow_m,
+        "dimension_stern": stern_m,
+        "dimension_port": port_m,
+        "dimension_starboard": starboard_m,
+        "callsign": b"",
+        "name": name.encode()[:20],
+        "tslc": min(65535, round(tslc_s)),
+        "flags": AIS_FLAGS,
+    }
+
+
+def parse_ais_vessel(msg: Any) -> AisReport:
+    """An AIS_VESSEL message in SI units (no validation: see the session's value checks)."""
+    return AisReport(
+        mmsi=int(msg.MMSI),
+        lat_deg=msg.lat * 1e-7,
+        lon_deg=msg.lon * 1e-7,
+        cog_rad=math.radians(msg.COG / 100.0),
+        sog_mps=msg.velocity / 100.0,
+        heading_rad=None
+        if msg.heading >= AIS_HEADING_UNKNOWN
+        else math.radians(msg.heading / 100.0),
+        tslc_s=float(msg.tslc),
+        length_m=float(msg.dimension_bow + msg.dimension_stern),
+        beam_m=float(msg.dimension_port + msg.dimension_starboard),
+    )
+
+
+class RadarReport(NamedTuple):
+    """What a radar-track FOLLOW_TARGET message says, in SI units."""
+
+    track_id: int
+    time_ms: int
+    lat_deg: float
+    lon_deg: float
+    vn_mps: float
+    ve_mps: float
+    sigma_m: float
+
+
+def radar_track_fields(
+    track_id: int,
+    time_ms: int,
+    lat_deg: float,
+    lon_deg: float,
+    vn_mps: float,
+    ve_mps: float,
+    sigma_m: float,
+) -> dict[str, Any]:
+    """Keyword arguments of `MAVLink.follow_target_send` for one radar track."""
+    var = float(sigma_m) ** 2
+    return {
+        "timestamp": int(time_ms),
+        "est_capabilities": RADAR_CAPABILITIES,
+        "lat": deg_e7(lat_deg),
+        "lon": deg_e7(lon_deg),
+        "alt": 0.0,
+        "vel": [float(vn_mps), float(ve_mps), 0.0],
+        "acc": [0.0, 0.0, 0.0],
+        "attitude_q": [1.0, 0.0, 0.0, 0.0],
+        "rates": [0.0, 0.0, 0.0],
+        "position_cov": [var, var, 0.0],
+        "custom_state": int(track_id),
+    }
+
+
+def parse_radar_track(msg: Any) -> RadarReport:
+    """A FOLLOW_TARGET message as a radar track (no validation)."""
+    cov = list(msg.position_cov)
+    return RadarReport(
+        track_id=int(msg.custom_state),
+        time_ms=int(msg.timestamp),
+        lat_deg=msg.lat * 1e-7,
+        lon_deg=msg.lon * 1e-7,
+        vn_mps=float(msg.vel[0]),
+        ve_mps=float(msg.vel[1]),
+        sigma_m=math.sqrt(max(0.0, 0.5 * (cov[0] + cov[1]))),
+    )

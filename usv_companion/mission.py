@@ -1,0 +1,332 @@
+"""Mission files: YAML -> typed, validated dataclasses, and the objects they describe.
+
+Every key is declared once here (or in the section class it loads into) with its unit,
+default and range; `usv-companion check --reference` prints the table the README carries.
+Errors name the file, the key path and the reason on one line.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import itertools
+import math
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Literal
+
+import yaml
+
+from usv_companion.control.allocation import ThrusterMap
+from usv_companion.control.controller import Gains
+from usv_companion.control.trajectory import (
+    Line,
+    LineTrajectory,
+    PathBuilder,
+    PathTrajectory,
+    Trajectory,
+    inspection_path,
+    waypoint_path,
+)
+from usv_companion.model import VesselParams, VesselState
+from usv_companion.schema import ConfigError, load, spec
+from usv_companion.simulate import SimTarget
+
+Pair = tuple[float, float]
+
+
+class MissionError(Exception):
+    """A mission file that cannot be used; the message is one line for the user."""
+
+
+@dataclass(frozen=True)
+class Origin:
+    """Geodetic origin of the mission's local NED frame."""
+
+    lat_deg: float = spec(doc="latitude of the NED origin", unit="deg", ge=-90, le=90)
+    lon_deg: float = spec(doc="longitude of the NED origin", unit="deg", ge=-180, le=180)
+
+
+@dataclass(frozen=True)
+class SegmentConfig:
+    """One piece of a `segments` trajectory: a straight line or a circular arc."""
+
+    kind: Literal["line", "arc"] = spec(doc="`line` or `arc`")
+    length_m: float | None = spec(None, doc="length of a line", unit="m", gt=0)
+    radius_m: float | None = spec(None, doc="radius of an arc", unit="m", gt=0)
+    turn_deg: float | None = spec(
+        None, doc="turn of an arc, positive to starboard (clockwise)", unit="deg"
+    )
+
+    def check(self) -> None:
+        if self.kind == "line" and self.length_m is None:
+            raise ConfigError("length_m", "a line needs length_m")
+        if self.kind == "arc" and (self.radius_m is None or self.turn_deg is None):
+            raise ConfigError("", "an arc needs radius_m and turn_deg")
+        if self.kind == "arc" and self.turn_deg == 0:
+            raise ConfigError("turn_deg", "an arc must turn (turn_deg is 0)")
+
+
+_TRAJECTORY_KEYS = {
+    "line": {"start_m", "velocity_mps"},
+    "waypoints": {"waypoints_m", "turn_radius_m", "speed_mps"},
+    "inspection": {"arc_radius_m", "offset_m", "speed_mps"},
+    "segments": {"start_m", "heading_deg", "segments", "speed_mps"},
+}
+
+
+@dataclass(frozen=True)
+class TrajectoryConfig:
+    """The desired trajectory x_d(t); which keys apply depends on `type`."""
+
+    type: Literal["line", "waypoints", "inspection", "segments"] = spec(
+        doc="`line` (eq. 58), `waypoints` (legs joined by arcs), `inspection` (Table I), "
+        "`segments` (lines and arcs)"
+    )
+    start_m: Pair | None = spec(
+        None, doc="line/segments: position at t = 0 [north, east]", unit="m"
+    )
+    velocity_mps: Pair | None = spec(None, doc="line: constant velocity [north, east]", unit="m/s")
+    waypoints_m: list[Pair] | None = spec(None, doc="waypoints: [north, east] points", unit="m")
+    turn_radius_m: float = spec(5.0, doc="waypoints: radius of the corner arcs", unit="m", ge=0)
+    speed_mps: float = spec(
+        math.sqrt(2.0), doc="waypoints/inspection/segments: speed along the path", unit="m/s", gt=0
+    )
+    arc_radius_m: float = spec(5.0, doc="inspection: radius r_t of the four arcs", unit="m", gt=0)
+    offset_m: float = spec(0.5, doc="inspection: distance of the lines from the origin", unit="m")
+    heading_deg: float = spec(0.0, doc="segments: heading at the start", unit="deg")
+    segments: list[SegmentConfig] | None = spec(None, doc="segments: the pieces, in order")
+
+    def check(self) -> None:
+        given = {k for k in _TRAJECTORY_KEYS_ALL if getattr(self, k) != _DEFAULTS[k]}
+        extra = given - _TRAJECTORY_KEYS[self.type]
+        if extra:
+            raise ConfigError(sorted(extra)[0], f"not used by trajectory type {self.type!r}")
+        if self.type == "line":
+            for key in ("start_m", "velocity_mps"):
+                if getattr(self, key) is None:
+                    raise ConfigError(key, "a line trajectory needs this key")
+        if self.type == "waypoints":
+            if not self.waypoints_m or len(self.waypoints_m) < 2:
+                raise ConfigError("waypoints_m", "needs at least two waypoints")
+            try:
+                waypoint_path(self.waypoints_m, self.turn_radius_m, self.speed_mps)
+            except ValueError as e:
+                raise ConfigError("waypoints_m", str(e)) from None
+        if self.type == "segments":
+            if self.start_m is None:
+                raise ConfigError("start_m", "a segments trajectory needs this key")
+            if not self.segments:
+                raise ConfigError("segments", "needs at least one segment")
+
+    def build(self) -> Trajectory:
+        """The trajectory object this section describes."""
+        if self.type == "line":
+            assert self.start_m is not None and self.velocity_mps is not None
+            return LineTrajectory(*self.start_m, *self.velocity_mps)
+        if self.type == "waypoints":
+            assert self.waypoints_m is not None
+            return waypoint_path(self.waypoints_m, self.turn_radius_m, self.speed_mps)
+        if self.type == "inspection":
+            return inspection_path(self.arc_radius_m, self.offset_m, self.speed_mps)
+        assert self.start_m is not None and self.segments is not None
+        b = PathBuilder(*self.start_m, math.radians(self.heading_deg))
+        for seg in self.segments:
+            if seg.kind == "line":
+                assert seg.length_m is not None
+                b.line(seg.length_m)
+            else:
+                assert seg.radius_m is not None and seg.turn_deg is not None
+                b.arc(seg.radius_m, math.radians(seg.turn_deg))
+        return b.build(self.speed_mps)
+
+
+_TRAJECTORY_KEYS_ALL = set().union(*_TRAJECTORY_KEYS.values())
+_DEFAULTS = {f.name: f.default for f in TrajectoryConfig.__dataclass_fields__.values()}
+
+
+@dataclass(frozen=True)
+class TargetConfig:
+    """A target to keep r_min from: stationary, at constant velocity, or along a polyline."""
+
+    name: str = spec(doc="label used in logs and plots")
+    r_min_m: float = spec(doc="stand-off radius: the boat never comes closer", unit="m", gt=0)
+    position_m: Pair = spec(doc="position at t = 0 [north, east]", unit="m")
+    velocity_mps: Pair = spec((0.0, 0.0), doc="constant velocity [north, east]", unit="m/s")
+    waypoints_m: list[Pair] | None = spec(
+        None,
+        doc="polyline after position_m, travelled at speed_mps (instead of velocity)",
+        unit="m",
+    )
+    speed_mps: float = spec(1.0, doc="speed along waypoints_m", unit="m/s", gt=0)
+    position_accuracy_m: float = spec(
+        0.0, doc="1-sigma accuracy of the target's reported position", unit="m", ge=0
+    )
+    mmsi: int | None = spec(None, doc="AIS MMSI the target is reported under", ge=0, le=999999999)
+    track_id: int | None = spec(None, doc="radar track id the target is reported under", ge=0)
+
+    def check(self) -> None:
+        if self.waypoints_m is not None and self.velocity_mps != (0.0, 0.0):
+            raise ConfigError("waypoints_m", "give either velocity_mps or waypoints_m, not both")
+
+    def motion(self) -> Trajectory:
+        """The target's path in NED as a trajectory."""
+        if not self.waypoints_m:
+            return LineTrajectory(*self.position_m, *self.velocity_mps)
+        pts = [self.position_m, *self.waypoints_m]
+        lines = tuple(Line(*a, *b) for a, b in itertools.pairwise(pts) if a != b)
+        return PathTrajectory(lines, self.speed_mps)
+
+
+@dataclass(frozen=True)
+class InitialState:
+    """Start state; a key left out is taken from the trajectory at t = 0."""
+
+    x_m: float | None = spec(None, doc="north position (default x_d(0))", unit="m")
+    y_m: float | None = spec(None, doc="east position (default y_d(0))", unit="m")
+    heading_deg: float | None = spec(
+        None, doc="heading from north, clockwise (default: direction of xdot_d(0))", unit="deg"
+    )
+    u_mps: float | None = spec(None, doc="surge speed (default ||xdot_d(0)||)", unit="m/s")
+    v_mps: float = spec(0.0, doc="sway speed", unit="m/s")
+    r_dps: float = spec(0.0, doc="yaw rate", unit="deg/s")
+
+    def resolve(self, trajectory: Trajectory) -> VesselState:
+        d = trajectory.sample(0.0)
+        heading = math.atan2(d.vy, d.vx)
+        return VesselState(
+            d.x if self.x_m is None else self.x_m,
+            d.y if self.y_m is None else self.y_m,
+            heading if self.heading_deg is None else math.radians(self.heading_deg),
+            math.hypot(d.vx, d.vy) if self.u_mps is None else self.u_mps,
+            self.v_mps,
+            math.radians(self.r_dps),
+        )
+
+
+@dataclass(frozen=True)
+class SimConfig:
+    """The offline simulation: duration and rates."""
+
+    duration_s: float = spec(50.0, doc="simulated time", unit="s", gt=0, le=86400)
+    rate_hz: float = spec(50.0, doc="controller rate", unit="Hz", gt=0, le=1000)
+    physics_hz: float = spec(1000.0, doc="plant integration rate (RK4)", unit="Hz", gt=0, le=10000)
+
+    def check(self) -> None:
+        if self.rate_hz > self.physics_hz:
+            raise ConfigError("rate_hz", f"controller rate {self.rate_hz:g} Hz is above physics_hz")
+        ratio = self.physics_hz / self.rate_hz
+        if abs(ratio - round(ratio)) > 1e-9:
+            raise ConfigError(
+                "rate_hz", f"physics_hz {self.physics_hz:g} must be a whole multiple of it"
+            )
+
+
+@dataclass(frozen=True)
+class SafetyConfig:
+    """Which safety law runs."""
+
+    mode: Literal["paper"] = spec("paper", doc="`paper`: the law of the paper as written")
+
+
+@dataclass(frozen=True)
+class OutputConfig:
+    """How thrust reaches the autopilot (the service sends it, the SITL applies it)."""
+
+    mode: Literal["rc_skid", "rc_passthrough", "actuator"] = spec(
+        "rc_skid",
+        doc="`rc_skid`: RC_CHANNELS_OVERRIDE throttle/steering for the skid mixer; "
+        "`rc_passthrough`: one RC channel per thruster; `actuator`: MAV_CMD_DO_SET_ACTUATOR",
+    )
+    steering_channel: int = spec(1, doc="rc_skid: steering RC channel (RCMAP_ROLL)", ge=1, le=18)
+    throttle_channel: int = spec(
+        3, doc="rc_skid: throttle RC channel (RCMAP_THROTTLE)", ge=1, le=18
+    )
+    left_channel: int = spec(9, doc="rc_passthrough: RC channel of the port thruster", ge=1, le=18)
+    right_channel: int = spec(
+        10, doc="rc_passthrough: RC channel of the starboard thruster", ge=1, le=18
+    )
+    left_actuator: int = spec(
+        1, doc="actuator: DO_SET_ACTUATOR index of the port thruster", ge=1, le=6
+    )
+    right_actuator: int = spec(
+        2, doc="actuator: DO_SET_ACTUATOR index of the starboard thruster", ge=1, le=6
+    )
+    thrusters: ThrusterMap = spec(ThrusterMap(), doc="setpoint <-> thrust map of each thruster")
+
+    def check(self) -> None:
+        pairs = {
+            "rc_skid": ("steering_channel", "throttle_channel"),
+            "rc_passthrough": ("left_channel", "right_channel"),
+            "actuator": ("left_actuator", "right_actuator"),
+        }
+        a, b = pairs[self.mode]
+        if getattr(self, a) == getattr(self, b):
+            raise ConfigError(b, f"is the same as {a}")
+
+
+@dataclass(frozen=True)
+class Mission:
+    """A whole mission file."""
+
+    name: str = spec(doc="mission name, used in output folders and the JSON summary")
+    origin: Origin = spec(doc="geodetic origin of the local NED frame")
+    trajectory: TrajectoryConfig = spec(doc="desired trajectory")
+    description: str = spec("", doc="free text")
+    vehicle: VesselParams = spec(VesselParams(), doc="vessel model (WAM-V 16 defaults)")
+    gains: Gains = spec(Gains(), doc="controller gains (Table II defaults)")
+    safety: SafetyConfig = spec(SafetyConfig(), doc="safety law")
+    targets: list[TargetConfig] = spec([], doc="targets to keep clear of")
+    initial_state: InitialState = spec(InitialState(), doc="start state of the vessel")
+    sim: SimConfig = spec(SimConfig(), doc="offline simulation settings")
+    output: OutputConfig = spec(OutputConfig(), doc="thrust setpoints to the autopilot")
+
+    def check(self) -> None:
+        tm = self.output.thrusters
+        if min(tm.max_forward_n, tm.max_reverse_n) < self.vehicle.thruster_max_n:
+            raise ConfigError(
+                "output.thrusters",
+                f"thrust at full setpoint is below vehicle.thruster_max_n "
+                f"({self.vehicle.thruster_max_n:g} N): the controller would ask for more",
+            )
+        names = [t.name for t in self.targets]
+        for i, n in enumerate(names):
+            if n in names[:i]:
+                raise ConfigError(f"targets[{i}].name", f"name {n!r} is used twice")
+
+    def with_sim(self, sim: SimConfig) -> Mission:
+        """The mission with other simulation settings (checked like the file's)."""
+        try:
+            sim.check()
+        except ConfigError as e:
+            raise MissionError(f"sim.{e.path}: {e.reason}") from None
+        return dataclasses.replace(self, sim=sim)
+
+    def sim_targets(self) -> list[SimTarget]:
+        return [SimTarget(t.name, t.motion(), t.r_min_m) for t in self.targets]
+
+
+def parse_mission(data: object, source: str = "<mission>") -> Mission:
+    """Validate parsed YAML; raises MissionError("source: key.path: reason")."""
+    try:
+        return load(Mission, data)
+    except ConfigError as e:
+        raise MissionError(f"{source}: {e}") from None
+
+
+def load_mission(path: str | Path) -> Mission:
+    """Read and validate a mission file."""
+    p = Path(path)
+    try:
+        text = p.read_text(encoding="utf-8")
+    except OSError as e:
+        raise MissionError(f"{p}: cannot read the file ({e.strerror})") from None
+    try:
+        data = yaml.safe_load(text)
+    except yaml.YAMLError as e:
+        mark = getattr(e, "problem_mark", None)
+        where = f"line {mark.line + 1}: " if mark is not None else ""
+        problem = getattr(e, "problem", None) or "invalid YAML"
+        raise MissionError(f"{p}: {where}not valid YAML ({problem})") from None
+    if data is None:
+        raise MissionError(f"{p}: the file is empty")
+    return parse_mission(data, str(p))
