@@ -8,10 +8,32 @@ terms or the state derivative calls the functions here.
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass, replace
-from typing import NamedTuple
+from functools import cached_property
+from typing import Any, NamedTuple
 
 from usv_companion.schema import ConfigError, spec
+
+
+class Coefficients(NamedTuple):
+    """The constants of (18)-(22), (59) in the order `_rates` unpacks them."""
+
+    m11: float
+    m22: float
+    m33: float
+    m23_32: float
+    m22_m11: float
+    drag_u_lin: float
+    drag_u_quad: float
+    drag_v_v: float
+    drag_v_r: float
+    drag_r_v: float
+    drag_r_r: float
+    a_psi: float
+    m23_m22: float
+    m32_m33: float
+    a_y: float
 
 
 @dataclass(frozen=True)
@@ -52,6 +74,16 @@ class VesselParams:
         """a_y of eq. (16)."""
         return -self.m23 / self.m22 * self.a_psi
 
+    @cached_property
+    def coefficients(self) -> Coefficients:
+        """The constants of (16)-(22), (59) that `_rates` uses, computed once per instance."""
+        return Coefficients(
+            self.m11, self.m22, self.m33, 0.5 * (self.m23 + self.m32), self.m22 - self.m11,
+            self.drag_u_lin, self.drag_u_quad, self.drag_v_v, self.drag_v_r,
+            self.drag_r_v, self.drag_r_r, self.a_psi, self.m23 / self.m22,
+            self.m32 / self.m33, self.a_y,
+        )  # fmt: skip
+
     def scaled(self, mass: float = 1.0, drag: float = 1.0) -> VesselParams:
         """The same vessel with every inertia term times `mass` and every drag term times `drag`."""
         return replace(
@@ -81,6 +113,38 @@ class VesselState(NamedTuple):
     r: float
 
 
+def _rates(
+    c: Coefficients,
+    psi: Any,
+    u: Any,
+    v: Any,
+    r: Any,
+    tau_x: Any,
+    tau_psi: Any,
+    cos: Callable[[Any], Any],
+    sin: Callable[[Any], Any],
+) -> tuple[Any, Any, Any, Any, Any, Any]:
+    """The right-hand side of (15) with (18)-(22) and drag (59), for floats or symbols.
+
+    The one body of the equations: `derivative`, `hydro_accel` and `rk4_step` call it with
+    `math.cos`/`math.sin`, the MPC prediction model with CasADi's (any number type with
+    + - * / and abs works). One flat body: this is the plant's hot path.
+    """
+    m11, m22, m33, m23_32, m22_m11, d_ul, d_uq, d_vv, d_vr, d_rv, d_rr, a_psi, k23, k32, a_y = c
+    f_x = (m22 * v * r + m23_32 * r * r - (d_ul * u + d_uq * u * abs(u))) / m11
+    fp_y = -(m11 * u * r + (d_vv * v + d_vr * r)) / m22
+    fp_psi = -(m22_m11 * u * v + m23_32 * u * r + (d_rv * v + d_rr * r)) / m33
+    cp, sp = cos(psi), sin(psi)
+    return (
+        u * cp - v * sp,
+        u * sp + v * cp,
+        r,
+        f_x + tau_x / m11,
+        a_psi * (fp_y - k23 * fp_psi) + a_y * tau_psi / m33,
+        a_psi * (fp_psi - k32 * fp_y) + a_psi * tau_psi / m33,
+    )
+
+
 def drag(p: VesselParams, u: float, v: float, r: float) -> tuple[float, float, float]:
     """Hydrodynamic drag d = [d_x, d_y, d_psi] of eq. (59)."""
     return (
@@ -92,56 +156,49 @@ def drag(p: VesselParams, u: float, v: float, r: float) -> tuple[float, float, f
 
 def hydro_accel(p: VesselParams, u: float, v: float, r: float) -> tuple[float, float, float]:
     """The unforced accelerations (f_x, f_y, f_psi) of eqs. (18)-(22)."""
-    d_x, d_y, d_psi = drag(p, u, v, r)
-    m23_32 = 0.5 * (p.m23 + p.m32)
-    f_x = (p.m22 * v * r + m23_32 * r * r - d_x) / p.m11
-    fp_y = -(p.m11 * u * r + d_y) / p.m22
-    fp_psi = -((p.m22 - p.m11) * u * v + m23_32 * u * r + d_psi) / p.m33
-    a_psi = p.a_psi
-    f_y = a_psi * (fp_y - p.m23 / p.m22 * fp_psi)
-    f_psi = a_psi * (fp_psi - p.m32 / p.m33 * fp_y)
-    return f_x, f_y, f_psi
+    return _rates(p.coefficients, 0.0, u, v, r, 0.0, 0.0, math.cos, math.sin)[3:]
 
 
-def derivative(p: VesselParams, s: VesselState, tau_x: float, tau_psi: float) -> VesselState:
-    """The state derivative of eq. (15) under surge force tau_x (N) and yaw moment tau_psi (N m)."""
-    f_x, f_y, f_psi = hydro_accel(p, s.u, s.v, s.r)
-    c, sn = math.cos(s.psi), math.sin(s.psi)
-    return VesselState(
-        s.u * c - s.v * sn,
-        s.u * sn + s.v * c,
-        s.r,
-        f_x + tau_x / p.m11,
-        f_y + p.a_y * tau_psi / p.m33,
-        f_psi + p.a_psi * tau_psi / p.m33,
-    )
+def derivative(
+    p: VesselParams,
+    s: VesselState,
+    tau_x: float,
+    tau_psi: float,
+    cos: Callable[[Any], Any] = math.cos,
+    sin: Callable[[Any], Any] = math.sin,
+) -> VesselState:
+    """The state derivative of eq. (15) under surge force tau_x (N) and yaw moment tau_psi (N m).
+
+    `cos`/`sin` default to `math`'s; pass CasADi's to build the symbolic model.
+    """
+    return VesselState._make(_rates(p.coefficients, *s[2:], tau_x, tau_psi, cos, sin))
 
 
 def rk4_step(
-    p: VesselParams, s: VesselState, tau_x: float, tau_psi: float, h: float
+    p: VesselParams,
+    s: VesselState,
+    tau_x: float,
+    tau_psi: float,
+    h: float,
+    cos: Callable[[Any], Any] = math.cos,
+    sin: Callable[[Any], Any] = math.sin,
 ) -> VesselState:
-    """One classical Runge-Kutta step of eq. (15) with the inputs held over the step."""
+    """One classical Runge-Kutta step of eq. (15) with the inputs held over the step.
+
+    `cos`/`sin` as in `derivative`: the MPC-CBF's prediction model (61b) is this step.
+    """
+    c = p.coefficients
     x, y, psi, u, v, r = s
-    k1 = derivative(p, s, tau_x, tau_psi)
     hh = 0.5 * h
-    k2 = derivative(
-        p,
-        VesselState(x + hh * k1[0], y + hh * k1[1], psi + hh * k1[2],
-                    u + hh * k1[3], v + hh * k1[4], r + hh * k1[5]),
-        tau_x, tau_psi,
-    )  # fmt: skip
-    k3 = derivative(
-        p,
-        VesselState(x + hh * k2[0], y + hh * k2[1], psi + hh * k2[2],
-                    u + hh * k2[3], v + hh * k2[4], r + hh * k2[5]),
-        tau_x, tau_psi,
-    )  # fmt: skip
-    k4 = derivative(
-        p,
-        VesselState(x + h * k3[0], y + h * k3[1], psi + h * k3[2],
-                    u + h * k3[3], v + h * k3[4], r + h * k3[5]),
-        tau_x, tau_psi,
-    )  # fmt: skip
+    k1 = _rates(c, psi, u, v, r, tau_x, tau_psi, cos, sin)
+    # fmt: off
+    k2 = _rates(c, psi + hh * k1[2], u + hh * k1[3], v + hh * k1[4], r + hh * k1[5],
+                tau_x, tau_psi, cos, sin)
+    k3 = _rates(c, psi + hh * k2[2], u + hh * k2[3], v + hh * k2[4], r + hh * k2[5],
+                tau_x, tau_psi, cos, sin)
+    k4 = _rates(c, psi + h * k3[2], u + h * k3[3], v + h * k3[4], r + h * k3[5],
+                tau_x, tau_psi, cos, sin)
+    # fmt: on
     w = h / 6.0
     return VesselState(
         x + w * (k1[0] + 2.0 * (k2[0] + k3[0]) + k4[0]),
