@@ -30,6 +30,7 @@ from usv_companion.control.trajectory import (
 from usv_companion.model import VesselParams, VesselState
 from usv_companion.schema import ConfigError, load, spec
 from usv_companion.simulate import SimTarget
+from usv_companion.sitl_config import SitlConfig
 
 Pair = tuple[float, float]
 
@@ -279,6 +280,7 @@ class Mission:
     initial_state: InitialState = spec(InitialState(), doc="start state of the vessel")
     sim: SimConfig = spec(SimConfig(), doc="offline simulation settings")
     output: OutputConfig = spec(OutputConfig(), doc="thrust setpoints to the autopilot")
+    sitl: SitlConfig = spec(SitlConfig(), doc="built-in SITL: telemetry, targets, realism")
 
     def check(self) -> None:
         tm = self.output.thrusters
