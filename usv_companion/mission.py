@@ -18,6 +18,7 @@ import yaml
 
 from usv_companion.control.allocation import ThrusterMap
 from usv_companion.control.controller import Gains
+from usv_companion.control.robust import SafetyConfig
 from usv_companion.control.trajectory import (
     Line,
     LineTrajectory,
@@ -28,7 +29,14 @@ from usv_companion.control.trajectory import (
     waypoint_path,
 )
 from usv_companion.model import VesselParams, VesselState
+from usv_companion.realism import RealismConfig
 from usv_companion.schema import ConfigError, load, spec
+from usv_companion.service_config import (
+    EngagementConfig,
+    FailsafeConfig,
+    LinkConfig,
+    TrackingConfig,
+)
 from usv_companion.simulate import SimTarget
 from usv_companion.sitl_config import SitlConfig
 
@@ -164,6 +172,12 @@ class TargetConfig:
     )
     mmsi: int | None = spec(None, doc="AIS MMSI the target is reported under", ge=0, le=999999999)
     track_id: int | None = spec(None, doc="radar track id the target is reported under", ge=0)
+    max_age_s: float = spec(
+        10.0,
+        doc="service: a report older than this is lost (failsafe.target_lost)",
+        unit="s",
+        gt=0,
+    )
 
     def check(self) -> None:
         if self.waypoints_m is not None and self.velocity_mps != (0.0, 0.0):
@@ -211,6 +225,10 @@ class SimConfig:
     duration_s: float = spec(50.0, doc="simulated time", unit="s", gt=0, le=86400)
     rate_hz: float = spec(50.0, doc="controller rate", unit="Hz", gt=0, le=1000)
     physics_hz: float = spec(1000.0, doc="plant integration rate (RK4)", unit="Hz", gt=0, le=10000)
+    realism: RealismConfig = spec(
+        RealismConfig(), doc="corruptions between plant and controller (all off)"
+    )
+    seed: int = spec(0, doc="seed of the noise and packet-loss generator", ge=0)
 
     def check(self) -> None:
         if self.rate_hz > self.physics_hz:
@@ -220,13 +238,6 @@ class SimConfig:
             raise ConfigError(
                 "rate_hz", f"physics_hz {self.physics_hz:g} must be a whole multiple of it"
             )
-
-
-@dataclass(frozen=True)
-class SafetyConfig:
-    """Which safety law runs."""
-
-    mode: Literal["paper"] = spec("paper", doc="`paper`: the law of the paper as written")
 
 
 @dataclass(frozen=True)
@@ -281,6 +292,14 @@ class Mission:
     sim: SimConfig = spec(SimConfig(), doc="offline simulation settings")
     output: OutputConfig = spec(OutputConfig(), doc="thrust setpoints to the autopilot")
     sitl: SitlConfig = spec(SitlConfig(), doc="built-in SITL: telemetry, targets, realism")
+    link: LinkConfig = spec(LinkConfig(), doc="service: MAVLink link and requested streams")
+    engagement: EngagementConfig = spec(
+        EngagementConfig(), doc="service: when it drives and at what rate"
+    )
+    failsafe: FailsafeConfig = spec(FailsafeConfig(), doc="service: watchdogs and value checks")
+    tracking: TrackingConfig = spec(
+        TrackingConfig(), doc="service: target reports, uncertainty, other traffic"
+    )
 
     def check(self) -> None:
         tm = self.output.thrusters
@@ -304,7 +323,9 @@ class Mission:
         return dataclasses.replace(self, sim=sim)
 
     def sim_targets(self) -> list[SimTarget]:
-        return [SimTarget(t.name, t.motion(), t.r_min_m) for t in self.targets]
+        return [
+            SimTarget(t.name, t.motion(), t.r_min_m, t.position_accuracy_m) for t in self.targets
+        ]
 
 
 def parse_mission(data: object, source: str = "<mission>") -> Mission:

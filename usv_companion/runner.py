@@ -9,7 +9,7 @@ from usv_companion.simulate import SimResult, simulate
 
 def build_controller(m: Mission) -> Controller:
     """The controller a mission asks for, with its own copy of the vessel model."""
-    return Controller(m.vehicle, m.gains, m.trajectory.build())
+    return Controller(m.vehicle, m.gains, m.trajectory.build(), m.safety)
 
 
 def run_mission(m: Mission) -> SimResult:
@@ -23,4 +23,6 @@ def run_mission(m: Mission) -> SimResult:
         duration_s=m.sim.duration_s,
         rate_hz=m.sim.rate_hz,
         physics_hz=m.sim.physics_hz,
+        realism=m.sim.realism,
+        seed=m.sim.seed,
     )

@@ -7,16 +7,20 @@ Deterministic: no clock is read except to time the controller steps.
 from __future__ import annotations
 
 import math
+import random
 import time
-from collections.abc import Callable, Sequence
+from collections import deque
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 
 import numpy as np
 
+from usv_companion.control.allocation import combine
 from usv_companion.control.barrier import TargetState
 from usv_companion.control.controller import Controller
 from usv_companion.control.trajectory import Trajectory
 from usv_companion.model import VesselParams, VesselState, derivative, rk4_step
+from usv_companion.realism import RealismConfig, ThrusterLag, noisy_state
 
 #: Columns of the control-rate time series, in order.
 COLUMNS = (
@@ -28,19 +32,29 @@ COLUMNS = (
 
 @dataclass(frozen=True)
 class SimTarget:
-    """A simulated target: its motion (a trajectory in NED) and the radius to keep (m)."""
+    """A simulated target: its motion (NED), the radius to keep (m), and how it is reported.
+
+    `sigma` (m) is the declared 1-sigma accuracy of its reported position; `bias` (m, NED)
+    the actual error of the reports, constant over the run.
+    """
 
     name: str
     motion: Trajectory
     r_min: float
+    sigma: float = 0.0
+    bias: tuple[float, float] = (0.0, 0.0)
 
     def state(self, t: float) -> TargetState:
+        """The true state at time t."""
         p = self.motion.sample(t)
-        return TargetState(p.x, p.y, p.vx, p.vy, self.r_min)
+        return TargetState(p.x, p.y, p.vx, p.vy, self.r_min, self.sigma)
 
-
-#: Maps the true state and targets at a control sample to what the controller sees.
-Sensor = Callable[[float, VesselState, list[TargetState]], tuple[VesselState, list[TargetState]]]
+    def reported(self, t: float) -> TargetState:
+        """What a report of the state at time t says."""
+        p = self.motion.sample(t)
+        return TargetState(
+            p.x + self.bias[0], p.y + self.bias[1], p.vx, p.vy, self.r_min, self.sigma
+        )
 
 
 @dataclass
@@ -69,13 +83,26 @@ def simulate(
     duration_s: float,
     rate_hz: float,
     physics_hz: float = 1000.0,
-    sensor: Sensor | None = None,
+    realism: RealismConfig | None = None,
+    seed: int = 0,
 ) -> SimResult:
-    """Run the closed loop for `duration_s`; `sensor` may corrupt what the controller sees."""
+    """Run the closed loop for `duration_s`.
+
+    With `realism`, the plant is the controller's model scaled by the mismatch, thrust
+    follows the command through the thruster lag, and the controller sees the state and
+    target reports `sensor_delay_s` late (told as the measurement age), with noise, and
+    loses whole samples at the packet-loss rate (it then reuses the last one, older).
+    """
     ratio = physics_hz / rate_hz
     sub = round(ratio)
     if sub < 1 or abs(ratio - sub) > 1e-9:
         raise ValueError(f"physics_hz {physics_hz} must be a whole multiple of rate_hz {rate_hz}")
+    cfg = realism or RealismConfig()
+    plant = cfg.plant(plant)
+    rng = random.Random(seed)
+    lag = ThrusterLag(cfg.thruster_lag_s)
+    delay_steps = round(cfg.sensor_delay_s * physics_hz)
+    history: deque[VesselState] = deque(maxlen=delay_steps + 1)
     h_phys = 1.0 / physics_hz
     h_ctrl = sub * h_phys
     n_ctrl = math.floor(duration_s * rate_hz + 1e-9)
@@ -83,6 +110,9 @@ def simulate(
     paths = {tg.name: np.empty((n_ctrl, 2)) for tg in targets}
     step_ns = np.empty(n_ctrl, dtype=np.int64)
     s = initial
+    history.append(s)
+    seen: tuple[VesselState, list[TargetState]] | None = None
+    age = 0.0
     min_dist = math.inf
     min_clear = math.inf
     finite = True
@@ -92,20 +122,21 @@ def simulate(
     for n in range(n_ctrl):
         t = n * h_ctrl
         true_targets = [tg.state(t) for tg in targets]
-        seen_state, seen_targets = (
-            (s, true_targets) if sensor is None else sensor(t, s, true_targets)
-        )
+        if seen is None or rng.random() >= cfg.packet_loss:
+            t_meas = t - delay_steps * h_phys
+            seen = (noisy_state(cfg, history[0], rng), [tg.reported(t_meas) for tg in targets])
+            age = delay_steps * h_phys
         t0 = time.perf_counter_ns()
-        out = controller.step(t, seen_state, seen_targets, h_ctrl)
+        out = controller.step(t, seen[0], seen[1], h_ctrl, age)
         step_ns[n] = time.perf_counter_ns() - t0
-        tau_x, tau_psi = out.tau_x, out.tau_psi
-        acc = derivative(plant, s, tau_x, tau_psi)
+        age += h_ctrl
+        acc = derivative(plant, s, out.tau_x, out.tau_psi)
         d = traj.sample(t)
         nearest = min((math.hypot(s.x - tg.x, s.y - tg.y) for tg in true_targets), default=math.inf)
         f = out.safety
         rows[n] = (
             t, s.x, s.y, s.psi, s.u, s.v, s.r, d.x, d.y, math.hypot(out.ex, out.ey),
-            tau_x, tau_psi, out.tau_x_cmd, out.tau_psi_cmd, acc.u, acc.v, acc.r,
+            out.tau_x, out.tau_psi, out.tau_x_cmd, out.tau_psi_cmd, acc.u, acc.v, acc.r,
             out.u_c, out.v_c, out.r_c, float(f.active), f.B, f.I, f.J, f.multiplier, nearest,
         )  # fmt: skip
         for tg, st in zip(targets, true_targets, strict=True):
@@ -117,7 +148,9 @@ def simulate(
                 dist = math.hypot(s.x - p.x, s.y - p.y)
                 min_dist = min(min_dist, dist)
                 min_clear = min(min_clear, dist - tg.r_min)
+            tau_x, tau_psi = combine(plant, *lag.update(out.t_left, out.t_right, h_phys))
             s = rk4_step(plant, s, tau_x, tau_psi, h_phys)
+            history.append(s)
         n_done = n + 1
         if not all(math.isfinite(v) for v in s) or abs(s.u) > 1e3:
             finite = False

@@ -19,13 +19,18 @@ _D_FLOOR = 1e-9
 
 
 class TargetState(NamedTuple):
-    """A target at one instant: NED position (m), NED velocity (m/s), kept radius r_min (m)."""
+    """A target at one instant: NED position (m), NED velocity (m/s), kept radius r_min (m).
+
+    `sigma` (m) is the 1-sigma uncertainty of the position; the robust safety mode widens
+    the kept distance by it, the paper's law ignores it.
+    """
 
     x: float
     y: float
     vx: float
     vy: float
     r_min: float
+    sigma: float = 0.0
 
 
 class FilterResult(NamedTuple):
@@ -39,6 +44,8 @@ class FilterResult(NamedTuple):
     active: bool
     multiplier: float
     grad_norm: float
+    gx: float = 0.0
+    gy: float = 0.0
 
 
 def reciprocal_term(dist: float, r_min: float, k: float) -> tuple[float, float]:
@@ -100,9 +107,9 @@ def safety_filter(
     j_val = alpha * b + beta
     g2 = gx * gx + gy * gy
     if i_val <= j_val:
-        return FilterResult(cmd_vx, cmd_vy, b, i_val, j_val, False, 0.0, math.sqrt(g2))
+        return FilterResult(cmd_vx, cmd_vy, b, i_val, j_val, False, 0.0, math.sqrt(g2), gx, gy)
     if g2 < 1e-18:
-        return FilterResult(0.0, 0.0, b, i_val, j_val, True, math.inf, 0.0)
+        return FilterResult(0.0, 0.0, b, i_val, j_val, True, math.inf, 0.0, gx, gy)
     scale = (i_val - j_val) / g2
     return FilterResult(
         cmd_vx - scale * gx,
@@ -113,4 +120,6 @@ def safety_filter(
         True,
         2.0 * scale,
         math.sqrt(g2),
+        gx,
+        gy,
     )

@@ -19,6 +19,13 @@ from typing import Literal, NamedTuple
 from usv_companion.control.allocation import actuate
 from usv_companion.control.barrier import FilterResult, TargetState, safety_filter
 from usv_companion.control.dsc import DscFilter
+from usv_companion.control.guard import (
+    actuator_halfplanes,
+    enforce,
+    guard_rows,
+    polygon_vertices,
+)
+from usv_companion.control.robust import SafetyConfig, keep_moving, predict, radii
 from usv_companion.control.trajectory import Trajectory, TrajectoryPoint
 from usv_companion.model import VesselParams, VesselState, hydro_accel, ned_to_body
 from usv_companion.schema import spec
@@ -41,6 +48,10 @@ class Gains:
         "command",
         doc="initial DSC estimates: `zero` as in the paper, or the first command (no kick)",
     )
+
+
+#: The guard looks at targets whose guard circle is within this distance (m).
+_GUARD_HORIZON_M = 15.0
 
 
 class StepResult(NamedTuple):
@@ -96,35 +107,69 @@ class Controller:
 
     `gains.filter_start`: "zero" starts the DSC estimates at 0 as the paper does; "command"
     starts them at the first command, so that engaging a moving boat gives no derivative kick.
+    `safety`: None or mode "paper" runs the paper's law as written; mode "robust" adds the
+    stages of `robust.py` and the dynamic guard of `guard.py`.
     """
 
-    def __init__(self, params: VesselParams, gains: Gains, trajectory: Trajectory) -> None:
+    def __init__(
+        self,
+        params: VesselParams,
+        gains: Gains,
+        trajectory: Trajectory,
+        safety: SafetyConfig | None = None,
+    ) -> None:
         self.params = params
         self.gains = gains
         self.trajectory = trajectory
+        self.safety = safety if safety is not None else SafetyConfig(mode="paper")
+        self._halfplanes = actuator_halfplanes(params)
+        self._vertices = polygon_vertices(self._halfplanes)
         self.reset()
 
     def reset(self) -> None:
-        """Forget the filter states and r_c (on every engagement)."""
-        self._u_hat = DscFilter(self.gains.t_d)
-        self._v_hat = DscFilter(self.gains.t_d)
-        self._r_c: float | None = None
+        """Forget the filter states, r_c and the last input (on every engagement)."""
+        self._u_hat: DscFilter | None = None
+        self._v_hat: DscFilter | None = None
+        self._r_c = 0.0
+        self._last_tau = (0.0, 0.0)
+
+    def _start_filters(self, h: float, s: VesselState, u_c: float, v_c: float) -> None:
+        t_d = self.gains.t_d
+        if self.safety.robust:
+            t_d = max(t_d, self.safety.filter_periods * h)
+        start = self.gains.filter_start == "command"
+        self._u_hat = DscFilter(t_d, u_c if start else 0.0)
+        self._v_hat = DscFilter(t_d, v_c if start else 0.0)
+        self._r_c = s.r
 
     def step(
-        self, t: float, s: VesselState, targets: Sequence[TargetState], h: float
+        self,
+        t: float,
+        s: VesselState,
+        targets: Sequence[TargetState],
+        h: float,
+        age: float = 0.0,
     ) -> StepResult:
-        """The command at time t (s) for state s; h (s) is the period until the next step."""
-        g = self.gains
+        """The command at time t (s) for state s measured `age` s ago; h (s) is the period
+        until the next step."""
+        g, cfg = self.gains, self.safety
+        robust = cfg.robust
+        if robust:
+            if cfg.predict_delay:
+                s, targets = predict(self.params, s, targets, self._last_tau, age)
+            guard_targets, targets = radii(cfg, targets)
         d = self.trajectory.sample(t)
         ex, ey, cmd_vx, cmd_vy = tracking_command(g, s.x, s.y, d)
         filt = safety_filter(
             s.x, s.y, ex, ey, cmd_vx, cmd_vy, d.vx, d.vy, targets, g.alpha, g.beta, g.k
         )
-        u_c, v_c = ned_to_body(s.psi, filt.vx, filt.vy)
-        if self._r_c is None:
-            self._r_c = s.r
-            if self.gains.filter_start == "command":
-                self._u_hat.value, self._v_hat.value = u_c, v_c
+        vx, vy = filt.vx, filt.vy
+        if robust:
+            vx, vy = keep_moving(filt, (cmd_vx, cmd_vy), cfg.boundary_speed_mps)
+        u_c, v_c = ned_to_body(s.psi, vx, vy)
+        if self._u_hat is None or self._v_hat is None:
+            self._start_filters(h, s, u_c, v_c)
+            assert self._u_hat is not None and self._v_hat is not None
         u_c_dot = self._u_hat.update(u_c, h)
         v_c_dot = self._v_hat.update(v_c, h)
         r_c = self._r_c
@@ -133,6 +178,15 @@ class Controller:
         )
         self._r_c = r_c + h * r_c_dot
         act = actuate(self.params, tau_x_cmd, tau_psi_cmd)
+        if robust:
+            rows = guard_rows(self.params, s, guard_targets, cfg.guard_rate, _GUARD_HORIZON_M)
+            if rows:
+                gr = enforce(
+                    self.params, self._halfplanes, self._vertices, act.tau_x, act.tau_psi, rows
+                )
+                if gr.active:
+                    act = actuate(self.params, gr.tau_x, gr.tau_psi)
+        self._last_tau = (act.tau_x, act.tau_psi)
         return StepResult(
             act.tau_x, act.tau_psi, tau_x_cmd, tau_psi_cmd, act.t_left, act.t_right,
             u_c, v_c, r_c, ex, ey, filt,

@@ -1,0 +1,174 @@
+"""The dynamic-level safety guard: a second-order (exponential) barrier on the distance to
+each target, enforced on (tau_x, tau_psi) in closed form together with the actuator limits.
+
+The paper's barrier (34) acts on the velocity command; the boat's velocity lags that
+command, so its guarantee does not survive sampling, delay and saturation. Here the
+distance itself is constrained. For a target at p0 moving at constant velocity, with
+h = ||p - p0|| - rho and e the unit vector from the target to the boat,
+
+    h-dot  = e . (p-dot - p0-dot)
+    h-ddot = e . p-ddot + (||p-dot - p0-dot||^2 - h-dot^2) / ||p - p0||,
+    p-ddot = R(psi) [u-dot - v r, v-dot + u r]                     (from eq. 15)
+
+and u-dot = f_x + tau_x / m11, v-dot = f_y + a_y tau_psi / m33 (eqs. 18-20), so h-ddot is
+affine in the inputs. The guard keeps h-ddot + 2 lam h-dot + lam^2 h >= 0, which makes
+h >= 0 forward invariant while the condition is feasible. Each target gives one row
+a . tau >= c; the closest input (in limit-normalised units) to the nominal one that meets
+every row inside the actuator polygon is found exactly: the optimum lies on one row's
+line, clipped to the polygon and the other rows, so a handful of candidates decide it.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from typing import NamedTuple
+
+from usv_companion.control.barrier import TargetState
+from usv_companion.model import VesselParams, VesselState, hydro_accel
+
+#: A linear constraint a_x * z_x + a_psi * z_psi >= c in limit-normalised inputs.
+Row = tuple[float, float, float]
+
+
+class GuardResult(NamedTuple):
+    """The guarded inputs and whether the guard changed them (or could not be met)."""
+
+    tau_x: float
+    tau_psi: float
+    active: bool
+    feasible: bool
+
+
+def actuator_halfplanes(p: VesselParams) -> tuple[tuple[float, float], ...]:
+    """The reachable (tau_x, tau_psi) set, normalised by the paper's limits, as n . z <= 1.
+
+    The box |tau_x| <= tau_x_max, |tau_psi| <= tau_psi_max intersected with the thruster
+    diamond |tau_x|/2 + |tau_psi|/b <= thruster_max.
+    """
+    sx, sp = p.tau_x_max_n, p.tau_psi_max_nm
+    t = p.thruster_max_n
+    dx, dp = sx / (2.0 * t), sp / (p.thruster_separation_m * t)
+    return (
+        (1.0, 0.0), (-1.0, 0.0), (0.0, 1.0), (0.0, -1.0),
+        (dx, dp), (dx, -dp), (-dx, dp), (-dx, -dp),
+    )  # fmt: skip
+
+
+def polygon_vertices(halfplanes: Sequence[tuple[float, float]]) -> list[tuple[float, float]]:
+    """Vertices of the polygon {z : n . z <= 1 for every n} (pairwise line intersections)."""
+    out = []
+    for i, (a1, b1) in enumerate(halfplanes):
+        for a2, b2 in halfplanes[i + 1 :]:
+            det = a1 * b2 - a2 * b1
+            if abs(det) < 1e-12:
+                continue
+            z = ((b2 - b1) / det, (a1 - a2) / det)
+            if all(a * z[0] + b * z[1] <= 1.0 + 1e-9 for a, b in halfplanes):
+                out.append(z)
+    return out
+
+
+def guard_rows(
+    p: VesselParams,
+    s: VesselState,
+    targets: Sequence[TargetState],
+    lam: float,
+    horizon_m: float,
+) -> list[Row]:
+    """One constraint row per target whose guard radius (its r_min) is within reach.
+
+    Targets farther than `horizon_m` beyond their radius, and not closing faster than
+    lam * distance allows, are left out (their row could not bind).
+    """
+    c, sn = math.cos(s.psi), math.sin(s.psi)
+    vn, ve = s.u * c - s.v * sn, s.u * sn + s.v * c
+    f_x, f_y, _ = hydro_accel(p, s.u, s.v, s.r)
+    ax_free = f_x - s.v * s.r  # body-frame acceleration of the position at zero input
+    ay_free = f_y + s.u * s.r
+    kx = p.tau_x_max_n / p.m11
+    kp = p.a_y * p.tau_psi_max_nm / p.m33
+    rows: list[Row] = []
+    for tg in targets:
+        dx, dy = s.x - tg.x, s.y - tg.y
+        d = math.hypot(dx, dy)
+        h = d - tg.r_min
+        if h > horizon_m or d < 1e-9:
+            continue
+        ex, ey = dx / d, dy / d
+        rvx, rvy = vn - tg.vx, ve - tg.vy
+        hdot = ex * rvx + ey * rvy
+        if h + hdot * 2.0 / lam > horizon_m:
+            continue
+        ebx, eby = ex * c + ey * sn, -ex * sn + ey * c  # e in body frame
+        curvature = (rvx * rvx + rvy * rvy - hdot * hdot) / d
+        free = ebx * ax_free + eby * ay_free + curvature
+        rows.append((ebx * kx, eby * kp, -(free + 2.0 * lam * hdot + lam * lam * h)))
+    return rows
+
+
+def _clip_line(
+    q0: tuple[float, float],
+    direction: tuple[float, float],
+    halfplanes: Sequence[tuple[float, float]],
+    rows: Sequence[Row],
+    skip: int,
+) -> tuple[float, float] | None:
+    """Range of s for which q0 + s * direction stays in the polygon and meets the rows."""
+    lo, hi = -math.inf, math.inf
+    cons = [(a, b, 1.0) for a, b in halfplanes]
+    cons += [(-ra, -rb, -rc) for j, (ra, rb, rc) in enumerate(rows) if j != skip]
+    for a, b, bound in cons:  # a . (q0 + s d) <= bound
+        slope = a * direction[0] + b * direction[1]
+        rest = bound + 1e-12 - (a * q0[0] + b * q0[1])
+        if abs(slope) < 1e-15:
+            if rest < 0:
+                return None
+            continue
+        if slope > 0:
+            hi = min(hi, rest / slope)
+        else:
+            lo = max(lo, rest / slope)
+    return (lo, hi) if lo <= hi else None
+
+
+def enforce(
+    p: VesselParams,
+    halfplanes: Sequence[tuple[float, float]],
+    vertices: Sequence[tuple[float, float]],
+    tau_x: float,
+    tau_psi: float,
+    rows: Sequence[Row],
+) -> GuardResult:
+    """The input closest to (tau_x, tau_psi) that meets every row within the actuator set.
+
+    Distances are measured in units of the paper's limits. When no input meets every row,
+    the vertex of the actuator set with the largest worst-case normalised slack is taken.
+    """
+    sx, sp = p.tau_x_max_n, p.tau_psi_max_nm
+    z = (tau_x / sx, tau_psi / sp)
+    if all(a * z[0] + b * z[1] >= c for a, b, c in rows):
+        return GuardResult(tau_x, tau_psi, False, True)
+    best, best_d2 = None, math.inf
+    for i, (a, b, c) in enumerate(rows):
+        n2 = a * a + b * b
+        if n2 < 1e-18:
+            continue
+        k = (c - a * z[0] - b * z[1]) / n2
+        q0 = (z[0] + k * a, z[1] + k * b)  # projection of z onto the line a . z = c
+        span = _clip_line(q0, (-b, a), halfplanes, rows, i)
+        if span is None:
+            continue
+        t = min(max(0.0, span[0]), span[1])
+        cand = (q0[0] - t * b, q0[1] + t * a)
+        d2 = (cand[0] - z[0]) ** 2 + (cand[1] - z[1]) ** 2
+        if d2 < best_d2:
+            best, best_d2 = cand, d2
+    if best is not None:
+        return GuardResult(best[0] * sx, best[1] * sp, True, True)
+
+    def worst_slack(q: tuple[float, float]) -> float:
+        return min((a * q[0] + b * q[1] - c) / math.hypot(a, b) for a, b, c in rows)
+
+    q = max(vertices, key=worst_slack)
+    return GuardResult(q[0] * sx, q[1] * sp, True, False)
