@@ -142,10 +142,8 @@ def draw(spec_: CampaignSpec, seed: int, index: int) -> Scenario:
         along = 0.0 if k == 0 else u(-spec_.spread_m, spec_.spread_m)
         tx = p.x + nx * off + p.vx / speed * along
         ty = p.y + ny * off + p.vy / speed * along
-        if rng.random() < spec_.stationary_fraction:
-            v = 0.0
-        else:
-            v = u(*spec_.target_speed_mps)
+        moving = rng.random() >= spec_.stationary_fraction
+        v = u(*spec_.target_speed_mps) if moving else 0.0
         course = u(-math.pi, math.pi)
         vx, vy = v * math.cos(course), v * math.sin(course)
         sigma = u(*spec_.target_accuracy_m)
@@ -267,7 +265,7 @@ def aggregate(rows: list[dict[str, Any]]) -> dict[str, Any]:
             }
             if worst
             else None,
-        },  # fmt: skip
+        },
         "clearance_m": _dist(clear, (0, 1, 50)),
         "max_tracking_error_m": _dist(err, (50, 99, 100)),
         "saturation_fraction_mean": {

@@ -31,6 +31,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         "--json", action="store_true", help="print one JSON object instead of the summary"
     )
     p.add_argument("--no-plots", action="store_true", help="skip the PNG figures")
+    p.add_argument("--safety", choices=("robust", "paper"), help="override safety.mode")
 
 
 def apply_overrides(m: Mission, rate: float | None, duration: float | None) -> Mission:
@@ -49,6 +50,10 @@ def default_out_dir(name: str) -> Path:
 
 def main(args: argparse.Namespace) -> int:
     mission = apply_overrides(load_mission(args.mission), args.rate, args.duration)
+    if args.safety:
+        mission = dataclasses.replace(
+            mission, safety=dataclasses.replace(mission.safety, mode=args.safety)
+        )
     result = run_mission(mission)
     out = Path(args.out) if args.out else default_out_dir(mission.name)
     summary = write_run(out, mission, result, plots=not args.no_plots)
