@@ -287,6 +287,11 @@ class Mission:
     vehicle: VesselParams = spec(VesselParams(), doc="vessel model (WAM-V 16 defaults)")
     gains: Gains = spec(Gains(), doc="controller gains (Table II defaults)")
     safety: SafetyConfig = spec(SafetyConfig(), doc="safety law")
+    controller: Literal["rcbf", "mpc_cbf"] = spec(
+        "rcbf",
+        doc="`rcbf`: the relaxed-CBF / DSC controller; `mpc_cbf`: the MPC-CBF baseline of "
+        "Sec. VI (needs the `mpc` extra; `safety` does not apply to it)",
+    )
     targets: list[TargetConfig] = spec([], doc="targets to keep clear of")
     initial_state: InitialState = spec(InitialState(), doc="start state of the vessel")
     sim: SimConfig = spec(SimConfig(), doc="offline simulation settings")

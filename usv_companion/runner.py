@@ -3,12 +3,24 @@
 from __future__ import annotations
 
 from usv_companion.control.controller import Controller
-from usv_companion.mission import Mission
+from usv_companion.control.mpc import MpcCbfController
+from usv_companion.mission import Mission, MissionError
 from usv_companion.simulate import SimResult, simulate
 
 
-def build_controller(m: Mission) -> Controller:
-    """The controller a mission asks for, with its own copy of the vessel model."""
+def build_controller(m: Mission) -> Controller | MpcCbfController:
+    """The controller a mission asks for, with its own copy of the vessel model.
+
+    `controller: mpc_cbf` builds the MPC-CBF baseline (imports CasADi) with its NLP ready
+    for the mission's number of targets.
+    """
+    if m.controller == "mpc_cbf":
+        try:
+            return MpcCbfController(m.vehicle, m.trajectory.build(), n_targets=len(m.targets))
+        except ImportError:
+            raise MissionError(
+                "controller: mpc_cbf needs CasADi: pip install -e '.[mpc]'"
+            ) from None
     return Controller(m.vehicle, m.gains, m.trajectory.build(), m.safety)
 
 
