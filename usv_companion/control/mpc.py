@@ -94,8 +94,13 @@ class MpcCbfController:
     """
 
     def __init__(
-        self, params: VesselParams, trajectory: Trajectory, settings: MpcSettings | None = None
+        self,
+        params: VesselParams,
+        trajectory: Trajectory,
+        settings: MpcSettings | None = None,
+        n_targets: int | None = None,
     ) -> None:
+        """`n_targets`: build the NLP for that many targets now (see `prepare`)."""
         import casadi  # the optional extra: imported only when an MPC is built
 
         self._ca = casadi
@@ -105,6 +110,8 @@ class MpcCbfController:
         self._u_scale = (params.tau_x_max_n, params.tau_psi_max_nm)
         self._nlps: dict[int, _Nlp] = {}
         self.reset()
+        if n_targets is not None:
+            self.prepare(n_targets)
 
     def reset(self) -> None:
         """Forget the warm start, the held input and the plan."""
