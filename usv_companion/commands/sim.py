@@ -32,6 +32,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     )
     p.add_argument("--no-plots", action="store_true", help="skip the PNG figures")
     p.add_argument("--safety", choices=("robust", "paper"), help="override safety.mode")
+    p.add_argument("--controller", choices=("rcbf", "mpc_cbf"), help="override controller")
 
 
 def apply_overrides(m: Mission, rate: float | None, duration: float | None) -> Mission:
@@ -54,6 +55,8 @@ def main(args: argparse.Namespace) -> int:
         mission = dataclasses.replace(
             mission, safety=dataclasses.replace(mission.safety, mode=args.safety)
         )
+    if args.controller:
+        mission = dataclasses.replace(mission, controller=args.controller)
     result = run_mission(mission)
     out = Path(args.out) if args.out else default_out_dir(mission.name)
     summary = write_run(out, mission, result, plots=not args.no_plots)
