@@ -18,6 +18,7 @@ COMMANDS: tuple[tuple[str, str, str], ...] = (
     ("sim", "usv_companion.commands.sim", "offline simulation of a mission (no network)"),
     ("check", "usv_companion.commands.check", "validate a mission file"),
     ("campaign", "usv_companion.commands.campaign", "randomised scenario campaign (safety check)"),
+    ("bench", "usv_companion.commands.bench", "benchmarks: controllers, simulator, loop (issue 6)"),
 )
 
 
