@@ -17,6 +17,7 @@ from usv_companion.mission import MissionError
 COMMANDS: tuple[tuple[str, str, str], ...] = (
     ("sim", "usv_companion.commands.sim", "offline simulation of a mission (no network)"),
     ("check", "usv_companion.commands.check", "validate a mission file"),
+    ("sitl", "usv_companion.commands.sitl", "built-in SITL: the vessel as a MAVLink autopilot"),
     ("campaign", "usv_companion.commands.campaign", "randomised scenario campaign (safety check)"),
     ("bench", "usv_companion.commands.bench", "benchmarks: controllers, simulator, loop (issue 6)"),
 )

@@ -97,3 +97,8 @@ class ThrusterLag:
             self.left = left_cmd + (self.left - left_cmd) * a
             self.right = right_cmd + (self.right - right_cmd) * a
         return self.left, self.right
+
+
+def lost(cfg: RealismConfig, rng: random.Random) -> bool:
+    """Whether one message is dropped, with probability `packet_loss`."""
+    return cfg.packet_loss > 0 and rng.random() < cfg.packet_loss

@@ -1,0 +1,56 @@
+"""Start and stop the SITL as a child process (for `demo` and tests)."""
+
+from __future__ import annotations
+
+import signal
+import subprocess
+import sys
+from collections.abc import Sequence
+from pathlib import Path
+
+
+def sitl_argv(
+    mission: str | Path,
+    outs: Sequence[str] = (),
+    speedup: float = 1.0,
+    seed: int | None = None,
+    log_dir: str | Path | None = None,
+    duration_s: float | None = None,
+) -> list[str]:
+    """The command line of `python -m sitl` with these options."""
+    argv = [sys.executable, "-m", "sitl", str(mission), "--speedup", repr(float(speedup))]
+    for out in outs:
+        argv += ["--out", out]
+    if seed is not None:
+        argv += ["--seed", str(seed)]
+    if log_dir is not None:
+        argv += ["--log", str(log_dir)]
+    if duration_s is not None:
+        argv += ["--duration", repr(float(duration_s))]
+    return argv
+
+
+def start_sitl(
+    mission: str | Path,
+    outs: Sequence[str] = (),
+    speedup: float = 1.0,
+    seed: int | None = None,
+    log_dir: str | Path | None = None,
+    duration_s: float | None = None,
+    **popen: object,
+) -> subprocess.Popen:
+    """Start `python -m sitl` in the background; stop it with `stop_sitl`."""
+    argv = sitl_argv(mission, outs, speedup, seed, log_dir, duration_s)
+    return subprocess.Popen(argv, **popen)  # type: ignore[call-overload]
+
+
+def stop_sitl(proc: subprocess.Popen, timeout_s: float = 5.0) -> int:
+    """SIGINT (a clean stop that flushes the log), then SIGKILL if it has not exited."""
+    if proc.poll() is None:
+        proc.send_signal(signal.SIGINT)
+        try:
+            proc.wait(timeout_s)
+        except subprocess.TimeoutExpired:
+            proc.kill()
+            proc.wait()
+    return proc.returncode

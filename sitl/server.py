@@ -1,0 +1,140 @@
+"""The SITL's imperative shell: paces the simulation on the monotonic clock and moves packets.
+
+Step k of the physics ends at wall time `start + (k + 1) / (physics_hz * speedup)`: deadlines
+come from the step count, never from accumulated sleeps, so the simulated clock does not
+drift from the wall clock. The loop wakes at least every millisecond of wall time (or at the
+next deadline, whichever is later), reads every socket, applies the messages at the current
+simulated time, runs every step that is due (at most 20 ms of wall time's worth at once,
+so packets keep flowing when the CPU falls behind) and sends what became due. Physics steps
+are never skipped: a slow machine runs late and catches up, and the largest lag is reported.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import selectors
+import sys
+import time
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
+from pathlib import Path
+
+from usv_companion.mission import Mission
+
+from .groundtruth import GroundTruthWriter
+from .links import UdpLink
+from .simulation import Simulation
+
+#: Shortest wait between two loop iterations (wall clock).
+MIN_WAIT_S = 0.001
+#: Most wall time's worth of physics run between two socket reads.
+MAX_BATCH_WALL_S = 0.02
+
+
+@dataclass(frozen=True)
+class RunStats:
+    """How a SITL run went."""
+
+    sim_time_s: float
+    wall_time_s: float
+    max_lag_s: float
+    steps: int
+
+
+def _meta(mission: Mission, sim: Simulation, speedup: float, seed: int | None) -> dict:
+    return {
+        "mission": mission.name,
+        "physics_hz": sim.physics_hz,
+        "origin": {"lat_deg": mission.origin.lat_deg, "lon_deg": mission.origin.lon_deg},
+        "speedup": speedup,
+        "seed": mission.sitl.seed if seed is None else seed,
+        "plant": dataclasses.asdict(sim.plant),
+        "output_mode": mission.output.mode,
+        "targets": [
+            {
+                "index": i,
+                "name": t.config.name,
+                "r_min_m": t.config.r_min_m,
+                "mmsi": t.config.mmsi,
+                "track_id": t.config.track_id,
+            }
+            for i, t in enumerate(sim.targets)
+        ],
+    }
+
+
+def serve(
+    mission: Mission,
+    endpoints: Sequence[str],
+    speedup: float = 1.0,
+    seed: int | None = None,
+    log_dir: str | Path | None = None,
+    duration_s: float | None = None,
+    stopping: Callable[[], bool] = lambda: False,
+) -> RunStats:
+    """Run the SITL until `stopping()` is true or `duration_s` of simulated time has passed."""
+    if not speedup > 0:
+        raise ValueError(f"speedup must be positive, got {speedup}")
+    sim = Simulation(mission, seed, boot_unix_s=time.time())
+    links = [UdpLink(e, sim.lost) for e in endpoints]
+    writer = None
+    if log_dir is not None:
+        writer = GroundTruthWriter(log_dir, sim.columns, _meta(mission, sim, speedup, seed))
+    selector = selectors.DefaultSelector()
+    for link in links:
+        selector.register(link, selectors.EVENT_READ)
+    h_wall = sim.h / speedup
+    max_batch = max(1, int(MAX_BATCH_WALL_S / h_wall))
+    n_end = None if duration_s is None else round(duration_s * sim.physics_hz)
+    max_lag_steps = 0
+    wall0 = time.monotonic()
+    try:
+        _broadcast(links, sim.outgoing())
+        while not stopping() and (n_end is None or sim.k < n_end):
+            now = time.monotonic()
+            for link in links:
+                for msg in link.receive(now):
+                    link.send(sim.receive(msg))
+            due = math.floor((now - wall0) / h_wall)
+            if n_end is not None:
+                due = min(due, n_end)
+            for _ in range(min(due - sim.k, max_batch)):
+                row = sim.step()
+                if writer is not None:
+                    writer.write(row)
+                out = sim.outgoing()
+                if out:
+                    _broadcast(links, out)
+            max_lag_steps = max(max_lag_steps, due - sim.k)
+            wait = wall0 + (sim.k + 1) * h_wall - time.monotonic()
+            if wait > 0:
+                selector.select(max(wait, MIN_WAIT_S))
+    finally:
+        wall = time.monotonic() - wall0
+        stats = RunStats(sim.t, wall, max_lag_steps * sim.h, sim.k)
+        if writer is not None:
+            writer.close(
+                sim_time_s=stats.sim_time_s,
+                wall_time_s=round(wall, 3),
+                max_lag_s=stats.max_lag_s,
+            )
+        selector.close()
+        for link in links:
+            link.close()
+    return stats
+
+
+def _broadcast(links: Sequence[UdpLink], msgs: list) -> None:
+    for link in links:
+        link.send(msgs)
+
+
+def banner(mission: Mission, endpoints: Sequence[str], speedup: float) -> None:
+    """One line on stderr saying what the SITL serves."""
+    print(
+        f"sitl: {mission.name} at {mission.sim.physics_hz:g} Hz physics, speedup {speedup:g}, "
+        f"serving {', '.join(endpoints)} (Ctrl-C stops)",
+        file=sys.stderr,
+        flush=True,
+    )

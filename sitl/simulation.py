@@ -1,0 +1,178 @@
+"""The SITL without its sockets and clock: plant, targets, autopilot and realism, stepped.
+
+`Simulation.step()` advances exactly one physics step of 1/physics_hz and returns the
+ground-truth row of that step; `receive(msg)` applies one decoded message at the current
+simulated time; `outgoing()` lists the telemetry due now. Deterministic for a given seed.
+
+The plant: setpoint n -> thrust through the mission's thruster map (`output.thrusters`),
+a first-order lag if `sitl.realism.thruster_lag_s` > 0, `combine` -> (tau_x, tau_psi), and
+`rk4_step` of the mission's `vehicle` perturbed by `sitl.realism.mass_scale/drag_scale`.
+The thrust is held over each step; the row logs the thrust that was applied.
+"""
+
+from __future__ import annotations
+
+import random
+from typing import NamedTuple
+
+from pymavlink.dialects.v20 import ardupilotmega as mavlink
+
+from usv_companion.control.allocation import combine
+from usv_companion.control.trajectory import Trajectory
+from usv_companion.mission import Mission, TargetConfig
+from usv_companion.model import VesselState, rk4_step
+from usv_companion.realism import DelayLine, ThrusterLag, lost, noisy_state
+
+from . import telemetry as tm
+from .autopilot import Autopilot, Message
+
+#: Columns of the ground-truth log, in order; then `tgt<i>_x`, `tgt<i>_y` per target.
+COLUMNS: tuple[str, ...] = (
+    "t", "x", "y", "psi", "u", "v", "r",
+    "n_left", "n_right", "t_left", "t_right", "tau_x", "tau_psi", "armed", "mode",
+)  # fmt: skip
+
+
+def target_columns(n: int) -> tuple[str, ...]:
+    """Column names of the positions of n targets."""
+    return tuple(f"tgt{i}_{axis}" for i in range(n) for axis in ("x", "y"))
+
+
+class Target(NamedTuple):
+    """A mission target with its motion."""
+
+    config: TargetConfig
+    motion: Trajectory
+
+
+class Simulation:
+    """Plant + targets + autopilot, advanced one physics step at a time."""
+
+    def __init__(self, mission: Mission, seed: int | None = None, boot_unix_s: float = 0.0) -> None:
+        cfg = mission.sitl
+        self.mission = mission
+        self.realism = cfg.realism
+        self.physics_hz = mission.sim.physics_hz
+        self.h = 1.0 / self.physics_hz
+        self.k = 0
+        self.boot_unix_s = boot_unix_s
+        self.rng = random.Random(cfg.seed if seed is None else seed)
+        self.autopilot = Autopilot(mission.output, cfg)
+        self.thrusters = mission.output.thrusters
+        self.plant = self.realism.plant(mission.vehicle)
+        self.state: VesselState = mission.initial_state.resolve(mission.trajectory.build())
+        self.lag = ThrusterLag(self.realism.thruster_lag_s)
+        self.origin = (mission.origin.lat_deg, mission.origin.lon_deg)
+        self.targets = [Target(tc, tc.motion()) for tc in mission.targets]
+        self.columns = COLUMNS + target_columns(len(self.targets))
+        self.delay: DelayLine[VesselState] | None = None
+        if self.realism.sensor_delay_s > 0:
+            self.delay = DelayLine(self.realism.sensor_delay_s)
+            self.delay.push(0.0, self.state)
+
+    @property
+    def t(self) -> float:
+        """Simulated time (s): a whole number of physics steps."""
+        return self.k * self.h
+
+    def lost(self) -> bool:
+        """Whether the next packet is lost (`sitl.realism.packet_loss`)."""
+        return lost(self.realism, self.rng)
+
+    def receive(self, msg: Message) -> list[Message]:
+        """Apply one received message now (unless it is lost); return the replies."""
+        if self.lost():
+            return []
+        return self.autopilot.handle(msg, self.t)
+
+    def step(self) -> tuple[float, ...]:
+        """Advance one physics step; the ground-truth row of the step (see `columns`)."""
+        t, s = self.t, self.state
+        n_left, n_right = self.autopilot.setpoints(t)
+        cmd_left = self.thrusters.thrust_from_normalised(n_left)
+        cmd_right = self.thrusters.thrust_from_normalised(n_right)
+        t_left, t_right = self.lag.update(cmd_left, cmd_right, self.h)
+        tau_x, tau_psi = combine(self.plant, t_left, t_right)
+        row = (
+            t, *s, n_left, n_right, t_left, t_right, tau_x, tau_psi,
+            float(self.autopilot.armed), float(self.autopilot.mode),
+        )  # fmt: skip
+        for target in self.targets:
+            p = target.motion.sample(t)
+            row += (p.x, p.y)
+        self.state = rk4_step(self.plant, s, tau_x, tau_psi, self.h)
+        self.k += 1
+        if self.delay is not None:
+            self.delay.push(self.t, self.state)
+        return row
+
+    def measured(self) -> VesselState:
+        """The state as the autopilot's estimator reports it now: delayed, then noisy."""
+        s = self.state
+        if self.delay is not None:
+            s = self.delay.get(self.t) or s
+        return noisy_state(self.realism, s, self.rng)
+
+    def target_reports(self) -> list[tm.TargetReport]:
+        """Every target as its sensor sees it now (position noise = position_accuracy_m)."""
+        out = []
+        for target in self.targets:
+            c = target.config
+            p = target.motion.sample(self.t)
+            sigma = c.position_accuracy_m
+            x = p.x + self.rng.gauss(0.0, sigma) if sigma else p.x
+            y = p.y + self.rng.gauss(0.0, sigma) if sigma else p.y
+            out.append(tm.TargetReport(c.name, c.mmsi, c.track_id, x, y, p.vx, p.vy, sigma))
+        return out
+
+    def outgoing(self) -> list[Message]:
+        """The messages due at the current time (streams and one-off requests)."""
+        ids = self.autopilot.due(self.t)
+        if not ids:
+            return []
+        t, ap = self.t, self.autopilot
+        est: tm.Estimate | None = None
+        out: list[Message] = []
+        for msg_id in ids:
+            if msg_id in _NEEDS_ESTIMATE and est is None:
+                est = tm.estimate(t, self.measured(), self.origin)
+            if msg_id == mavlink.MAVLINK_MSG_ID_HEARTBEAT:
+                out.append(ap.heartbeat())
+            elif msg_id == mavlink.MAVLINK_MSG_ID_GLOBAL_POSITION_INT:
+                out.append(tm.global_position_int(est))
+            elif msg_id == mavlink.MAVLINK_MSG_ID_LOCAL_POSITION_NED:
+                out.append(tm.local_position_ned(est))
+            elif msg_id == mavlink.MAVLINK_MSG_ID_ATTITUDE:
+                out.append(tm.attitude(est))
+            elif msg_id == mavlink.MAVLINK_MSG_ID_GPS_RAW_INT:
+                out.append(tm.gps_raw_int(est, self.realism))
+            elif msg_id == mavlink.MAVLINK_MSG_ID_VFR_HUD:
+                out.append(tm.vfr_hud(est, ap))
+            elif msg_id == mavlink.MAVLINK_MSG_ID_SYS_STATUS:
+                out.append(tm.sys_status())
+            elif msg_id == mavlink.MAVLINK_MSG_ID_SYSTEM_TIME:
+                out.append(tm.system_time(t, self.boot_unix_s))
+            elif msg_id == mavlink.MAVLINK_MSG_ID_SERVO_OUTPUT_RAW:
+                out.append(tm.servo_output_raw(t, ap))
+            elif msg_id == mavlink.MAVLINK_MSG_ID_RC_CHANNELS:
+                out.append(tm.rc_channels(t, ap))
+            elif msg_id == mavlink.MAVLINK_MSG_ID_AUTOPILOT_VERSION:
+                out.append(tm.autopilot_version())
+            elif msg_id == mavlink.MAVLINK_MSG_ID_AIS_VESSEL:
+                reports = self.target_reports()
+                out += [tm.ais_vessel(r, self.origin) for r in reports if r.mmsi is not None]
+            elif msg_id == mavlink.MAVLINK_MSG_ID_FOLLOW_TARGET:
+                reports = self.target_reports()
+                out += [tm.radar_track(r, t, self.origin) for r in reports if r.track_id is not None]
+        return out
+
+
+_NEEDS_ESTIMATE = frozenset(
+    (
+        mavlink.MAVLINK_MSG_ID_GLOBAL_POSITION_INT,
+        mavlink.MAVLINK_MSG_ID_LOCAL_POSITION_NED,
+        mavlink.MAVLINK_MSG_ID_ATTITUDE,
+        mavlink.MAVLINK_MSG_ID_GPS_RAW_INT,
+        mavlink.MAVLINK_MSG_ID_VFR_HUD,
+    )
+)

@@ -1,0 +1,78 @@
+"""Run the built-in SITL: the mission's vessel as an ArduPilot-Rover-like MAVLink 2 autopilot
+over UDP (system 1, component 1), in real time or --speedup times faster.
+
+By default it sends to udpout:127.0.0.1:14550, where the companion service listens
+(udpin:0.0.0.0:14550); repeat --out to serve a ground station as well. Ctrl-C or SIGTERM
+stops it cleanly; --log DIR writes the ground truth (ground_truth.csv / .json).
+"""
+
+from __future__ import annotations
+
+import argparse
+import signal
+import sys
+
+from usv_companion.mission import load_mission
+
+
+def add_arguments(p: argparse.ArgumentParser) -> None:
+    p.add_argument("mission", metavar="MISSION", help="mission YAML file")
+    p.add_argument(
+        "--out",
+        action="append",
+        metavar="ENDPOINT",
+        help="udpout:HOST:PORT or udpin:HOST:PORT, repeatable (default udpout:127.0.0.1:14550)",
+    )
+    p.add_argument(
+        "--speedup", type=float, default=1.0, metavar="X", help="simulated seconds per wall second"
+    )
+    p.add_argument("--seed", type=int, metavar="N", help="random seed (overrides sitl.seed)")
+    p.add_argument("--log", metavar="DIR", help="write the ground-truth log into this folder")
+    p.add_argument(
+        "--duration", type=float, metavar="S", help="stop after S simulated seconds (default: run)"
+    )
+
+
+def main(args: argparse.Namespace) -> int:
+    from sitl.links import DEFAULT_OUT, parse_endpoint
+    from sitl.server import banner, serve
+
+    mission = load_mission(args.mission)
+    endpoints = args.out or [DEFAULT_OUT]
+    try:
+        for e in endpoints:
+            parse_endpoint(e)
+        if not args.speedup > 0:
+            raise ValueError(f"--speedup must be positive, got {args.speedup:g}")
+        if args.duration is not None and not args.duration > 0:
+            raise ValueError(f"--duration must be positive, got {args.duration:g}")
+    except ValueError as e:
+        print(f"error: {e}", file=sys.stderr)
+        return 2
+    stop = []
+
+    def request_stop(signum: int, frame: object) -> None:
+        stop.append(signum)
+
+    signal.signal(signal.SIGINT, request_stop)
+    signal.signal(signal.SIGTERM, request_stop)
+    banner(mission, endpoints, args.speedup)
+    try:
+        stats = serve(
+            mission,
+            endpoints,
+            speedup=args.speedup,
+            seed=args.seed,
+            log_dir=args.log,
+            duration_s=args.duration,
+            stopping=lambda: bool(stop),
+        )
+    except OSError as e:
+        print(f"error: {e}", file=sys.stderr)
+        return 1
+    print(
+        f"sitl: stopped at t = {stats.sim_time_s:.3f} s after {stats.wall_time_s:.2f} s wall "
+        f"(largest lag {stats.max_lag_s:.3f} s)",
+        file=sys.stderr,
+    )
+    return 0
