@@ -30,7 +30,7 @@ from usv_companion.control.trajectory import (
 )
 from usv_companion.model import VesselParams, VesselState
 from usv_companion.realism import RealismConfig
-from usv_companion.schema import ConfigError, load, spec
+from usv_companion.schema import ConfigError, dump, load, spec
 from usv_companion.service_config import (
     EngagementConfig,
     FailsafeConfig,
@@ -236,7 +236,9 @@ class SimConfig:
         ratio = self.physics_hz / self.rate_hz
         if abs(ratio - round(ratio)) > 1e-9:
             raise ConfigError(
-                "rate_hz", f"physics_hz {self.physics_hz:g} must be a whole multiple of it"
+                "rate_hz",
+                f"physics_hz {self.physics_hz:g} is not a whole multiple of the controller "
+                f"rate {self.rate_hz:g} Hz",
             )
 
 
@@ -320,12 +322,12 @@ class Mission:
                 raise ConfigError(f"targets[{i}].name", f"name {n!r} is used twice")
 
     def with_sim(self, sim: SimConfig) -> Mission:
-        """The mission with other simulation settings (checked like the file's)."""
+        """The mission with other simulation settings (checked like the file's: ranges too)."""
         try:
-            sim.check()
+            checked = load(SimConfig, dump(sim), "sim")
         except ConfigError as e:
-            raise MissionError(f"sim.{e.path}: {e.reason}") from None
-        return dataclasses.replace(self, sim=sim)
+            raise MissionError(str(e)) from None
+        return dataclasses.replace(self, sim=checked)
 
     def sim_targets(self) -> list[SimTarget]:
         return [

@@ -167,6 +167,15 @@ def load(cls: type[T], data: Any, path: str = "") -> T:
     return obj
 
 
+def dump(obj: Any) -> Any:
+    """The plain YAML data (mappings, lists, scalars) of a value `load` made: its inverse."""
+    if dataclasses.is_dataclass(obj) and not isinstance(obj, type):
+        return {f.name: dump(getattr(obj, f.name)) for f in dataclasses.fields(obj) if f.init}
+    if isinstance(obj, list | tuple):
+        return [dump(v) for v in obj]
+    return obj
+
+
 class RefRow(NamedTuple):
     """One documented key: dotted path, type, unit, default and meaning."""
 
