@@ -1,0 +1,411 @@
+"""The MAVLink session core without sockets: identity, streams, value checks, engagement,
+failsafes and outputs, against messages built as an autopilot would send them."""
+
+from __future__ import annotations
+
+import math
+from typing import Any
+
+import pytest
+import yaml
+from pymavlink.dialects.v20 import ardupilotmega as mavlink
+
+from usv_companion.geo import ned_to_geodetic
+from usv_companion.mavlink.output import OutputEncoder
+from usv_companion.mavlink.protocol import ROVER_MODES, ais_vessel_fields, skid_mix
+from usv_companion.mavlink.session import Notice, Sample, Send, Session
+from usv_companion.mission import parse_mission
+from usv_companion.runner import build_controller
+
+ORIGIN = (50.0, -4.0)
+MISSION = {
+    "name": "unit",
+    "origin": {"lat_deg": ORIGIN[0], "lon_deg": ORIGIN[1]},
+    "trajectory": {"type": "line", "start_m": [-10.0, -10.0], "velocity_mps": [1.0, 1.0]},
+    "targets": [
+        {"name": "ship", "r_min_m": 5.0, "position_m": [0.0, 0.0], "mmsi": 235000001,
+         "max_age_s": 4.0},
+    ],
+    "sim": {"rate_hz": 20.0},
+    "failsafe": {"state_timeout_s": 0.5, "heartbeat_timeout_s": 2.0},
+}  # fmt: skip
+H = 0.05
+
+
+def make_session(**sections: Any) -> Session:
+    data = yaml.safe_load(yaml.safe_dump(MISSION))
+    for key, value in sections.items():
+        data[key] = {**data.get(key, {}), **value} if isinstance(value, dict) else value
+    m = parse_mission(data)
+    return Session(m, build_controller(m), 1.0 / H)
+
+
+def wire(msg: Any, system: int = 1, component: int = 1) -> Any:
+    """The message as it arrives: packed by `system`/`component` and parsed back."""
+    buf = msg.pack(mavlink.MAVLink(None, srcSystem=system, srcComponent=component))
+    return mavlink.MAVLink(None).parse_buffer(buf)[0]
+
+
+def heartbeat(armed: bool = False, mode: str = "MANUAL", system: int = 1) -> Any:
+    base = mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED
+    if armed:
+        base |= mavlink.MAV_MODE_FLAG_SAFETY_ARMED
+    return wire(
+        mavlink.MAVLink_heartbeat_message(
+            mavlink.MAV_TYPE_SURFACE_BOAT, mavlink.MAV_AUTOPILOT_ARDUPILOTMEGA, base,
+            ROVER_MODES[mode], mavlink.MAV_STATE_ACTIVE, 3,
+        ),
+        system,
+    )  # fmt: skip
+
+
+def position(t: float, x: float, y: float, vn: float = 1.0, ve: float = 1.0, **kw: Any) -> Any:
+    lat, lon = ned_to_geodetic(x, y, *ORIGIN)
+    fields = {
+        "time_boot_ms": round(t * 1000), "lat": round(lat * 1e7), "lon": round(lon * 1e7),
+        "alt": 0, "relative_alt": 0, "vx": round(vn * 100), "vy": round(ve * 100), "vz": 0,
+        "hdg": 4500,
+    }  # fmt: skip
+    fields.update(kw)
+    return wire(mavlink.MAVLink_global_position_int_message(**fields))
+
+
+def attitude(t: float, yaw: float = math.pi / 4, yawspeed: float = 0.0) -> Any:
+    return wire(
+        mavlink.MAVLink_attitude_message(round(t * 1000), 0.0, 0.0, yaw, 0.0, 0.0, yawspeed)
+    )
+
+
+def ais(x: float, y: float, tslc: float = 0.0, mmsi: int = 235000001) -> Any:
+    lat, lon = ned_to_geodetic(x, y, *ORIGIN)
+    return wire(
+        mavlink.MAVLink_ais_vessel_message(
+            **ais_vessel_fields(mmsi, lat, lon, math.pi / 2, 1.0, None, tslc)
+        ),
+        system=1,
+        component=mavlink.MAV_COMP_ID_ONBOARD_COMPUTER2,
+    )
+
+
+def ack(command: int, result: int = mavlink.MAV_RESULT_ACCEPTED) -> Any:
+    return wire(mavlink.MAVLink_command_ack_message(command, result, 0, 0, 1, 191))
+
+
+def sent(events: list[Any], kind: str) -> list[Any]:
+    return [e.msg for e in events if isinstance(e, Send) and e.msg.get_type() == kind]
+
+
+def notices(events: list[Any]) -> list[Notice]:
+    return [e for e in events if isinstance(e, Notice)]
+
+
+class Driver:
+    """Feeds a session a consistent vehicle: heartbeats, state, AIS, and control ticks."""
+
+    def __init__(self, session: Session) -> None:
+        self.s = session
+        self.t = 0.0
+        self.armed = False
+        self.mode = "MANUAL"
+        self.state_on = True
+
+    def run(self, duration: float) -> list[Any]:
+        events: list[Any] = []
+        for _ in range(round(duration / H)):
+            k = round(self.t / H)
+            if k % 2 == 0:
+                events += self.s.receive(heartbeat(self.armed, self.mode), self.t)
+            if self.state_on:
+                events += self.s.receive(position(self.t, self.t - 10, self.t - 10), self.t)
+                events += self.s.receive(attitude(self.t), self.t)
+            if k % 20 == 0:
+                events += self.s.receive(ais(0.0, self.t - 20.0), self.t)
+            events += self.s.tick(self.t)
+            self.t = round(self.t + H, 9)
+        return events
+
+
+# ------------------------------------------------------------ identity and streams
+
+
+def test_learns_sysid_from_the_autopilot_heartbeat_only() -> None:
+    s = make_session()
+    assert s.tick(0.0) == []  # nothing is sent before the autopilot is known
+    gcs = wire(
+        mavlink.MAVLink_heartbeat_message(
+            mavlink.MAV_TYPE_GCS, mavlink.MAV_AUTOPILOT_INVALID, 0, 0, 0, 3
+        ),
+        system=255,
+        component=190,
+    )
+    s.receive(gcs, 0.0)
+    assert s.sysid is None
+    s.receive(heartbeat(system=7), 0.1)
+    assert s.sysid == 7
+    s.receive(heartbeat(system=9), 0.2)  # a second autopilot does not take over
+    assert s.sysid == 7
+
+
+def test_heartbeat_once_a_second_as_onboard_controller() -> None:
+    s = make_session()
+    d = Driver(s)
+    events = d.run(3.0)
+    hbs = sent(events, "HEARTBEAT")
+    assert len(hbs) == 3
+    assert all(m.type == mavlink.MAV_TYPE_ONBOARD_CONTROLLER for m in hbs)
+    assert all(m.autopilot == mavlink.MAV_AUTOPILOT_INVALID for m in hbs)
+
+
+def test_message_intervals_requested_one_at_a_time_retried_and_after_reboot() -> None:
+    s = make_session(link={"state_rate_hz": 25.0, "heartbeat_rate_hz": 5.0})
+    s.receive(heartbeat(), 0.0)
+    first = sent(s.tick(0.0), "COMMAND_LONG")
+    assert [(m.command, m.param1, m.param2) for m in first] == [
+        (mavlink.MAV_CMD_SET_MESSAGE_INTERVAL, 0.0, 200000.0)
+    ]
+    assert sent(s.tick(0.5), "COMMAND_LONG") == []  # waiting for the ack
+    assert [m.param1 for m in sent(s.tick(1.01), "COMMAND_LONG")] == [0.0]  # retried
+    requested = []
+    t = 1.1
+    for _ in range(3):
+        s.receive(ack(mavlink.MAV_CMD_SET_MESSAGE_INTERVAL), t)
+        t += 0.05
+        requested += [(m.param1, m.param2) for m in sent(s.tick(t), "COMMAND_LONG")]
+    assert requested == [(33.0, 40000.0), (30.0, 40000.0)]
+    # the autopilot reboots: its clock starts again from zero
+    s.receive(position(100.0, 0.0, 0.0), 2.0)
+    events = s.receive(position(0.5, 0.0, 0.0), 2.1)
+    assert any("rebooted" in n.text for n in notices(events))
+    s.receive(heartbeat(), 2.15)
+    assert [m.param1 for m in sent(s.tick(2.2), "COMMAND_LONG")] == [0.0]
+
+
+# ------------------------------------------------------------------ value checks
+
+
+@pytest.mark.parametrize(
+    ("msg", "reason"),
+    [
+        (attitude(1.0, yaw=math.nan), "heading out of range"),
+        (attitude(1.0, yawspeed=10.0), "yaw rate out of range"),
+        (position(1.0, 0.0, 0.0, lat=95 * 10**7), "position out of range"),
+        (position(1.0, 0.0, 0.0, vn=40.0), "speed out of range"),
+        (position(1.0, 500.0, 0.0), "position jump"),
+        (position(0.5, 0.0, 0.0), "out of order"),
+    ],
+)
+def test_bad_values_are_rejected_whole(msg: Any, reason: str) -> None:
+    s = make_session()
+    s.receive(heartbeat(), 0.0)
+    s.receive(position(0.9, 0.0, 0.0), 0.9)
+    s.receive(attitude(0.9), 0.9)
+    before = s.decoder.current()
+    events = s.receive(msg, 1.0)
+    assert s.decoder.current() == before
+    assert s.counters.rejected == {reason: 1}
+    assert [n.text for n in notices(events)] == [f"rejected: {reason}"]
+
+
+def test_state_in_mission_ned_with_body_velocities() -> None:
+    s = make_session()
+    s.receive(heartbeat(), 0.0)
+    s.receive(position(1.0, 12.0, -7.0, vn=1.0, ve=1.0), 1.0)
+    s.receive(attitude(1.0, yaw=math.pi / 4, yawspeed=0.1), 1.0)
+    cur = s.decoder.current()
+    assert cur is not None
+    st = cur.state
+    assert st.x == pytest.approx(12.0, abs=0.02) and st.y == pytest.approx(-7.0, abs=0.02)
+    assert st.u == pytest.approx(math.sqrt(2.0), abs=1e-6) and st.v == pytest.approx(0, abs=1e-6)
+    assert st.r == pytest.approx(0.1)
+
+
+def test_messages_from_others_do_not_set_the_state() -> None:
+    s = make_session()
+    s.receive(heartbeat(), 0.0)
+    lat, lon = ned_to_geodetic(3.0, 3.0, *ORIGIN)
+    forged = mavlink.MAVLink_global_position_int_message(
+        1000, round(lat * 1e7), round(lon * 1e7), 0, 0, 0, 0, 0, 0
+    )
+    s.receive(wire(forged, system=42), 1.0)
+    s.receive(attitude(1.0), 1.0)
+    assert s.decoder.current() is None
+
+
+# ------------------------------------------------------------ engagement, failsafes
+
+
+def test_engages_only_armed_in_mode_with_state_and_target() -> None:
+    s = make_session()
+    d = Driver(s)
+    events = d.run(1.0)
+    assert s.phase == "idle" and not sent(events, "RC_CHANNELS_OVERRIDE")
+    d.armed, d.mode = True, "HOLD"
+    assert not sent(d.run(0.5), "RC_CHANNELS_OVERRIDE")
+    d.mode = "MANUAL"
+    events = d.run(0.5)
+    assert s.phase == "engaged"
+    overrides = [e for e in events if isinstance(e, Send)
+                 and e.msg.get_type() == "RC_CHANNELS_OVERRIDE"]  # fmt: skip
+    assert overrides and all(e.system == 255 for e in overrides)  # from SYSID_MYGCS
+    samples = [e.row for e in events if isinstance(e, Sample)]
+    assert samples[0]["t"] == 0.0  # the trajectory clock starts at engagement
+    assert samples[1]["t"] == pytest.approx(H)
+
+
+def test_waits_for_the_target_of_interest() -> None:
+    s = make_session()
+    d = Driver(s)
+    d.armed = True
+    s.receive(heartbeat(), 0.0)
+    s.tick(0.0)
+    # no AIS report: the driver sends AIS every second, so skip it by feeding state only
+    for k in range(10):
+        t = 0.05 * (k + 1)
+        s.receive(heartbeat(armed=True), t)
+        s.receive(position(t, t - 10, t - 10), t)
+        s.receive(attitude(t), t)
+        events = s.tick(t)
+    assert s.phase == "idle"
+    assert s._waiting == "no report of target ship"
+    assert not sent(events, "RC_CHANNELS_OVERRIDE")
+
+
+def test_already_armed_in_mode_at_start_waits_for_a_handover() -> None:
+    s = make_session()
+    d = Driver(s)
+    d.armed = True
+    d.run(1.0)
+    assert s.phase == "idle"
+    d.armed = False
+    d.run(0.2)
+    d.armed = True
+    d.run(0.2)
+    assert s.phase == "engaged"
+
+
+def test_disarm_releases_within_one_period() -> None:
+    s = make_session()
+    d = Driver(s)
+    d.run(0.2)
+    d.armed = True
+    d.run(1.0)
+    assert s.phase == "engaged"
+    s.receive(heartbeat(armed=False), d.t)
+    events = s.tick(d.t)
+    rc = sent(events, "RC_CHANNELS_OVERRIDE")
+    assert len(rc) == 1 and rc[0].chan1_raw == 0 and rc[0].chan3_raw == 0  # released
+    assert [m.text for m in sent(events, "STATUSTEXT")] == ["released: disarmed"]
+    assert s.phase == "idle"
+
+
+def test_state_timeout_gives_neutral_and_a_warning_until_the_pilot_takes_over() -> None:
+    s = make_session()
+    d = Driver(s)
+    d.run(0.2)
+    d.armed = True
+    d.run(1.0)
+    assert s.phase == "engaged"
+    d.state_on = False
+    events = d.run(1.0)
+    assert s.phase == "faulted"
+    texts = [(m.severity, m.text) for m in sent(events, "STATUSTEXT")]
+    assert texts == [(mavlink.MAV_SEVERITY_WARNING, "vehicle state timeout: neutral")]
+    neutral = [m for m in sent(events, "RC_CHANNELS_OVERRIDE") if m.chan3_raw == 1500]
+    assert neutral and all(m.chan1_raw == 1500 for m in neutral)
+    assert not sent(events[-5:], "HEARTBEAT")
+    assert len(sent(events, "HEARTBEAT")) <= 1  # none once faulted
+    d.state_on = True
+    d.run(0.5)
+    assert s.phase == "faulted"  # latched while armed in the mode
+    d.mode = "HOLD"
+    d.run(0.2)
+    assert s.phase == "idle"
+
+
+def test_heartbeat_loss_stops_commanding() -> None:
+    s = make_session()
+    d = Driver(s)
+    d.run(0.2)
+    d.armed = True
+    d.run(1.0)
+    events = []
+    for _ in range(60):  # state keeps coming, heartbeats do not
+        d.t = round(d.t + H, 9)
+        s.receive(position(d.t, d.t - 10, d.t - 10), d.t)
+        s.receive(attitude(d.t), d.t)
+        events += s.tick(d.t)
+    assert s.phase == "faulted"
+    assert any("heartbeat lost" in n.text for n in notices(events))
+    after = events[[i for i, e in enumerate(events) if isinstance(e, Notice)][-1] :]
+    assert not sent(after, "RC_CHANNELS_OVERRIDE") and not sent(after, "HEARTBEAT")
+
+
+@pytest.mark.parametrize(
+    ("policy", "phase"), [("neutral", "faulted"), ("release", "faulted"), ("continue", "engaged")]
+)
+def test_target_lost_policy(policy: str, phase: str) -> None:
+    s = make_session(failsafe={"target_lost": policy})
+    d = Driver(s)
+    d.run(0.2)
+    d.armed = True
+    d.run(1.0)
+    assert s.phase == "engaged"
+    events = []
+    for _ in range(110):  # AIS stops; the vehicle goes on
+        d.t = round(d.t + H, 9)
+        if round(d.t / H) % 2 == 0:
+            s.receive(heartbeat(True), d.t)
+        s.receive(position(d.t, d.t - 10, d.t - 10), d.t)
+        s.receive(attitude(d.t), d.t)
+        events += s.tick(d.t)
+    assert s.phase == phase
+    assert any(f"target ship lost: {'predicting' if policy == 'continue' else policy}" in n.text
+               for n in notices(events))  # fmt: skip
+    tail = sent(d.run(0.5), "RC_CHANNELS_OVERRIDE")
+    if policy == "neutral":
+        assert tail and all(m.chan3_raw == 1500 and m.chan1_raw == 1500 for m in tail)
+    elif policy == "release":
+        assert not tail
+
+
+def test_telemetry_named_values() -> None:
+    s = make_session(link={"telemetry_rate_hz": 2.0})
+    d = Driver(s)
+    d.run(0.2)
+    d.armed = True
+    events = d.run(2.0)
+    names = [m.name for m in sent(events, "NAMED_VALUE_FLOAT")]
+    assert set(names) == {"cbf_B", "cbf_I_J", "filter_on", "near_m", "track_err"}
+    assert names.count("near_m") == 4
+    near = [m.value for m in sent(events, "NAMED_VALUE_FLOAT") if m.name == "near_m"]
+    assert all(v > 5.0 for v in near)
+
+
+# ------------------------------------------------------------------------ outputs
+
+
+@pytest.mark.parametrize("left,right", [(0.3, 0.1), (-0.5, 0.5), (1.0, 0.2), (0.0, 0.0)])
+def test_rc_skid_setpoint_is_the_inverse_of_the_skid_mixer(left: float, right: float) -> None:
+    s = make_session()
+    enc: OutputEncoder = s.encoder
+    msg = enc.setpoint(1, left, right)
+    tm = enc.map
+    throttle = tm.normalised_from_pwm(msg.chan3_raw)
+    steering = tm.normalised_from_pwm(msg.chan1_raw)
+    l2, r2 = skid_mix(throttle, steering)
+    assert l2 == pytest.approx(left, abs=0.006) and r2 == pytest.approx(right, abs=0.006)
+
+
+def test_passthrough_and_actuator_setpoints_and_release() -> None:
+    s = make_session(output={"mode": "rc_passthrough"})
+    msg = s.encoder.setpoint(1, 0.5, -0.25)
+    assert (msg.chan9_raw, msg.chan10_raw, msg.chan1_raw, msg.chan3_raw) == (1700, 1400, 65535,
+                                                                           65535)  # fmt: skip
+    rel = s.encoder.release(1)
+    assert (rel.chan9_raw, rel.chan10_raw) == (65534, 65534)
+    s = make_session(output={"mode": "actuator"})
+    msg = s.encoder.setpoint(1, 0.5, -0.25)
+    assert msg.command == mavlink.MAV_CMD_DO_SET_ACTUATOR
+    assert (msg.param1, msg.param2, msg.param7) == (0.5, -0.25, 0.0)
+    assert all(math.isnan(p) for p in (msg.param3, msg.param4, msg.param5, msg.param6))
+    assert s.mode_name == "GUIDED"

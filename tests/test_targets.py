@@ -1,0 +1,72 @@
+"""The target table: prediction, ageing, the enlarged radius, staleness and other traffic."""
+
+from __future__ import annotations
+
+import math
+
+import pytest
+
+from usv_companion.targets import Interest, Report, TargetTable, TrackingRule
+
+SHIP = Interest("ship", "ais", 1001, r_min_m=5.0, accuracy_m=3.0, max_age_s=10.0)
+BUOY = Interest("buoy", "radar", 7, r_min_m=4.0, accuracy_m=0.0, max_age_s=5.0)
+
+
+def table(**rule: float) -> TargetTable:
+    return TargetTable([SHIP, BUOY], TrackingRule(**rule))
+
+
+def test_constant_velocity_prediction_and_growing_radius() -> None:
+    tt = table(speed_sigma_mps=0.5, k_sigma=2.0)
+    tt.update(Report("ais", 1001, 10.0, 100.0, 50.0, 1.0, -2.0, 0.0))
+    v = tt.interest_view(SHIP, 14.0)
+    assert v is not None
+    assert (v.state.x, v.state.y) == pytest.approx((104.0, 42.0))
+    assert (v.state.vx, v.state.vy) == (1.0, -2.0)
+    assert v.age_s == 4.0
+    # sigma(4 s) = sqrt(3^2 + (0.5 * 4)^2) = sqrt(13); kept radius r_min + 2 sigma
+    assert v.sigma_m == pytest.approx(math.sqrt(13.0))
+    assert v.state.r_min == pytest.approx(5.0 + 2.0 * math.sqrt(13.0))
+    fresh = tt.interest_view(SHIP, 10.0)
+    assert fresh is not None and fresh.state.r_min == pytest.approx(5.0 + 2.0 * 3.0)
+
+
+def test_radar_sigma_is_used_when_larger_than_the_mission_accuracy() -> None:
+    tt = table(speed_sigma_mps=0.0, k_sigma=1.0)
+    tt.update(Report("radar", 7, 0.0, 0.0, 0.0, 0.0, 0.0, 2.5))
+    v = tt.interest_view(BUOY, 3.0)
+    assert v is not None and v.state.r_min == pytest.approx(6.5)
+
+
+def test_older_reports_do_not_replace_newer_ones() -> None:
+    tt = table()
+    assert tt.update(Report("ais", 1001, 5.0, 1.0, 1.0, 0.0, 0.0, 0.0))
+    assert not tt.update(Report("ais", 1001, 4.0, 9.0, 9.0, 0.0, 0.0, 0.0))
+    v = tt.interest_view(SHIP, 5.0)
+    assert v is not None and (v.state.x, v.state.y) == (1.0, 1.0)
+
+
+def test_missing_and_stale_targets() -> None:
+    tt = table()
+    assert tt.missing() == [SHIP, BUOY]
+    tt.update(Report("ais", 1001, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0))
+    tt.update(Report("radar", 7, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0))
+    assert tt.missing() == []
+    assert tt.stale(5.0) == []
+    assert tt.stale(5.5) == [BUOY]  # max_age 5 s
+    assert tt.stale(10.5) == [SHIP, BUOY]
+
+
+def test_other_vessels_only_with_r_avoid_and_forgotten_when_old() -> None:
+    tt = table()
+    assert not tt.update(Report("ais", 55, 0.0, 20.0, 0.0, 0.0, 0.0, 0.0))
+    assert tt.others(0.0) == []
+    tt = table(r_avoid_m=15.0, other_max_age_s=30.0, other_accuracy_m=1.0, k_sigma=2.0,
+               speed_sigma_mps=0.0)  # fmt: skip
+    assert tt.update(Report("ais", 55, 0.0, 20.0, 0.0, 0.0, 0.0, 0.0))
+    assert not tt.update(Report("radar", 99, 0.0, 20.0, 0.0, 0.0, 0.0, 0.0))  # unknown track
+    (v,) = tt.others(10.0)
+    assert v.name == "mmsi 55" and not v.of_interest
+    assert v.state.r_min == pytest.approx(17.0)
+    assert tt.others(31.0) == []
+    assert tt.others(0.0) == []  # forgotten, not just hidden

@@ -1,0 +1,185 @@
+"""The companion service: the asyncio shell around `mavlink.session.Session`.
+
+Tasks: the transport's receive path (feeds the session), the control loop at the control
+rate on the monotonic clock (drift-free: deadlines are k * h from the start), and the
+shutdown path (neutral, release, flush). All decisions are the session's; this module only
+moves messages, keeps time and writes the run directory:
+
+- `mavlink.tlog`: every packet in both directions (pymavlink .tlog, read with mavlogdump);
+- `controller.csv`: one row of controller internals per engaged control period;
+- `service.log`: the log lines (each session notice is one line).
+
+`time_scale` runs the service's clock faster than real time, for a SITL run with
+`--speedup`: the controller's sample period h stays the simulated period 1 / rate_hz.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import contextlib
+import csv
+import logging
+import math
+import signal
+import time
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any, TextIO
+
+from usv_companion.mavlink.session import (
+    COMPONENT_ID,
+    CRITICAL,
+    SAMPLE_COLUMNS,
+    WARNING,
+    Notice,
+    Sample,
+    Send,
+    Session,
+)
+from usv_companion.mavlink.transport import TlogWriter, Transport, open_transport
+from usv_companion.mission import Mission
+from usv_companion.runner import build_controller
+
+log = logging.getLogger("usv_companion.service")
+
+
+class ScaledClock:
+    """Monotonic seconds since creation, times `scale`."""
+
+    def __init__(self, scale: float = 1.0) -> None:
+        if not scale > 0:
+            raise ValueError("time scale must be positive")
+        self.scale = scale
+        self._m0 = time.monotonic()
+
+    def now(self) -> float:
+        return (time.monotonic() - self._m0) * self.scale
+
+    def wall_delay(self, until: float) -> float:
+        """Wall seconds until the clock reads `until` (0 if past)."""
+        return max(0.0, (until - self.now()) / self.scale)
+
+
+def control_rate(m: Mission) -> float:
+    """The service's control rate: `engagement.rate_hz`, else `sim.rate_hz`."""
+    return m.engagement.rate_hz or m.sim.rate_hz
+
+
+class Service:
+    """One run of the companion against one autopilot link."""
+
+    def __init__(
+        self,
+        mission: Mission,
+        endpoint: str | None = None,
+        out_dir: Path | None = None,
+        time_scale: float = 1.0,
+        on_tick: Callable[[Session, float], None] | None = None,
+    ) -> None:
+        self.mission = mission
+        self.endpoint = endpoint or mission.link.connect
+        self.rate_hz = control_rate(mission)
+        self.session = Session(mission, build_controller(mission), self.rate_hz)
+        self.clock = ScaledClock(time_scale)
+        self.out_dir = out_dir
+        self.on_tick = on_tick
+        self.transport: Transport | None = None
+        self._csv_file: TextIO | None = None
+        self._csv: Any = None
+        self._log_handler: logging.Handler | None = None
+
+    # ------------------------------------------------------------ plumbing
+
+    def _open_logs(self) -> TlogWriter | None:
+        if self.out_dir is None:
+            return None
+        self.out_dir.mkdir(parents=True, exist_ok=True)
+        self._csv_file = (self.out_dir / "controller.csv").open("w", newline="")
+        self._csv = csv.writer(self._csv_file)
+        self._csv.writerow(SAMPLE_COLUMNS)
+        handler = logging.FileHandler(self.out_dir / "service.log")
+        handler.setFormatter(logging.Formatter("%(asctime)s %(levelname)s %(message)s"))
+        log.addHandler(handler)
+        self._log_handler = handler
+        return TlogWriter(self.out_dir / "mavlink.tlog")
+
+    def _close_logs(self) -> None:
+        if self._csv_file is not None:
+            self._csv_file.close()
+            self._csv_file = None
+        if self._log_handler is not None:
+            log.removeHandler(self._log_handler)
+            self._log_handler.close()
+            self._log_handler = None
+
+    def _dispatch(self, events: list[Any]) -> None:
+        tr = self.transport
+        for ev in events:
+            if isinstance(ev, Send):
+                if tr is not None and self.session.sysid is not None:
+                    tr.set_identity(ev.system or self.session.sysid, COMPONENT_ID)
+                    tr.send(ev.msg)
+            elif isinstance(ev, Notice):
+                level = logging.WARNING if ev.severity <= WARNING else logging.INFO
+                if ev.severity <= CRITICAL:
+                    level = logging.ERROR
+                log.log(level, ev.text)
+            elif isinstance(ev, Sample) and self._csv is not None:
+                self._csv.writerow(f"{ev.row[c]:.6g}" for c in SAMPLE_COLUMNS)
+
+    def _on_message(self, msg: Any) -> None:
+        self._dispatch(self.session.receive(msg, self.clock.now()))
+
+    # ----------------------------------------------------------------- run
+
+    async def run(self, stop: asyncio.Event | None = None) -> int:
+        """Serve until `stop` is set (or SIGINT/SIGTERM); neutral, flush, return 0."""
+        stop = stop or asyncio.Event()
+        loop = asyncio.get_running_loop()
+        installed = []
+        for sig in (signal.SIGINT, signal.SIGTERM):
+            try:
+                loop.add_signal_handler(sig, stop.set)
+                installed.append(sig)
+            except (NotImplementedError, RuntimeError):
+                pass
+        tlog = self._open_logs()
+        self.transport = await open_transport(
+            self.endpoint, self._on_message, tlog, self.mission.link.baud
+        )
+        log.info(
+            "listening on %s, control at %g Hz, engagement mode %s",
+            self.endpoint, self.rate_hz, self.session.mode_name,
+        )  # fmt: skip
+        try:
+            await self._control_loop(stop)
+        finally:
+            self._shutdown()
+            for sig in installed:
+                loop.remove_signal_handler(sig)
+        return 0
+
+    async def _control_loop(self, stop: asyncio.Event) -> None:
+        h = 1.0 / self.rate_hz
+        deadline = self.clock.now()
+        while not stop.is_set():
+            now = self.clock.now()
+            self._dispatch(self.session.tick(now))
+            if self.on_tick is not None:
+                self.on_tick(self.session, now)
+            deadline += h
+            if deadline < self.clock.now() - h:  # fell behind by more than a period: skip
+                deadline = h * math.ceil(self.clock.now() / h)
+            with contextlib.suppress(asyncio.TimeoutError):
+                await asyncio.wait_for(stop.wait(), self.clock.wall_delay(deadline))
+
+    def _shutdown(self) -> None:
+        s = self.session
+        self._dispatch(s.shutdown())
+        rej = ", ".join(f"{k}: {v}" for k, v in s.counters.rejected.items())
+        tr = self.transport
+        if tr is not None:
+            log.info("messages received %d, sent %d; rejected %s", tr.received, tr.sent,
+                     rej or "none")  # fmt: skip
+            tr.close()
+        self._close_logs()

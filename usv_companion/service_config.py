@@ -1,0 +1,152 @@
+"""Mission sections of the companion service: link, engagement, failsafes, target tracking.
+
+Each section is a typed dataclass loaded by `schema.load`; every key documents its unit and
+default, and the README's config reference is generated from these declarations.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Literal
+
+from usv_companion.mavlink.protocol import ROVER_MODES
+from usv_companion.schema import ConfigError, spec
+
+#: Default engagement mode per output mode (see `EngagementConfig.mode`).
+DEFAULT_MODES: dict[str, str] = {
+    "rc_skid": "MANUAL",
+    "rc_passthrough": "GUIDED",
+    "actuator": "GUIDED",
+}
+
+
+@dataclass(frozen=True)
+class LinkConfig:
+    """The MAVLink link to the autopilot and what the service asks it to stream."""
+
+    connect: str = spec(
+        "udpin:0.0.0.0:14550",
+        doc="pymavlink endpoint: `udpin:HOST:PORT`, `udpout:HOST:PORT`, `tcp:HOST:PORT`, "
+        "or a serial device such as `/dev/serial0` (overridden by `run --connect`)",
+    )
+    baud: int = spec(115200, doc="serial baud rate (serial devices only)", unit="bit/s", gt=0)
+    rc_sysid: int = spec(
+        255,
+        doc="system id RC_CHANNELS_OVERRIDE is sent from: ArduPilot takes overrides only from "
+        "its SYSID_MYGCS (default 255); every other message uses the vehicle's system id",
+        ge=1,
+        le=255,
+    )
+    state_rate_hz: float = spec(
+        50.0,
+        doc="rate requested for GLOBAL_POSITION_INT and ATTITUDE (SET_MESSAGE_INTERVAL)",
+        unit="Hz",
+        gt=0,
+        le=400,
+    )
+    heartbeat_rate_hz: float = spec(
+        10.0,
+        doc="rate requested for the autopilot's HEARTBEAT, so that disarming and mode "
+        "changes are seen within a fraction of a second",
+        unit="Hz",
+        gt=0,
+        le=100,
+    )
+    telemetry_rate_hz: float = spec(
+        4.0, doc="rate of the NAMED_VALUE_FLOAT telemetry", unit="Hz", ge=0, le=50
+    )
+    request_retry_s: float = spec(
+        1.0,
+        doc="an unacknowledged SET_MESSAGE_INTERVAL is sent again after this time",
+        unit="s",
+        gt=0,
+    )
+
+
+@dataclass(frozen=True)
+class EngagementConfig:
+    """When the service drives: armed and in `mode`; the trajectory clock starts then."""
+
+    mode: str | None = spec(
+        None,
+        doc="autopilot mode in which the service drives (Rover mode name); default "
+        "MANUAL for `rc_skid` (ArduPilot applies throttle/steering overrides only in "
+        "MANUAL), GUIDED for `rc_passthrough` and `actuator`",
+    )
+    rate_hz: float | None = spec(
+        None, doc="control rate (default: `sim.rate_hz`)", unit="Hz", gt=0, le=400
+    )
+    release_repeats: int = spec(
+        3,
+        doc="on disengaging, the release (or neutral, for `actuator`) message is sent this "
+        "many control periods in a row",
+        ge=1,
+        le=50,
+    )
+
+    def check(self) -> None:
+        if self.mode is not None and self.mode not in ROVER_MODES:
+            known = ", ".join(sorted(ROVER_MODES))
+            raise ConfigError("mode", f"unknown Rover mode {self.mode!r} (known: {known})")
+
+
+@dataclass(frozen=True)
+class FailsafeConfig:
+    """Watchdogs and plausibility limits; every transition is one STATUSTEXT and one log line."""
+
+    state_timeout_s: float = spec(
+        0.5, doc="vehicle state older than this -> neutral output and a warning", unit="s", gt=0
+    )
+    heartbeat_timeout_s: float = spec(
+        3.0, doc="no autopilot HEARTBEAT for this long -> link lost, stop commanding", unit="s",
+        gt=0,
+    )  # fmt: skip
+    target_lost: Literal["neutral", "release", "continue"] = spec(
+        "neutral",
+        doc="a target of interest older than its `max_age_s`: `neutral` (neutral thrust until "
+        "the pilot takes over), `release` (stop commanding, hand back to the autopilot), "
+        "`continue` (keep its prediction, with the radius growing with age)",
+    )
+    max_speed_mps: float = spec(
+        15.0, doc="vehicle or target speeds above this are rejected", unit="m/s", gt=0
+    )
+    max_yaw_rate_dps: float = spec(
+        180.0, doc="yaw rates above this are rejected", unit="deg/s", gt=0
+    )
+    jump_margin_m: float = spec(
+        5.0,
+        doc="a position further than max_speed_mps * dt + this from the last one is rejected",
+        unit="m",
+        gt=0,
+    )
+
+
+@dataclass(frozen=True)
+class TrackingConfig:
+    """How reports become targets: uncertainty growth and the traffic to keep clear of."""
+
+    speed_sigma_mps: float = spec(
+        0.05,
+        doc="1-sigma error of a target's reported velocity: sigma(age) = "
+        "sqrt(sigma_0^2 + (speed_sigma_mps * age)^2)",
+        unit="m/s",
+        ge=0,
+    )
+    k_sigma: float = spec(
+        2.0,
+        doc="the kept radius is r_min + k_sigma * sigma(age)",
+        ge=0,
+    )
+    r_avoid_m: float | None = spec(
+        None,
+        doc="keep this distance from every AIS vessel that is not a target of interest "
+        "(unset: ignore other vessels)",
+        unit="m",
+        gt=0,
+    )
+    other_max_age_s: float = spec(
+        60.0, doc="other AIS vessels not heard from for this long are forgotten", unit="s", gt=0
+    )
+    other_accuracy_m: float = spec(
+        10.0, doc="1-sigma position accuracy assumed for other AIS vessels", unit="m", ge=0
+    )
