@@ -1,0 +1,70 @@
+"""The bench command: one run gives the JSON and the markdown; targets are marked, not tested.
+
+No test here asserts a time: the figures are whatever the machine gives.
+"""
+
+from __future__ import annotations
+
+import json
+from collections.abc import Callable
+from pathlib import Path
+
+from usv_companion import bench
+
+
+def test_quick_bench_writes_json_and_prints_every_part(
+    run_cli: Callable[..., object], tmp_path: Path
+) -> None:
+    out = tmp_path / "bench.json"
+    doc = tmp_path / "BENCHMARKS.md"
+    res = run_cli("bench", "--quick", "--json", str(out), "--doc", str(doc))
+    assert res.code == 0
+    r = json.loads(out.read_text())
+    assert r["quick"] is True
+    assert set(r) >= {"machine", "cases", "step_vs_targets", "offline_speed", "service_loop"}
+    paper = r["cases"]["case_a"]["controllers"]["rCBF (paper law)"]
+    assert paper["finite"] and paper["compute_ms_per_sim_s"] > 0
+    assert set(r["step_vs_targets"]["rCBF (paper law)"]) == {"1", "10", "100"}
+    assert r["offline_speed"]["realtime_factor"] > 0
+    for part in ("### 1.", "### 2.", "### 3.", "### 4.", "### 5."):
+        assert part in res.out
+    text = doc.read_text()
+    assert "usv-companion bench" in text and "## Machine" in text and "### 1." in text
+
+
+def test_report_marks_missed_targets_and_missing_rows() -> None:
+    figures = {
+        "compute_ms_per_sim_s": 1.0,
+        "step_us": {"mean": 20.0, "p99": 40.0},
+        "max_tracking_error_m": 8.0,
+        "final_tracking_error_m": 0.1,
+        "min_distance_m": 5.0,
+        "saturation_fraction": {"tau_x": 0.0, "tau_psi": 0.1},
+        "finite": True,
+        "sim_s": 50.0,
+    }
+    case = {
+        "controllers": {"rCBF (paper law)": figures, "rCBF (robust)": figures, "MPC-CBF": None},
+        "ratio_mpc_over_rcbf": None,
+    }
+    step = {"1": {"mean": 20.0, "p99": 30.0}, "10": None, "100": {"mean": 50.0, "p99": 90.0}}
+    r = {
+        "cases": {"case_a": case, "case_b": case},
+        "step_vs_targets": {"rCBF (paper law)": step, "MPC-CBF": None},
+        "offline_speed": {
+            "sim_s": 50.0,
+            "physics_hz": 1000.0,
+            "control_hz": 50.0,
+            "wall_s": 1.0,
+            "realtime_factor": 50.0,
+        },
+        "service_loop": {"note": "not measured (service not yet available)"},
+        "campaign": {"note": "n/a"},
+    }
+    text = bench.report(r)
+    assert "| A | MPC-CBF | n/a |" in text
+    assert "1 target: 20.0 µs mean (target ≤ 10: **missed**)" in text
+    assert "100 targets: 50.0 µs mean (target ≤ 100: met)" in text
+    assert "50× real time** (target ≥ 100×: **missed**)" in text
+    assert "compute = n/a× (target ≥ 100×: n/a)" in text
+    assert "not measured (service not yet available)" in text
