@@ -105,12 +105,12 @@ def cases(config_dir: Path = CONFIG_DIR, duration_s: float | None = None) -> dic
                 m = m.with_sim(dataclasses.replace(m.sim, duration_s=duration_s))
             rows[label] = case_figures(m)
         mpc, paper = rows.get("MPC-CBF"), rows.get("rCBF (paper law)")
-        rows["ratio_mpc_over_rcbf"] = (
+        ratio = (
             round(mpc["compute_ms_per_sim_s"] / paper["compute_ms_per_sim_s"], 1)
             if mpc and paper and paper["compute_ms_per_sim_s"] > 0
             else None
         )
-        out[f"case_{case}"] = rows
+        out[f"case_{case}"] = {"controllers": rows, "ratio_mpc_over_rcbf": ratio}
     return out
 
 
@@ -290,7 +290,7 @@ def _verdict(ok: bool | None) -> str:
 
 def report(r: dict[str, Any]) -> str:
     """The markdown tables of a `run()` result, with the issue's targets marked."""
-    sim_s = {f["sim_s"] for rows in r["cases"].values() for f in rows.values() if f}
+    sim_s = {f["sim_s"] for c in r["cases"].values() for f in c["controllers"].values() if f}
     span = "/".join(f"{s:g}" for s in sorted(sim_s))
     lines = [f"### 1. Paper cases A and B (50 Hz control, 1 kHz physics, {span} s)", ""]
     lines += [
@@ -298,9 +298,9 @@ def report(r: dict[str, Any]) -> str:
         "| max / final track. err. m | min distance m | sat. tau_x / tau_psi |",
         "|---|---|---|---|---|---|---|---|",
     ]
-    for case, rows in r["cases"].items():
+    for case, c in r["cases"].items():
         for label, _ in CONTROLLERS:
-            f = rows[label]
+            f = c["controllers"][label]
             if f is None:
                 lines.append(f"| {case[-1].upper()} | {label} | n/a | | | | | |")
                 continue
@@ -313,8 +313,8 @@ def report(r: dict[str, Any]) -> str:
                 f"{_fmt(sat['tau_psi'], 3)} |"
             )
     ratio_lines = []
-    for case, rows in r["cases"].items():
-        ratio = rows["ratio_mpc_over_rcbf"]
+    for case, c in r["cases"].items():
+        ratio = c["ratio_mpc_over_rcbf"]
         ok = None if ratio is None else ratio >= TARGETS["compute_ratio_min"]
         ratio_lines.append(
             f"- Case {case[-1].upper()}: MPC-CBF / rCBF (paper law) compute = "
