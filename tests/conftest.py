@@ -43,6 +43,12 @@ class CliResult:
     err: str
 
 
+@pytest.fixture(scope="session")
+def repo_root() -> Path:
+    """The repository's root folder (config/, README.md)."""
+    return REPO
+
+
 @pytest.fixture
 def run_cli(capsys: pytest.CaptureFixture[str]) -> Callable[..., CliResult]:
     """Run `usv-companion ARGS` in-process and capture its output."""
@@ -86,7 +92,8 @@ class SimRun:
 
 @pytest.fixture(scope="session")
 def sim_run(tmp_path_factory: pytest.TempPathFactory) -> Callable[..., SimRun]:
-    """`sim_run(case, rate, plots=False)`: run config/case_<case>.yaml once per session."""
+    """`sim_run(case, rate, plots=False)`: config/case_<case>.yaml under the paper's law
+    (`--safety paper`), run once per session."""
     cache: dict[tuple[str, float, bool], SimRun] = {}
 
     def run(case: str, rate: float, plots: bool = False) -> SimRun:
@@ -94,7 +101,7 @@ def sim_run(tmp_path_factory: pytest.TempPathFactory) -> Callable[..., SimRun]:
         if key not in cache:
             out = tmp_path_factory.mktemp(f"case_{case}_{rate:g}")
             argv = ["sim", str(REPO / "config" / f"case_{case}.yaml"), "--rate", f"{rate:g}"]
-            argv += ["--json", "--out", str(out)]
+            argv += ["--safety", "paper", "--json", "--out", str(out)]
             if not plots:
                 argv.append("--no-plots")
             buf = io.StringIO()
