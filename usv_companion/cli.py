@@ -18,6 +18,8 @@ COMMANDS: tuple[tuple[str, str, str], ...] = (
     ("sim", "usv_companion.commands.sim", "offline simulation of a mission (no network)"),
     ("check", "usv_companion.commands.check", "validate a mission file"),
     ("sitl", "usv_companion.commands.sitl", "built-in SITL: the vessel as a MAVLink autopilot"),
+    ("run", "usv_companion.commands.run", "the companion service against an autopilot"),
+    ("demo", "usv_companion.commands.demo", "SITL + service on loopback, flown as a pilot would"),
     ("campaign", "usv_companion.commands.campaign", "randomised scenario campaign (safety check)"),
     ("bench", "usv_companion.commands.bench", "benchmarks: controllers, simulator, loop (issue 6)"),
 )

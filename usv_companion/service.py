@@ -100,6 +100,7 @@ class Service:
         handler = logging.FileHandler(self.out_dir / "service.log")
         handler.setFormatter(logging.Formatter("%(asctime)s %(levelname)s %(message)s"))
         log.addHandler(handler)
+        log.setLevel(logging.INFO)
         self._log_handler = handler
         return TlogWriter(self.out_dir / "mavlink.tlog")
 

@@ -21,6 +21,7 @@ sends nothing; it sends no heartbeat of its own.
 from __future__ import annotations
 
 import math
+import time
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 from typing import Any, NamedTuple
@@ -86,7 +87,7 @@ SAMPLE_COLUMNS = (
     "t", "vehicle_time_s", "x", "y", "psi", "u", "v", "r", "x_d", "y_d", "tracking_error",
     "tau_x", "tau_psi", "tau_x_cmd", "tau_psi_cmd", "t_left", "t_right", "n_left", "n_right",
     "u_c", "v_c", "r_c", "filter_active", "B", "I", "J", "multiplier", "nearest_distance",
-    "state_age_s",
+    "state_age_s", "step_ns",
 )  # fmt: skip
 
 
@@ -489,7 +490,9 @@ class Session:
         s = cur.state
         t = now - self._t_engage
         targets = self.current_targets(t, now)
+        t0 = time.perf_counter_ns()  # timing only: the control law reads no clock
         out = self.controller.step(t, s, targets, self.h)
+        step_ns = time.perf_counter_ns() - t0
         left, right = self.encoder.normalised(out.t_left, out.t_right)
         f = out.safety
         nearest = min((math.hypot(s.x - g.x, s.y - g.y) for g in targets), default=math.inf)
@@ -503,6 +506,7 @@ class Session:
             "n_left": left, "n_right": right, "u_c": out.u_c, "v_c": out.v_c, "r_c": out.r_c,
             "filter_active": float(f.active), "B": f.B, "I": f.I, "J": f.J,
             "multiplier": f.multiplier, "nearest_distance": nearest, "state_age_s": now - cur.t,
+            "step_ns": step_ns,
         }  # fmt: skip
         self.last_sample = row
         events: list[Event] = [

@@ -1,0 +1,64 @@
+"""The demo: the built-in SITL and the companion service on loopback, flown as a pilot would.
+
+Starts the SITL as a child process, the service and a pilot (a ground station that arms
+and switches mode) in this process, shows one live status line, then prints the summary
+(`sim`'s JSON keys, from the SITL's ground truth) and writes the figures into --out
+(default runs/<mission>-demo-<time>/). Everything it started is stopped before it exits.
+"""
+
+from __future__ import annotations
+
+import argparse
+import asyncio
+import json
+import sys
+import time
+from pathlib import Path
+
+from usv_companion.demo import StatusLine, fly_demo, ground_truth_result, read_controller_csv
+from usv_companion.mission import load_mission
+from usv_companion.run_output import print_summary, write_run
+
+DEFAULT_MISSION = Path(__file__).resolve().parents[2] / "config" / "case_b.yaml"
+
+
+def add_arguments(p: argparse.ArgumentParser) -> None:
+    p.add_argument(
+        "mission", nargs="?", default=str(DEFAULT_MISSION), metavar="MISSION",
+        help="mission YAML file (default config/case_b.yaml)",
+    )  # fmt: skip
+    p.add_argument(
+        "--speedup", type=float, default=2.0, metavar="X",
+        help="simulated seconds per wall second (default 2)",
+    )  # fmt: skip
+    p.add_argument("--out", metavar="DIR", help="output folder (default: a new one under runs/)")
+    p.add_argument("--json", action="store_true", help="print one JSON object as the summary")
+    p.add_argument("--no-plots", action="store_true", help="skip the PNG figures")
+
+
+def main(args: argparse.Namespace) -> int:
+    path = Path(args.mission)
+    mission = load_mission(path)
+    out = (
+        Path(args.out)
+        if args.out
+        else Path("runs") / (f"{mission.name}-demo-{time.strftime('%Y%m%d-%H%M%S')}")
+    )
+    status = StatusLine()
+    try:
+        service, wall = asyncio.run(fly_demo(path, mission, out, args.speedup, status))
+    except TimeoutError:
+        status.end()
+        print("error: the service did not fly the mission in time", file=sys.stderr)
+        return 1
+    status.end()
+    ctrl = read_controller_csv(out / "service" / "controller.csv")
+    result = ground_truth_result(mission, out / "sitl", ctrl, service.rate_hz, wall)
+    summary = write_run(out, mission, result, plots=not args.no_plots)
+    summary["speedup"] = args.speedup
+    if args.json:
+        json.dump(summary, sys.stdout)
+        sys.stdout.write("\n")
+    else:
+        print_summary(summary, out)
+    return 0 if summary["finite"] else 1

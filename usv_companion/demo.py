@@ -1,0 +1,212 @@
+"""The one-command demo: the SITL as a child process, the service and a pilot in this process.
+
+Over 127.0.0.1 on free ports: the SITL serves the service and a ground station (the
+"pilot"); the pilot arms the vehicle and switches it into the engagement mode as soon as it
+hears the autopilot, the service engages, flies `sim.duration_s` of trajectory and the
+pilot disarms. The summary is `sim`'s JSON computed from the SITL's ground truth, sampled at
+the service's control instants (mapped to SITL time through the autopilot's time_boot_ms);
+the filter switching and commands come from the service's controller log.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import csv
+import math
+import socket
+import sys
+import time
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from pymavlink.dialects.v20 import ardupilotmega as mavlink
+
+from sitl.groundtruth import load_ground_truth
+from sitl.launch import start_sitl, stop_sitl
+from usv_companion.mavlink.session import Session
+from usv_companion.mavlink.transport import Transport, open_transport
+from usv_companion.mission import Mission
+from usv_companion.model import VesselState, derivative
+from usv_companion.service import Service
+from usv_companion.simulate import COLUMNS, SimResult
+
+#: System and component id of the demo's pilot (a ground station).
+PILOT_SYSID, PILOT_COMPID = 255, mavlink.MAV_COMP_ID_MISSIONPLANNER
+
+
+def free_udp_port() -> int:
+    """A UDP port on 127.0.0.1 that nobody uses right now."""
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+class Pilot:
+    """A ground station that arms, sets the mode and disarms, checking the heartbeat."""
+
+    def __init__(self, mode: int) -> None:
+        self.mode = mode
+        self.want_armed = True
+        self.armed = False
+        self.custom_mode = -1
+        self.heard = asyncio.Event()
+        self.texts: list[str] = []
+        self.transport: Transport | None = None
+
+    def on_message(self, msg: Any) -> None:
+        kind = msg.get_type()
+        if kind == "HEARTBEAT" and msg.get_srcComponent() == 1:
+            self.armed = bool(msg.base_mode & mavlink.MAV_MODE_FLAG_SAFETY_ARMED)
+            self.custom_mode = msg.custom_mode
+            self.heard.set()
+        elif kind == "STATUSTEXT":
+            self.texts.append(msg.text)
+
+    def command(self, cmd: int, *params: float) -> None:
+        assert self.transport is not None
+        p = [*params, *([0.0] * (7 - len(params)))]
+        self.transport.send(mavlink.MAVLink_command_long_message(1, 1, cmd, 0, *p))
+
+    async def fly(self, stop: asyncio.Event) -> None:
+        """Keep the vehicle armed in the mode (or disarmed once asked) until `stop`."""
+        await self.heard.wait()
+        while not stop.is_set():
+            if self.want_armed and self.custom_mode != self.mode:
+                self.command(mavlink.MAV_CMD_DO_SET_MODE,
+                             mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, self.mode)  # fmt: skip
+            if self.armed != self.want_armed:
+                self.command(mavlink.MAV_CMD_COMPONENT_ARM_DISARM, float(self.want_armed))
+            await asyncio.sleep(0.05)
+
+
+class StatusLine:
+    """One live line on stderr: time, distance to the nearest target, error, filter."""
+
+    def __init__(self, stream: Any = sys.stderr, period_s: float = 0.25) -> None:
+        self.stream = stream
+        self.period = period_s
+        self._next = 0.0
+
+    def __call__(self, session: Session, now: float) -> None:
+        wall = time.monotonic()
+        row = session.last_sample
+        if wall < self._next or row is None:
+            return
+        self._next = wall + self.period
+        self.stream.write(
+            f"\r  t {row['t']:6.1f} s   distance {row['nearest_distance']:6.2f} m   "
+            f"tracking error {row['tracking_error']:5.2f} m   "
+            f"filter {'ON ' if row['filter_active'] else 'off'}   [{session.phase}]"
+        )
+        self.stream.flush()
+
+    def end(self) -> None:
+        self.stream.write("\n")
+
+
+def read_controller_csv(path: Path) -> dict[str, np.ndarray]:
+    """The service's controller log as arrays."""
+    with path.open() as f:
+        rows = list(csv.reader(f))
+    header, body = rows[0], rows[1:]
+    data = np.array(body, dtype=float).reshape(len(body), len(header))
+    return {name: data[:, i] for i, name in enumerate(header)}
+
+
+def ground_truth_result(
+    mission: Mission, sitl_dir: Path, ctrl: dict[str, np.ndarray], rate_hz: float, wall_s: float
+) -> SimResult:
+    """A `SimResult` of the run: true state at the control instants, controller internals."""
+    gt = load_ground_truth(sitl_dir)
+    g = gt.series
+    t = ctrl["t"]
+    offset = float(np.median(ctrl["vehicle_time_s"] - t))  # SITL time of trajectory t = 0
+    idx = np.clip(np.rint((t + offset) * gt.physics_hz).astype(int), 0, len(g["t"]) - 1)
+    traj = mission.trajectory.build()
+    desired = np.array([[(p := traj.sample(float(tk))).x, p.y] for tk in t]).reshape(-1, 2)
+    x, y = g["x"][idx], g["y"][idx]
+    paths = {name: p[idx] for name, p in gt.target_paths.items()}
+    near = (
+        np.min([np.hypot(x - p[:, 0], y - p[:, 1]) for p in paths.values()], axis=0)
+        if (paths)
+        else np.full(len(t), math.inf)
+    )
+    acc = np.array([
+        derivative(mission.vehicle, VesselState(*(g[c][i] for c in ("x", "y", "psi", "u", "v",
+                   "r"))), g["tau_x"][i], g["tau_psi"][i])[3:]
+        for i in idx
+    ]).reshape(-1, 3)  # fmt: skip
+    cols = {
+        "t": t, "x": x, "y": y, "psi": g["psi"][idx], "u": g["u"][idx], "v": g["v"][idx],
+        "r": g["r"][idx], "x_d": desired[:, 0], "y_d": desired[:, 1],
+        "tracking_error": np.hypot(x - desired[:, 0], y - desired[:, 1]),
+        "tau_x": g["tau_x"][idx], "tau_psi": g["tau_psi"][idx],
+        "u_dot": acc[:, 0], "v_dot": acc[:, 1], "r_dot": acc[:, 2], "nearest_distance": near,
+    }  # fmt: skip
+    series = {c: cols[c] if c in cols else ctrl[c] for c in COLUMNS}
+    engaged = g["t"] >= offset
+    dist = [np.hypot(g["x"] - p[:, 0], g["y"] - p[:, 1])[engaged] for p in gt.target_paths.values()]
+    min_d = min((float(d.min()) for d in dist if len(d)), default=math.inf)
+    min_c = min(
+        (float(d.min()) - gt.r_min[n] for d, n in zip(dist, gt.target_paths, strict=True)
+         if len(d)),
+        default=math.inf,
+    )  # fmt: skip
+    finite = bool(all(np.all(np.isfinite(v)) for v in series.values() if v is not near))
+    return SimResult(
+        series=series, target_paths=paths, r_min=gt.r_min, min_distance=min_d,
+        min_clearance=min_c, rate_hz=rate_hz, physics_hz=gt.physics_hz,
+        duration_s=float(t[-1] + 1.0 / rate_hz) if len(t) else 0.0, wall_time_s=wall_s,
+        step_ns=ctrl["step_ns"] if "step_ns" in ctrl else np.empty(0), finite=finite,
+        limits={"tau_x": mission.vehicle.tau_x_max_n, "tau_psi": mission.vehicle.tau_psi_max_nm},
+    )  # fmt: skip
+
+
+async def fly_demo(
+    mission_path: Path,
+    mission: Mission,
+    out: Path,
+    speedup: float,
+    on_tick: Callable[[Session, float], None] | None = None,
+    timeout_s: float = 60.0,
+) -> tuple[Service, float]:
+    """Run SITL + service + pilot until the mission's duration is flown; (service, wall s)."""
+    svc_port, pilot_port = free_udp_port(), free_udp_port()
+    sitl_dir = out / "sitl"
+    proc = start_sitl(
+        mission_path,
+        outs=[f"udpout:127.0.0.1:{svc_port}", f"udpout:127.0.0.1:{pilot_port}"],
+        speedup=speedup,
+        log_dir=sitl_dir,
+        stdout=asyncio.subprocess.DEVNULL,
+    )
+    wall0 = time.monotonic()
+    stop = asyncio.Event()
+    duration = mission.sim.duration_s
+
+    def tick(session: Session, now: float) -> None:
+        if on_tick is not None:
+            on_tick(session, now)
+        row = session.last_sample
+        if row is not None and row["t"] >= duration - 0.5 / service.rate_hz:
+            stop.set()
+
+    service = Service(mission, f"udpin:127.0.0.1:{svc_port}", out / "service", speedup, tick)
+    pilot = Pilot(service.session.mode)
+    pilot.transport = await open_transport(f"udpin:127.0.0.1:{pilot_port}", pilot.on_message)
+    pilot.transport.set_identity(PILOT_SYSID, PILOT_COMPID)
+    pilot_stop = asyncio.Event()
+    flying = asyncio.create_task(pilot.fly(pilot_stop))
+    try:
+        await asyncio.wait_for(service.run(stop), timeout_s + duration / speedup)
+    finally:
+        pilot.want_armed = False
+        pilot.command(mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 0.0)
+        await asyncio.sleep(0.1)
+        pilot_stop.set()
+        await flying
+        pilot.transport.close()
+        stop_sitl(proc)
+    return service, time.monotonic() - wall0
