@@ -15,17 +15,21 @@ Benchmarks print figures; no test asserts a time.
 
 from __future__ import annotations
 
+import asyncio
 import contextlib
 import copy
 import dataclasses
+import functools
 import importlib.util
 import math
 import platform
+import socket
 import statistics
 import subprocess
 import sys
 import time
 from collections.abc import Callable
+from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
 from typing import Any
 
@@ -206,20 +210,160 @@ def offline_speed(config_dir: Path = CONFIG_DIR, repeats: int = 3) -> dict[str, 
     }
 
 
-def service_loop() -> dict[str, Any]:
-    """Part 4: the service loop against the SITL (not yet measured by this bench)."""
-    have = importlib.util.find_spec("usv_companion.service") is not None
+def _free_udp_port() -> int:
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+        s.bind(("127.0.0.1", 0))
+        return int(s.getsockname()[1])
+
+
+def _arm_as_pilot(endpoint: str, link_ok: Callable[[], bool], timeout_s: float = 20.0) -> Any:
+    """A pilot on its own link: once the service sees the autopilot (the handover it
+    waits for), switch to MANUAL and arm; return the connection when the heartbeat says so."""
+    from pymavlink import mavutil
+    from pymavlink.dialects.v20 import ardupilotmega as mav
+
+    from usv_companion.mavlink.protocol import ROVER_MODES
+
+    conn = mavutil.mavlink_connection(endpoint, source_system=255, source_component=190)
+    conn.wait_heartbeat(timeout=timeout_s)
+    end = time.monotonic() + timeout_s
+    while not link_ok() and time.monotonic() < end:
+        time.sleep(0.05)
+    manual = ROVER_MODES["MANUAL"]
+    while time.monotonic() < end:
+        tgt = (conn.target_system, conn.target_component)
+        flag = mav.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED
+        conn.mav.command_long_send(*tgt, mav.MAV_CMD_DO_SET_MODE, 0, flag, manual, 0, 0, 0, 0, 0)
+        conn.mav.command_long_send(*tgt, mav.MAV_CMD_COMPONENT_ARM_DISARM, 0, 1, 0, 0, 0, 0, 0, 0)
+        hb = conn.recv_match(type="HEARTBEAT", blocking=True, timeout=1.0)
+        if hb and hb.base_mode & mav.MAV_MODE_FLAG_SAFETY_ARMED and hb.custom_mode == manual:
+            return conn
+    conn.close()
+    raise RuntimeError("the SITL did not arm in MANUAL")
+
+
+def service_loop(config_dir: Path = CONFIG_DIR, seconds: float = 10.0) -> dict[str, Any]:
+    """Part 4: the service (in this process, rCBF robust) against the SITL (a child
+    process, wall clock) over loopback UDP at 50 Hz, Case B, once engaged.
+
+    Latency: from the arrival of the newest state message (GLOBAL_POSITION_INT or
+    ATTITUDE, timed in the receive callback) to the RC override leaving through the
+    transport; processing: from the control tick's start to that send. CPU: this
+    process's CPU time over wall time while engaged (the service is all it runs then).
+    """
+    try:
+        from pymavlink.dialects.v20 import ardupilotmega as mav
+
+        from sitl.launch import start_sitl, stop_sitl
+        from usv_companion.mavlink.session import Send
+        from usv_companion.service import Service
+    except ImportError:
+        return {"measured": False, "note": "not measured (service not yet available)"}
+    path = config_dir / "case_b.yaml"
+    m = mission_variant(path, {})
+    assert m is not None
+    p_service, p_pilot = _free_udp_port(), _free_udp_port()
+    outs = [f"udpout:127.0.0.1:{p_service}", f"udpout:127.0.0.1:{p_pilot}"]
+    proc = start_sitl(path, outs, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    svc = Service(m, f"udpin:127.0.0.1:{p_service}")
+    state_ids = {mav.MAVLINK_MSG_ID_GLOBAL_POSITION_INT, mav.MAVLINK_MSG_ID_ATTITUDE}
+    override_id = mav.MAVLINK_MSG_ID_RC_CHANNELS_OVERRIDE
+    clock = time.perf_counter_ns
+    marks = {"state": 0, "tick": 0}
+    latency: list[int] = []
+    processing: list[int] = []
+    on_message, tick, dispatch = svc._on_message, svc.session.tick, svc._dispatch
+
+    def timed_message(msg: Any) -> None:
+        if msg.get_msgId() in state_ids:
+            marks["state"] = clock()
+        on_message(msg)
+
+    def timed_tick(now: float) -> Any:
+        marks["tick"] = clock()
+        return tick(now)
+
+    def timed_dispatch(events: list[Any]) -> None:
+        dispatch(events)
+        sent = any(isinstance(e, Send) and e.msg.get_msgId() == override_id for e in events)
+        if sent and marks["state"]:
+            t = clock()
+            latency.append(t - marks["state"])
+            processing.append(t - marks["tick"])
+
+    svc._on_message = timed_message  # type: ignore[method-assign]
+    svc.session.tick = timed_tick  # type: ignore[method-assign]
+    svc._dispatch = timed_dispatch  # type: ignore[method-assign]
+
+    async def serve() -> tuple[float, float, bool]:
+        stop = asyncio.Event()
+        task = asyncio.create_task(svc.run(stop))
+        try:
+            pilot = await asyncio.to_thread(
+                _arm_as_pilot, f"udpin:127.0.0.1:{p_pilot}", lambda: svc.session.ap.link_ok
+            )
+            await asyncio.sleep(0.5)  # engage and settle the streams
+            latency.clear()
+            processing.clear()
+            w0, c0 = time.perf_counter(), time.process_time()
+            await asyncio.sleep(seconds)
+            w1, c1 = time.perf_counter(), time.process_time()
+            engaged = svc.session.phase == "engaged"
+            pilot.close()
+        finally:
+            stop.set()
+            await task
+        return w1 - w0, c1 - c0, engaged
+
+    try:
+        wall, cpu, engaged = asyncio.run(serve())
+    except (RuntimeError, OSError) as e:
+        return {"measured": False, "note": f"not measured ({e})"}
+    finally:
+        stop_sitl(proc)
+    lat_ms, proc_ms = np.array(latency) / 1e6, np.array(processing) / 1e6
     return {
-        "measured": False,
-        "note": "service loop bench not yet written"
-        if have
-        else "not measured (service not yet available)",
+        "measured": bool(engaged and len(lat_ms)),
+        "engaged": engaged,
+        "seconds": round(wall, 2),
+        "setpoints": len(lat_ms),
+        "rate_hz": round(len(lat_ms) / wall, 1),
+        "latency_ms": {"p50": _pct(lat_ms, 50), "p99": _pct(lat_ms, 99)},
+        "processing_ms": {"p50": _pct(proc_ms, 50), "p99": _pct(proc_ms, 99)},
+        "cpu_percent": round(100.0 * cpu / wall, 2),
+        "note": "",
     }
 
 
-def campaign() -> dict[str, Any]:
-    """Part 5: campaign throughput (not yet measured by this bench)."""
-    return {"measured": False, "note": "n/a (campaign bench not yet written)"}
+def _pct(a: np.ndarray, q: float) -> float | None:
+    return round(float(np.percentile(a, q)), 3) if len(a) else None
+
+
+def campaign(
+    config_dir: Path = CONFIG_DIR, n: int = 40, workers: tuple[int, ...] = (1, 2)
+) -> dict[str, Any]:
+    """Part 5: scenarios per minute of `config/campaign.yaml` (seed 1, the first `n`),
+    in this process and with local worker pools (pool start-up included)."""
+    try:
+        from usv_companion.campaign import CampaignSpec, scenario_row
+        from usv_companion.schema import load
+    except ImportError:
+        return {"measured": False, "note": "n/a (campaign not yet available)"}
+    path = config_dir / "campaign.yaml"
+    spec_ = load(CampaignSpec, yaml.safe_load(path.read_text())) if path.exists() else None
+    spec_ = spec_ or CampaignSpec()
+    job = functools.partial(scenario_row, spec_, 1)
+    per_minute: dict[str, float] = {}
+    for w in workers:
+        t0 = time.perf_counter()
+        if w == 1:
+            rows = [job(i) for i in range(n)]
+        else:
+            with ProcessPoolExecutor(w) as pool:
+                rows = list(pool.map(job, range(n)))
+        assert len(rows) == n
+        per_minute[str(w)] = round(60.0 * n / (time.perf_counter() - t0), 1)
+    return {"measured": True, "scenarios": n, "per_minute": per_minute, "note": ""}
 
 
 def machine() -> dict[str, Any]:
@@ -270,8 +414,10 @@ def run(
     results["step_vs_targets"] = step_scaling(config_dir, n_steps=60 if quick else 3000)
     say("offline simulation speed")
     results["offline_speed"] = offline_speed(config_dir, 1 if quick else 3)
-    results["service_loop"] = service_loop()
-    results["campaign"] = campaign()
+    say("service loop against the SITL")
+    results["service_loop"] = service_loop(config_dir, 2.0 if quick else 10.0)
+    say("campaign throughput")
+    results["campaign"] = campaign(config_dir, 4 if quick else 40)
     results["bench_wall_s"] = round(time.perf_counter() - t0, 1)
     return results
 
@@ -357,14 +503,42 @@ def report(r: dict[str, Any]) -> str:
         "",
         "### 4. Service loop over loopback (SITL at 50 Hz)",
         "",
-        r["service_loop"]["note"],
+        *_service_lines(r["service_loop"]),
         "",
         "### 5. Campaign throughput",
         "",
-        r["campaign"]["note"],
+        *_campaign_lines(r["campaign"]),
         "",
     ]
     return "\n".join(lines)
+
+
+def _campaign_lines(c: dict[str, Any]) -> list[str]:
+    if not c["measured"]:
+        return [c["note"]]
+    cells = ", ".join(f"{w} worker(s): {v:g}" for w, v in c["per_minute"].items())
+    return [f"`config/campaign.yaml`, first {c['scenarios']} scenarios: {cells} scenarios/min"]
+
+
+def _service_lines(s: dict[str, Any]) -> list[str]:
+    if not s["measured"]:
+        return [s["note"]]
+    lat, cpu = s["latency_ms"], s["cpu_percent"]
+    ok_lat = lat["p99"] <= TARGETS["loop_latency_p99_ms"]
+    ok_cpu = cpu <= TARGETS["service_cpu_percent_max"]
+    return [
+        f"Case B, rCBF (robust), {s['setpoints']} setpoints in {s['seconds']:g} s "
+        f"({s['rate_hz']:g} Hz), engaged.",
+        "",
+        "| figure | p50 | p99 | target |",
+        "|---|---|---|---|",
+        f"| state arrival → setpoint sent, ms | {lat['p50']:.3f} | {lat['p99']:.3f} "
+        f"| p99 ≤ {TARGETS['loop_latency_p99_ms']:g}: {_verdict(ok_lat)} |",
+        f"| control tick → setpoint sent, ms | {s['processing_ms']['p50']:.3f} "
+        f"| {s['processing_ms']['p99']:.3f} | |",
+        f"| service CPU, % of one core | {cpu:.2f} | | ≤ "
+        f"{TARGETS['service_cpu_percent_max']:g}: {_verdict(ok_cpu)} |",
+    ]
 
 
 def machine_lines(info: dict[str, Any]) -> str:
