@@ -16,23 +16,6 @@ from usv_companion import cli
 
 REPO = Path(__file__).resolve().parents[1]
 
-#: A small valid mission; tests break one key at a time.
-VALID_MISSION = """\
-name: tiny
-origin: {lat_deg: 50.0, lon_deg: -4.0}
-trajectory:
-  type: line
-  start_m: [-10.0, -10.0]
-  velocity_mps: [1.0, 1.0]
-targets:
-  - name: buoy
-    r_min_m: 5.0
-    position_m: [0.5, -0.5]
-sim:
-  duration_s: 5.0
-  rate_hz: 20.0
-"""
-
 
 @dataclass(frozen=True)
 class CliResult:
@@ -60,25 +43,6 @@ def run_cli(capsys: pytest.CaptureFixture[str]) -> Callable[..., CliResult]:
         return CliResult(code, captured.out, captured.err)
 
     return run
-
-
-@pytest.fixture
-def valid_mission() -> str:
-    """The text of a small valid mission file."""
-    return VALID_MISSION
-
-
-@pytest.fixture
-def mission_file(tmp_path: Path) -> Callable[[str], Path]:
-    """Write a mission text into tmp_path and return its path."""
-    counter = iter(range(10**6))
-
-    def write(text: str) -> Path:
-        path = tmp_path / f"mission{next(counter)}.yaml"
-        path.write_text(text, encoding="utf-8")
-        return path
-
-    return write
 
 
 @dataclass(frozen=True)
