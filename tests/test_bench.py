@@ -9,9 +9,12 @@ import json
 from collections.abc import Callable
 from pathlib import Path
 
+import pytest
+
 from usv_companion import bench
 
 
+@pytest.mark.e2e  # part 4 runs the SITL and the service over UDP loopback
 def test_quick_bench_writes_json_and_prints_every_part(
     run_cli: Callable[..., object], tmp_path: Path
 ) -> None:
@@ -26,6 +29,9 @@ def test_quick_bench_writes_json_and_prints_every_part(
     assert paper["finite"] and paper["compute_ms_per_sim_s"] > 0
     assert set(r["step_vs_targets"]["rCBF (paper law)"]) == {"1", "10", "100"}
     assert r["offline_speed"]["realtime_factor"] > 0
+    loop = r["service_loop"]
+    assert loop["measured"] and loop["engaged"] and loop["setpoints"] > 0
+    assert r["campaign"]["measured"] and set(r["campaign"]["per_minute"]) == {"1", "2"}
     for part in ("### 1.", "### 2.", "### 3.", "### 4.", "### 5."):
         assert part in res.out
     text = doc.read_text()
@@ -58,8 +64,8 @@ def test_report_marks_missed_targets_and_missing_rows() -> None:
             "wall_s": 1.0,
             "realtime_factor": 50.0,
         },
-        "service_loop": {"note": "not measured (service not yet available)"},
-        "campaign": {"note": "n/a"},
+        "service_loop": {"measured": False, "note": "not measured (service not yet available)"},
+        "campaign": {"measured": True, "scenarios": 4, "per_minute": {"1": 300.0, "2": 550.0}},
     }
     text = bench.report(r)
     assert "| A | MPC-CBF | n/a |" in text
@@ -68,3 +74,4 @@ def test_report_marks_missed_targets_and_missing_rows() -> None:
     assert "50× real time** (target ≥ 100×: **missed**)" in text
     assert "compute = n/a× (target ≥ 100×: n/a)" in text
     assert "not measured (service not yet available)" in text
+    assert "first 4 scenarios: 1 worker(s): 300, 2 worker(s): 550 scenarios/min" in text

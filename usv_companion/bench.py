@@ -23,7 +23,6 @@ import functools
 import importlib.util
 import math
 import platform
-import socket
 import statistics
 import subprocess
 import sys
@@ -210,38 +209,6 @@ def offline_speed(config_dir: Path = CONFIG_DIR, repeats: int = 3) -> dict[str, 
     }
 
 
-def _free_udp_port() -> int:
-    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
-        s.bind(("127.0.0.1", 0))
-        return int(s.getsockname()[1])
-
-
-def _arm_as_pilot(endpoint: str, link_ok: Callable[[], bool], timeout_s: float = 20.0) -> Any:
-    """A pilot on its own link: once the service sees the autopilot (the handover it
-    waits for), switch to MANUAL and arm; return the connection when the heartbeat says so."""
-    from pymavlink import mavutil
-    from pymavlink.dialects.v20 import ardupilotmega as mav
-
-    from usv_companion.mavlink.protocol import ROVER_MODES
-
-    conn = mavutil.mavlink_connection(endpoint, source_system=255, source_component=190)
-    conn.wait_heartbeat(timeout=timeout_s)
-    end = time.monotonic() + timeout_s
-    while not link_ok() and time.monotonic() < end:
-        time.sleep(0.05)
-    manual = ROVER_MODES["MANUAL"]
-    while time.monotonic() < end:
-        tgt = (conn.target_system, conn.target_component)
-        flag = mav.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED
-        conn.mav.command_long_send(*tgt, mav.MAV_CMD_DO_SET_MODE, 0, flag, manual, 0, 0, 0, 0, 0)
-        conn.mav.command_long_send(*tgt, mav.MAV_CMD_COMPONENT_ARM_DISARM, 0, 1, 0, 0, 0, 0, 0, 0)
-        hb = conn.recv_match(type="HEARTBEAT", blocking=True, timeout=1.0)
-        if hb and hb.base_mode & mav.MAV_MODE_FLAG_SAFETY_ARMED and hb.custom_mode == manual:
-            return conn
-    conn.close()
-    raise RuntimeError("the SITL did not arm in MANUAL")
-
-
 def service_loop(config_dir: Path = CONFIG_DIR, seconds: float = 10.0) -> dict[str, Any]:
     """Part 4: the service (in this process, rCBF robust) against the SITL (a child
     process, wall clock) over loopback UDP at 50 Hz, Case B, once engaged.
@@ -255,14 +222,16 @@ def service_loop(config_dir: Path = CONFIG_DIR, seconds: float = 10.0) -> dict[s
         from pymavlink.dialects.v20 import ardupilotmega as mav
 
         from sitl.launch import start_sitl, stop_sitl
+        from usv_companion.demo import PILOT_COMPID, PILOT_SYSID, Pilot, free_udp_port
         from usv_companion.mavlink.session import Send
+        from usv_companion.mavlink.transport import open_transport
         from usv_companion.service import Service
     except ImportError:
         return {"measured": False, "note": "not measured (service not yet available)"}
     path = config_dir / "case_b.yaml"
     m = mission_variant(path, {})
     assert m is not None
-    p_service, p_pilot = _free_udp_port(), _free_udp_port()
+    p_service, p_pilot = free_udp_port(), free_udp_port()
     outs = [f"udpout:127.0.0.1:{p_service}", f"udpout:127.0.0.1:{p_pilot}"]
     proc = start_sitl(path, outs, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     svc = Service(m, f"udpin:127.0.0.1:{p_service}")
@@ -295,21 +264,37 @@ def service_loop(config_dir: Path = CONFIG_DIR, seconds: float = 10.0) -> dict[s
     svc.session.tick = timed_tick  # type: ignore[method-assign]
     svc._dispatch = timed_dispatch  # type: ignore[method-assign]
 
+    async def engage() -> None:
+        """The demo's pilot arms and sets the mode, then leaves: only the service runs."""
+        pilot = Pilot(svc.session.mode)
+        pilot.transport = await open_transport(f"udpin:127.0.0.1:{p_pilot}", pilot.on_message)
+        pilot.transport.set_identity(PILOT_SYSID, PILOT_COMPID)
+        pilot_stop = asyncio.Event()
+        flying = asyncio.create_task(pilot.fly(pilot_stop))
+        try:
+            for _ in range(400):
+                if svc.session.phase == "engaged":
+                    break
+                await asyncio.sleep(0.05)
+            else:
+                raise RuntimeError("the service did not engage within 20 s")
+        finally:
+            pilot_stop.set()
+            await flying
+            pilot.transport.close()
+
     async def serve() -> tuple[float, float, bool]:
         stop = asyncio.Event()
         task = asyncio.create_task(svc.run(stop))
         try:
-            pilot = await asyncio.to_thread(
-                _arm_as_pilot, f"udpin:127.0.0.1:{p_pilot}", lambda: svc.session.ap.link_ok
-            )
-            await asyncio.sleep(0.5)  # engage and settle the streams
+            await engage()
+            await asyncio.sleep(0.5)  # settle the streams
             latency.clear()
             processing.clear()
             w0, c0 = time.perf_counter(), time.process_time()
             await asyncio.sleep(seconds)
             w1, c1 = time.perf_counter(), time.process_time()
             engaged = svc.session.phase == "engaged"
-            pilot.close()
         finally:
             stop.set()
             await task
