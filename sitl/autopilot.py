@@ -8,11 +8,14 @@ of the two thruster outputs. Nothing here reads a clock or touches a socket.
 Outputs follow ArduPilot's boat wiring: SERVO1 drives the port thruster, SERVO3 the
 starboard one, and each output's SERVOn_FUNCTION says where its value comes from:
 
-| function | source | mode dependence |
+| function | source | modes |
 |---|---|---|
-| 73 / 74 ThrottleLeft / ThrottleRight | skid mixer of RC throttle (RCMAP_THROTTLE) and steering (RCMAP_ROLL) | MANUAL only; every other mode holds (zero thrust) |
-| 51-66 RCIN1-RCIN16 | that RC channel passed through | any mode |
-| 184-189 Actuator1-6 | the last MAV_CMD_DO_SET_ACTUATOR value (no timeout, as ArduPilot) | any mode |
+| 73 / 74 ThrottleLeft / Right | skid mixer of RC throttle and steering | MANUAL only |
+| 51-66 RCIN1-RCIN16 | that RC channel passed through | any |
+| 184-189 Actuator1-6 | the last MAV_CMD_DO_SET_ACTUATOR value, no timeout | any |
+
+The mixer reads RCMAP_THROTTLE and RCMAP_ROLL; in every mode but MANUAL it holds the boat
+(zero thrust), since the SITL has no navigation controllers.
 
 Disarmed, every output is at trim (zero thrust). An RC override lasts RC_OVERRIDE_TIME
 seconds after the last RC_CHANNELS_OVERRIDE that set it, and is accepted only from system

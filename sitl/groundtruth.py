@@ -26,6 +26,8 @@ import numpy as np
 
 CSV_NAME = "ground_truth.csv"
 META_NAME = "ground_truth.json"
+#: Rows between two flushes of the CSV (one simulated second at 1 kHz).
+FLUSH_ROWS = 1000
 
 
 class GroundTruthWriter:
@@ -38,13 +40,19 @@ class GroundTruthWriter:
         self._row_format = ",".join(["%r"] * len(columns)) + "\n"
         self._file: TextIO = open(self.dir / CSV_NAME, "w", encoding="ascii", buffering=1 << 20)  # noqa: SIM115
         self._file.write(",".join(columns) + "\n")
+        self._file.flush()
+        self._rows = 0
         self._write_meta()
 
     def _write_meta(self) -> None:
         (self.dir / META_NAME).write_text(json.dumps(self.meta, indent=2) + "\n")
 
     def write(self, row: tuple[float, ...]) -> None:
+        """Append one row; the file is flushed every FLUSH_ROWS rows, so it can be read live."""
         self._file.write(self._row_format % row)
+        self._rows += 1
+        if self._rows % FLUSH_ROWS == 0:
+            self._file.flush()
 
     def close(self, **final: Any) -> None:
         """Flush the CSV and record the final figures (sim time, wall time...) in the JSON."""

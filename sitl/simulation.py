@@ -163,7 +163,9 @@ class Simulation:
                 out += [tm.ais_vessel(r, self.origin) for r in reports if r.mmsi is not None]
             elif msg_id == mavlink.MAVLINK_MSG_ID_FOLLOW_TARGET:
                 reports = self.target_reports()
-                out += [tm.radar_track(r, t, self.origin) for r in reports if r.track_id is not None]
+                out += [
+                    tm.radar_track(r, t, self.origin) for r in reports if r.track_id is not None
+                ]
         return out
 
 

@@ -62,7 +62,7 @@ def estimate(t: float, s: VesselState, origin: tuple[float, float]) -> Estimate:
 
 
 def _ms(t: float) -> int:
-    return int(round(t * 1000.0)) & 0xFFFFFFFF
+    return round(t * 1000.0) & 0xFFFFFFFF
 
 
 def global_position_int(e: Estimate) -> Message:

@@ -1,0 +1,366 @@
+"""The SITL as a separate process, driven with pymavlink over 127.0.0.1 as a ground station.
+
+Every test starts `python -m sitl` through a fixture that stops it (SIGINT, then SIGKILL)
+whatever happens, on a free UDP port. Rates and times are measured in simulated time (the
+`time_boot_ms` the SITL sends), so `--speedup` keeps the tests short.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import socket
+import statistics
+import subprocess
+import time
+from collections.abc import Callable, Iterator
+from pathlib import Path
+from typing import Any, NamedTuple
+
+import numpy as np
+import pytest
+import yaml
+
+os.environ["MAVLINK20"] = "1"
+from pymavlink import mavutil
+
+from sitl.groundtruth import load_ground_truth
+from sitl.launch import start_sitl, stop_sitl
+from usv_companion.geo import geodetic_to_ned
+from usv_companion.mavlink.protocol import parse_ais_vessel, parse_radar_track
+from usv_companion.model import VesselParams, VesselState, rk4_step, steady_surge_speed
+
+pytestmark = pytest.mark.e2e
+
+mavlink = mavutil.mavlink
+ORIGIN = (50.36, -4.14)
+BASE: dict[str, Any] = {
+    "name": "sitl-test",
+    "origin": {"lat_deg": ORIGIN[0], "lon_deg": ORIGIN[1]},
+    "trajectory": {"type": "line", "start_m": [0.0, 0.0], "velocity_mps": [0.0, 0.0]},
+    "initial_state": {"u_mps": 0.0, "heading_deg": 0.0},
+}
+
+
+def free_udp_port() -> int:
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+class Client:
+    """A ground station (system 255) listening where the SITL sends."""
+
+    def __init__(self, port: int) -> None:
+        self.conn = mavutil.mavlink_connection(
+            f"udpin:127.0.0.1:{port}", source_system=255, source_component=190
+        )
+        self.sim_ms = 0
+
+    def recv(self, kind: str | list[str], timeout: float = 5.0) -> Any:
+        """The next message of that type (wall timeout), tracking the SITL's sim time."""
+        deadline = time.monotonic() + timeout
+        kinds = [kind] if isinstance(kind, str) else kind
+        while (left := deadline - time.monotonic()) > 0:
+            msg = self.conn.recv_match(blocking=True, timeout=left)
+            if msg is None:
+                break
+            if hasattr(msg, "time_boot_ms"):
+                self.sim_ms = msg.time_boot_ms
+            if msg.get_type() in kinds:
+                return msg
+        raise AssertionError(f"no {kinds} within {timeout} s")
+
+    def collect(self, kind: str, sim_seconds: float, timeout: float = 30.0) -> list[Any]:
+        """Every `kind` message over the next `sim_seconds` of simulated time."""
+        out: list[Any] = []
+        start = None
+        deadline = time.monotonic() + timeout
+        while time.monotonic() < deadline:
+            msg = self.conn.recv_match(blocking=True, timeout=0.5)
+            if msg is None:
+                continue
+            if hasattr(msg, "time_boot_ms"):
+                self.sim_ms = msg.time_boot_ms
+                start = self.sim_ms if start is None else start
+            if msg.get_type() == kind:
+                out.append(msg)
+            if start is not None and self.sim_ms - start >= sim_seconds * 1000:
+                return out
+        raise AssertionError(f"{sim_seconds} simulated s did not pass within {timeout} s")
+
+    def command(self, cmd: int, *params: float) -> int:
+        """COMMAND_LONG, retried until its COMMAND_ACK; returns the result."""
+        p = [*params, *[0.0] * (7 - len(params))]
+        for _ in range(10):
+            self.conn.mav.command_long_send(1, 1, cmd, 0, *p)
+            try:
+                ack = self.recv("COMMAND_ACK", timeout=0.5)
+            except AssertionError:
+                continue
+            if ack.command == cmd:
+                return ack.result
+        raise AssertionError(f"no COMMAND_ACK for {cmd}")
+
+    def arm(self) -> None:
+        assert self.command(mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 1) == mavlink.MAV_RESULT_ACCEPTED
+
+    def interval(self, msg_id: int, hz: float) -> None:
+        result = self.command(mavlink.MAV_CMD_SET_MESSAGE_INTERVAL, msg_id, 1e6 / hz)
+        assert result == mavlink.MAV_RESULT_ACCEPTED
+
+    def rc(self, values: dict[int, int]) -> None:
+        raw = [values.get(ch, 65535 if ch <= 8 else 0) for ch in range(1, 19)]
+        self.conn.mav.rc_channels_override_send(1, 1, *raw)
+
+    def close(self) -> None:
+        self.conn.close()
+
+
+class Run(NamedTuple):
+    """A started SITL: the client talking to it, its log folder, its process."""
+
+    client: Client
+    log: Path
+    proc: subprocess.Popen
+
+
+SitlFactory = Callable[..., Run]
+
+
+@pytest.fixture
+def sitl(tmp_path: Path) -> Iterator[SitlFactory]:
+    """Start a SITL on a mission (BASE updated with `changes`) and a client on a free port."""
+    procs: list[subprocess.Popen] = []
+    clients: list[Client] = []
+
+    def start(changes: dict[str, Any] | None = None, speedup: float = 10.0, **kw: Any):
+        mission = tmp_path / f"mission{len(procs)}.yaml"
+        mission.write_text(yaml.safe_dump({**BASE, **(changes or {})}))
+        port = free_udp_port()
+        client = Client(port)
+        clients.append(client)
+        log = tmp_path / f"run{len(procs)}"
+        procs.append(
+            start_sitl(
+                mission, [f"udpout:127.0.0.1:{port}"], speedup=speedup, log_dir=log, seed=1, **kw
+            )
+        )
+        client.recv("HEARTBEAT", timeout=5.0)
+        return Run(client, log, procs[-1])
+
+    try:
+        yield start
+    finally:
+        for proc in procs:
+            stop_sitl(proc)
+        for c in clients:
+            c.close()
+
+
+def test_a_ground_station_sees_a_rover_boat_arms_it_and_changes_its_mode(tmp_path: Path) -> None:
+    mission = tmp_path / "m.yaml"
+    mission.write_text(yaml.safe_dump(BASE))
+    port = free_udp_port()
+    gcs = mavutil.mavlink_connection(f"udpin:127.0.0.1:{port}", source_system=255)
+    proc = start_sitl(mission, [f"udpout:127.0.0.1:{port}"], speedup=1.0)
+    try:
+        hb = gcs.wait_heartbeat(timeout=2.0)  # real time: within 2 s of the start
+        assert hb is not None
+        assert hb.type == mavlink.MAV_TYPE_SURFACE_BOAT
+        assert hb.autopilot == mavlink.MAV_AUTOPILOT_ARDUPILOTMEGA
+        assert (hb.get_srcSystem(), hb.get_srcComponent()) == (1, 1)
+        assert gcs.flightmode == "MANUAL" and not gcs.motors_armed()
+        gcs.arducopter_arm()
+        ack = gcs.recv_match(type="COMMAND_ACK", blocking=True, timeout=2.0)
+        assert ack.command == mavlink.MAV_CMD_COMPONENT_ARM_DISARM
+        assert ack.result == mavlink.MAV_RESULT_ACCEPTED
+        gcs.motors_armed_wait()
+        gcs.set_mode("HOLD")
+        ack = gcs.recv_match(type="COMMAND_ACK", blocking=True, timeout=2.0)
+        assert (ack.command, ack.result) == (mavlink.MAV_CMD_DO_SET_MODE, 0)
+        deadline = time.monotonic() + 3.0
+        while gcs.flightmode != "HOLD" and time.monotonic() < deadline:
+            gcs.recv_match(type="HEARTBEAT", blocking=True, timeout=1.0)
+        assert gcs.flightmode == "HOLD" and gcs.motors_armed()
+        pos = gcs.recv_match(type="GLOBAL_POSITION_INT", blocking=True, timeout=2.0)
+        assert (pos.lat, pos.lon) == (round(ORIGIN[0] * 1e7), round(ORIGIN[1] * 1e7))
+        assert gcs.recv_match(type="ATTITUDE", blocking=True, timeout=2.0).yaw == 0.0
+        gcs.mav.command_long_send(
+            1, 1, mavlink.MAV_CMD_REQUEST_MESSAGE, 0, mavlink.MAVLINK_MSG_ID_AUTOPILOT_VERSION,
+            0, 0, 0, 0, 0, 0,
+        )  # fmt: skip
+        version = gcs.recv_match(type="AUTOPILOT_VERSION", blocking=True, timeout=2.0)
+        assert version.capabilities & mavlink.MAV_PROTOCOL_CAPABILITY_MAVLINK2
+        gcs.param_fetch_one("RC_OVERRIDE_TIME")
+        param = gcs.recv_match(type="PARAM_VALUE", blocking=True, timeout=2.0)
+        assert (param.param_id, param.param_value) == ("RC_OVERRIDE_TIME", 3.0)
+    finally:
+        assert stop_sitl(proc) == 0  # SIGINT is a clean stop
+        gcs.close()
+
+
+def test_constant_thrust_gives_the_drag_balance_speed(sitl: SitlFactory) -> None:
+    client = sitl({"output": {"mode": "actuator"}, "sitl": {"stream_rate_hz": 4.0}}).client
+    client.arm()
+    n = 0.6
+    assert client.command(mavlink.MAV_CMD_DO_SET_ACTUATOR, n, n) == mavlink.MAV_RESULT_ACCEPTED
+    start = client.sim_ms
+    while client.sim_ms - start < 20000:
+        pos = client.recv("LOCAL_POSITION_NED")
+    expected = steady_surge_speed(VesselParams(), 2 * n * 2250.0)
+    assert math.hypot(pos.vx, pos.vy) == pytest.approx(expected, rel=2e-3)
+    assert pos.vx == pytest.approx(expected, rel=2e-3)  # heading north, straight
+    servo = client.recv("SERVO_OUTPUT_RAW")
+    assert (servo.servo1_raw, servo.servo3_raw) == (1500 + 240, 1500 + 240)
+
+
+def test_more_port_thrust_turns_to_starboard(sitl: SitlFactory) -> None:
+    client = sitl({"sitl": {"stream_rate_hz": 10.0}}).client  # rc_skid, MANUAL
+    client.arm()
+    start = client.sim_ms
+    yaws = []
+    while client.sim_ms - start < 5000:
+        client.rc({1: 1580, 3: 1500})  # steering +0.2 -> port +0.2, starboard -0.2
+        att = client.recv("ATTITUDE")
+        yaws.append(att.yaw)
+    assert att.yawspeed > 0.05
+    assert yaws[-1] > yaws[0] + 0.2
+    servo = client.recv("SERVO_OUTPUT_RAW")
+    assert servo.servo1_raw > 1500 > servo.servo3_raw
+
+
+def test_override_timeout_and_disarm_give_zero_thrust(sitl: SitlFactory) -> None:
+    client, log, proc = sitl({"sitl": {"stream_rate_hz": 10.0}})
+    client.arm()
+    start = client.sim_ms
+    while client.sim_ms - start < 2000:
+        client.rc({3: 1700})
+        client.recv("SERVO_OUTPUT_RAW")
+    last_sent_ms = client.sim_ms
+    while client.recv("SERVO_OUTPUT_RAW").servo1_raw != 1500:
+        pass
+    assert client.sim_ms - last_sent_ms >= 3000  # RC_OVERRIDE_TIME
+    # override again, then disarm while still overriding
+    start = client.sim_ms
+    while client.sim_ms - start < 1000:
+        client.rc({3: 1700})
+        client.recv("SERVO_OUTPUT_RAW")
+    assert client.command(mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 0) == mavlink.MAV_RESULT_ACCEPTED
+    disarmed_ms = client.sim_ms
+    while client.sim_ms - disarmed_ms < 1000:
+        client.rc({3: 1700})
+        servo = client.recv("SERVO_OUTPUT_RAW")
+    assert (servo.servo1_raw, servo.servo3_raw) == (1500, 1500)
+    hb = client.recv("HEARTBEAT")
+    assert not hb.base_mode & mavlink.MAV_MODE_FLAG_SAFETY_ARMED
+    assert stop_sitl(proc) == 0
+    gt = load_ground_truth(log)
+    t, thrust = gt.series["t"], gt.series["t_left"]
+    falls = np.flatnonzero((thrust[:-1] > 0) & (thrust[1:] == 0)) + 1
+    expiry, cut = t[falls[0]], t[falls[1]]  # the override timed out, then the disarm
+    assert 3.0 <= expiry - last_sent_ms / 1000 <= 3.5
+    assert 0.0 <= cut - disarmed_ms / 1000 <= 0.2
+    assert thrust[(t > disarmed_ms / 1000 + 0.2)].max() == 0.0
+
+
+def test_ais_and_radar_reports_match_the_scenario(sitl: SitlFactory) -> None:
+    target = {
+        "name": "ferry", "r_min_m": 10.0, "position_m": [200.0, -100.0],
+        "velocity_mps": [1.5, 2.0], "mmsi": 235000001, "track_id": 42,
+    }  # fmt: skip
+    client = sitl({"targets": [target], "sitl": {"ais_interval_s": 2.0}}, speedup=10.0).client
+    ais = [parse_ais_vessel(m) for m in client.collect("AIS_VESSEL", 7.0)]
+    assert len(ais) >= 3
+    for a in ais:
+        assert a.mmsi == 235000001
+        assert a.sog_mps == pytest.approx(2.5, abs=0.005)
+        assert math.degrees(a.cog_rad) == pytest.approx(
+            math.degrees(math.atan2(2.0, 1.5)), abs=0.01
+        )
+        assert a.heading_rad == pytest.approx(a.cog_rad)
+        assert a.tslc_s == 0.0 and a.length_m > 0 and a.beam_m > 0
+        north, east = geodetic_to_ned(a.lat_deg, a.lon_deg, *ORIGIN)
+        t = ((north - 200.0) * 1.5 + (east + 100.0) * 2.0) / 6.25  # time along the track
+        assert t / 2.0 == pytest.approx(round(t / 2.0), abs=0.01)  # sent on the 2 s grid
+        assert north == pytest.approx(200.0 + 1.5 * t, abs=0.02)
+        assert east == pytest.approx(-100.0 + 2.0 * t, abs=0.02)
+    radar = client.recv("FOLLOW_TARGET", timeout=5.0)
+    r = parse_radar_track(radar)
+    t = r.time_ms / 1000.0
+    north, east = geodetic_to_ned(r.lat_deg, r.lon_deg, *ORIGIN)
+    assert r.track_id == 42 and radar.est_capabilities == 0b011
+    assert (north, east) == (pytest.approx(200.0 + 1.5 * t, abs=0.02),
+                             pytest.approx(-100.0 + 2.0 * t, abs=0.02))  # fmt: skip
+    assert (r.vn_mps, r.ve_mps, r.sigma_m) == (1.5, 2.0, 0.0)
+
+
+def test_set_message_interval_changes_the_measured_rate(sitl: SitlFactory) -> None:
+    client = sitl(speedup=10.0).client
+
+    def rate() -> float:
+        msgs = client.collect("ATTITUDE", 6.0)
+        times = [m.time_boot_ms / 1000.0 for m in msgs]
+        return (len(times) - 1) / (times[-1] - times[0])
+
+    assert rate() == pytest.approx(1.0, rel=0.05)  # Rover's default stream rate
+    client.interval(mavlink.MAVLINK_MSG_ID_ATTITUDE, 25.0)
+    client.recv("ATTITUDE")
+    assert rate() == pytest.approx(25.0, rel=0.05)
+
+
+def test_packet_loss_and_noise_show_up_at_the_configured_level(sitl: SitlFactory) -> None:
+    realism = {"packet_loss": 0.3, "position_noise_m": 1.5, "heading_noise_deg": 2.0}
+    target = {"name": "buoy", "r_min_m": 5.0, "position_m": [50.0, 0.0], "track_id": 3,
+              "position_accuracy_m": 2.0}  # fmt: skip
+    changes = {
+        "targets": [target],
+        "sitl": {"realism": realism, "stream_rate_hz": 20.0, "radar_interval_s": 0.1},
+    }
+    client = sitl(changes, speedup=10.0).client
+    msgs = client.collect("LOCAL_POSITION_NED", 30.0, timeout=60.0)
+    times = [m.time_boot_ms for m in msgs]
+    expected = (times[-1] - times[0]) / 50 + 1  # one every 50 ms were sent
+    assert len(msgs) / expected == pytest.approx(0.7, abs=0.06)
+    assert statistics.pstdev(m.x for m in msgs) == pytest.approx(1.5, rel=0.15)
+    assert statistics.pstdev(m.y for m in msgs) == pytest.approx(1.5, rel=0.15)
+    radar = [parse_radar_track(m) for m in client.collect("FOLLOW_TARGET", 30.0, timeout=60.0)]
+    assert len(radar) / 300 == pytest.approx(0.7, abs=0.06)
+    north = [geodetic_to_ned(r.lat_deg, r.lon_deg, *ORIGIN)[0] for r in radar]
+    assert statistics.mean(north) == pytest.approx(50.0, abs=0.5)
+    assert statistics.pstdev(north) == pytest.approx(2.0, rel=0.15)
+    assert {r.sigma_m for r in radar} == {2.0}
+    yaws = [math.degrees(m.yaw) for m in client.collect("ATTITUDE", 20.0, timeout=60.0)]
+    assert statistics.pstdev(yaws) == pytest.approx(2.0, rel=0.15)
+
+
+def test_speedup_runs_fifty_seconds_fast_with_the_same_physics(sitl: SitlFactory) -> None:
+    client, log, proc = sitl(
+        {"output": {"mode": "actuator"}, "sitl": {"stream_rate_hz": 2.0}},
+        speedup=10.0,
+        duration_s=50.0,
+    )
+    client.arm()
+    steps = [(0.8, 0.8), (1.0, 0.2), (-0.3, 0.5), (0.5, 0.5)]
+    for i, (left, right) in enumerate(steps):
+        client.command(mavlink.MAV_CMD_DO_SET_ACTUATOR, left, right)
+        while client.sim_ms < (i + 1) * 10000:
+            client.recv("ATTITUDE")
+    assert proc.wait(timeout=30.0) == 0  # --duration 50 ends the run by itself
+    gt = load_ground_truth(log)
+    assert gt.meta["sim_time_s"] == 50.0
+    assert 5.0 < gt.meta["sim_time_s"] / gt.meta["wall_time_s"] <= 10.5
+    s = gt.series
+    assert len(s["t"]) == 50000 and s["t"][-1] == pytest.approx(49.999)
+    assert {round(v, 6) for v in s["n_left"]} >= {0.8, 1.0, -0.3, 0.5}
+    assert s["tau_x"] == pytest.approx(s["t_left"] + s["t_right"])
+    assert s["tau_psi"] == pytest.approx((s["t_left"] - s["t_right"]) * 2.0 / 2)
+    # open loop: the same thrust sequence through model.rk4_step from the same start
+    p = VesselParams()
+    state = VesselState(*(s[k][0] for k in ("x", "y", "psi", "u", "v", "r")))
+    worst = 0.0
+    for k in range(len(s["t"]) - 1):
+        state = rk4_step(p, state, s["tau_x"][k], s["tau_psi"][k], 1e-3)
+        worst = max(worst, abs(state.x - s["x"][k + 1]), abs(state.y - s["y"][k + 1]))
+    assert worst < 1e-9
+    assert np.hypot(np.diff(s["x"]), np.diff(s["y"])).sum() > 100.0  # it did go somewhere
