@@ -1,0 +1,291 @@
+"""End to end over 127.0.0.1: the SITL as a child process, the service and a pilot in-process,
+and a relay between SITL and service that can drop or inject messages.
+
+Assertions count messages and control periods, or read the SITL's ground truth; none
+asserts a wall-clock time.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import math
+from collections.abc import AsyncIterator
+from contextlib import asynccontextmanager
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pytest
+import yaml
+from pymavlink.dialects.v20 import ardupilotmega as mavlink
+
+from sitl.groundtruth import load_ground_truth
+from sitl.launch import start_sitl, stop_sitl
+from usv_companion.demo import PILOT_COMPID, PILOT_SYSID, Pilot, free_udp_port
+from usv_companion.geo import ned_to_geodetic
+from usv_companion.mavlink.protocol import ROVER_MODES, ais_vessel_fields
+from usv_companion.mavlink.transport import open_transport
+from usv_companion.mission import load_mission
+from usv_companion.service import Service
+
+pytestmark = pytest.mark.e2e
+SPEEDUP = 5.0
+ORIGIN = (50.36, -4.14)
+
+
+def mission_file(tmp: Path, **over: Any) -> Path:
+    data = {
+        "name": "e2e",
+        "origin": {"lat_deg": ORIGIN[0], "lon_deg": ORIGIN[1]},
+        "vehicle": {"thruster_max_n": 4500.0},
+        "output": {"thrusters": {"max_forward_n": 4500.0, "max_reverse_n": 4500.0}},
+        "trajectory": {"type": "line", "start_m": [-25.0, -25.0], "velocity_mps": [1.0, 1.0]},
+        "targets": [{"name": "buoy", "r_min_m": 5.0, "position_m": [0.5, -0.5]}],
+        "sim": {"rate_hz": 20.0, "duration_s": 50.0},
+        "link": {"telemetry_rate_hz": 2.0},
+    }
+    for key, value in over.items():
+        data[key] = {**data[key], **value} if isinstance(data.get(key), dict) else value
+    path = tmp / "mission.yaml"
+    path.write_text(yaml.safe_dump(data))
+    return path
+
+
+@dataclass
+class Relay(asyncio.DatagramProtocol):
+    """SITL <-> service, logging what the service sends; can drop kinds of SITL messages."""
+
+    service_port: int
+    blocked: set[str] = field(default_factory=set)
+    from_service: list[Any] = field(default_factory=list)
+    to_service: list[Any] = field(default_factory=list)
+    order: list[tuple[bool, Any]] = field(default_factory=list)  # (from service?, message)
+    sitl_addr: Any = None
+    udp: Any = None
+    out: Any = None
+
+    def datagram_received(self, data: bytes, addr: Any) -> None:
+        msgs = mavlink.MAVLink(None).parse_buffer(data) or []
+        if addr[1] == self.service_port:
+            self.from_service += msgs
+            self.order += [(True, m) for m in msgs]
+            if self.sitl_addr is not None:
+                self.udp.sendto(data, self.sitl_addr)
+            return
+        self.sitl_addr = addr
+        if msgs and msgs[0].get_type() in self.blocked:
+            return
+        self.to_service += msgs
+        self.order += [(False, m) for m in msgs]
+        self.udp.sendto(data, ("127.0.0.1", self.service_port))
+
+    def inject(self, msg: Any, system: int = 1, component: int = 240) -> None:
+        buf = msg.pack(mavlink.MAVLink(None, srcSystem=system, srcComponent=component))
+        self.udp.sendto(buf, ("127.0.0.1", self.service_port))
+
+    def setpoints(self, start: int = 0) -> list[Any]:
+        """Thrust setpoints the service sent (overrides that set a value, actuator commands)."""
+        out = []
+        for m in self.from_service[start:]:
+            if (
+                (m.get_type() == "RC_CHANNELS_OVERRIDE" and 800 <= m.chan3_raw <= 2200)
+                or (m.get_type() == "RC_CHANNELS_OVERRIDE" and 800 <= m.chan9_raw <= 2200)
+                or (m.get_type() == "COMMAND_LONG" and m.command == mavlink.MAV_CMD_DO_SET_ACTUATOR)
+            ):
+                out.append(m)
+        return out
+
+    def texts(self) -> list[str]:
+        return [m.text for m in self.from_service if m.get_type() == "STATUSTEXT"]
+
+
+@dataclass
+class Rig:
+    relay: Relay
+    pilot: Pilot
+    service: Service
+    sitl_dir: Path
+
+    async def periods(self, n: int) -> None:
+        """Wait n control periods of the service."""
+        await asyncio.sleep(n / self.service.rate_hz / SPEEDUP)
+
+    async def until(self, cond: Any, periods: int = 400) -> None:
+        for _ in range(periods):
+            if cond():
+                return
+            await self.periods(1)
+        raise AssertionError("condition not reached")
+
+
+@asynccontextmanager
+async def rig(tmp_path: Path, mission_path: Path, mode: str | None = None) -> AsyncIterator[Rig]:
+    mission = load_mission(mission_path)
+    relay_port, service_port, pilot_port = free_udp_port(), free_udp_port(), free_udp_port()
+    loop = asyncio.get_running_loop()
+    relay = Relay(service_port)
+    relay.udp, _ = await loop.create_datagram_endpoint(
+        lambda: relay, local_addr=("127.0.0.1", relay_port)
+    )
+    sitl_dir = tmp_path / "sitl"
+    proc = start_sitl(
+        mission_path,
+        outs=[f"udpout:127.0.0.1:{relay_port}", f"udpout:127.0.0.1:{pilot_port}"],
+        speedup=SPEEDUP,
+        log_dir=sitl_dir,
+        stdout=asyncio.subprocess.DEVNULL,
+    )
+    stop = asyncio.Event()
+    service = Service(mission, f"udpin:127.0.0.1:{service_port}", tmp_path / "svc", SPEEDUP)
+    pilot = Pilot(ROVER_MODES[mode or service.session.mode_name])
+    pilot.want_armed = False
+    pilot.transport = await open_transport(f"udpin:127.0.0.1:{pilot_port}", pilot.on_message)
+    pilot.transport.set_identity(PILOT_SYSID, PILOT_COMPID)
+    pilot_stop = asyncio.Event()
+    tasks = [asyncio.create_task(service.run(stop)), asyncio.create_task(pilot.fly(pilot_stop))]
+    try:
+        r = Rig(relay, pilot, service, sitl_dir)
+        await pilot.heard.wait()
+        # work-around: the SITL's VFR_HUD cannot pack a negative throttle (reverse thrust)
+        pilot.command(mavlink.MAV_CMD_SET_MESSAGE_INTERVAL, mavlink.MAVLINK_MSG_ID_VFR_HUD, -1.0)
+        await r.until(lambda: service.session.sysid is not None and service.session.ap.link_ok)
+        yield r
+    finally:
+        stop.set()
+        pilot_stop.set()
+        await asyncio.gather(*tasks)
+        pilot.transport.close()
+        relay.udp.close()
+        stop_sitl(proc)
+        assert proc.poll() is not None
+
+
+def _mode_of(pilot: Pilot, name: str) -> bool:
+    return pilot.custom_mode == ROVER_MODES[name]
+
+
+async def test_engages_only_armed_in_mode_and_disarm_stops_within_a_period(
+    tmp_path: Path,
+) -> None:
+    async with rig(tmp_path, mission_file(tmp_path)) as r:
+        await r.periods(20)
+        assert r.relay.setpoints() == []  # disarmed
+        r.pilot.mode = ROVER_MODES["HOLD"]
+        r.pilot.want_armed = True
+        await r.until(lambda: r.pilot.armed and _mode_of(r.pilot, "HOLD"))
+        await r.periods(20)
+        assert r.relay.setpoints() == []  # armed, but in HOLD
+        r.pilot.mode = ROVER_MODES["MANUAL"]
+        await r.until(lambda: r.service.session.phase == "engaged")
+        await r.until(lambda: len(r.relay.setpoints()) > 20)
+        r.pilot.want_armed = False
+        await r.until(lambda: r.service.session.phase == "idle")
+        await r.periods(10)
+        # from the first disarmed heartbeat that reached the service: at most the one
+        # setpoint of the control period in flight, then releases only
+        seen_armed, after = False, None
+        for i, (from_service, m) in enumerate(r.relay.order):
+            if from_service or m.get_type() != "HEARTBEAT" or m.get_srcComponent() != 1:
+                continue
+            armed = bool(m.base_mode & mavlink.MAV_MODE_FLAG_SAFETY_ARMED)
+            seen_armed |= armed
+            if seen_armed and not armed:
+                after = [m for f, m in r.relay.order[i:] if f]
+                break
+        assert after is not None
+        setpoints = [m for m in after if m.get_type() == "RC_CHANNELS_OVERRIDE"
+                     and 800 <= m.chan3_raw <= 2200]  # fmt: skip
+        assert len(setpoints) <= 1
+        assert any(m.get_type() == "RC_CHANNELS_OVERRIDE" and m.chan3_raw == 0 for m in after)
+        assert [t for t in r.relay.texts() if t.startswith("released")] == ["released: disarmed"]
+
+
+async def test_state_loss_gives_neutral_thrust_and_a_warning(tmp_path: Path) -> None:
+    async with rig(tmp_path, mission_file(tmp_path)) as r:
+        r.pilot.want_armed = True
+        await r.until(lambda: r.service.session.phase == "engaged")
+        await r.periods(40)
+        r.relay.blocked |= {"GLOBAL_POSITION_INT", "ATTITUDE"}
+        mark = len(r.relay.from_service)
+        await r.until(lambda: r.service.session.phase == "faulted")
+        await r.periods(10)
+        sent = r.relay.from_service[mark:]
+        fault = next(i for i, m in enumerate(sent) if m.get_type() == "STATUSTEXT")
+        assert sent[fault].text == "vehicle state timeout: neutral"
+        assert sent[fault].severity == mavlink.MAV_SEVERITY_WARNING
+        # setpoints after the last state: at most (state_timeout + one period) worth of them
+        h = 1.0 / r.service.rate_hz
+        moving = [m for m in r.relay.setpoints(mark) if (m.chan1_raw, m.chan3_raw) != (1500, 1500)]
+        timeout = r.service.mission.failsafe.state_timeout_s
+        assert len(moving) <= math.ceil((timeout + h) / h) + 1
+        after = r.relay.setpoints(mark + fault)
+        assert after and all((m.chan1_raw, m.chan3_raw) == (1500, 1500) for m in after)
+    gt = load_ground_truth(r.sitl_dir).series
+    assert gt["n_left"][-1] == 0.0 and gt["n_right"][-1] == 0.0  # the SITL got neutral
+
+
+async def _fly(tmp_path: Path, mission: Path, seconds: float) -> Any:
+    async with rig(tmp_path, mission) as r:
+        r.pilot.want_armed = True
+        await r.until(lambda: r.service.session.phase == "engaged")
+        await r.until(
+            lambda: (r.service.session.last_sample or {"t": 0})["t"] >= seconds, periods=2000
+        )
+    return r, load_ground_truth(r.sitl_dir)
+
+
+@pytest.mark.parametrize("mode", ["rc_passthrough", "actuator"])
+async def test_each_output_mode_moves_the_boat_the_same_way(tmp_path: Path, mode: str) -> None:
+    ref_dir, dir_ = tmp_path / "skid", tmp_path / mode
+    ref_dir.mkdir()
+    dir_.mkdir()
+    _, ref = await _fly(ref_dir, mission_file(ref_dir), 12.0)
+    _, other = await _fly(dir_, mission_file(dir_, output={"mode": mode}), 12.0)
+    for gt in (ref, other):
+        assert gt.series["x"][-1] > -25.0 + 8.0  # it moved along the plan
+
+    # compare the paths at equal trajectory times: the position where x crosses -15 m
+    def y_at(gt: Any, x: float) -> float:
+        i = int(np.argmax(gt.series["x"] >= x))
+        return float(gt.series["y"][i])
+
+    for x in (-20.0, -17.0, -15.0):
+        assert y_at(other, x) == pytest.approx(y_at(ref, x), abs=0.3)
+
+
+async def test_ais_vessel_appearing_mid_run_is_avoided_and_lost_target_policy(
+    tmp_path: Path,
+) -> None:
+    path = mission_file(
+        tmp_path,
+        targets=[{"name": "ship", "r_min_m": 4.0, "position_m": [40.0, 40.0], "mmsi": 235000009,
+                  "max_age_s": 6.0}],
+        tracking={"r_avoid_m": 6.0, "other_accuracy_m": 0.0},
+    )  # fmt: skip
+    async with rig(tmp_path, path) as r:
+        r.pilot.want_armed = True
+        await r.until(lambda: r.service.session.phase == "engaged")
+        await r.until(lambda: (r.service.session.last_sample or {"t": 0})["t"] >= 5.0)
+        # a vessel nobody planned for, stopped next to the plan at (1, -1), appears on AIS
+        lat, lon = ned_to_geodetic(1.0, -1.0, *ORIGIN)
+        fields = ais_vessel_fields(366000001, lat, lon, 0.0, 0.0, None, 0.0)
+
+        async def broadcast() -> None:
+            while r.service.session.phase == "engaged":
+                r.relay.inject(mavlink.MAVLink_ais_vessel_message(**fields))
+                await r.periods(20)
+
+        task = asyncio.create_task(broadcast())
+        await r.until(
+            lambda: (r.service.session.last_sample or {"t": 0})["t"] >= 30.0, periods=4000
+        )
+        # the target of interest's reports stop: policy neutral
+        r.relay.blocked.add("AIS_VESSEL")
+        await r.until(lambda: r.service.session.phase == "faulted", periods=1000)
+        await task
+        assert "target ship lost: neutral" in r.relay.texts()
+    gt = load_ground_truth(r.sitl_dir).series
+    dist = np.hypot(gt["x"] - 1.0, gt["y"] + 1.0)
+    assert dist.min() >= 6.0  # kept r_avoid from the vessel
+    assert gt["x"].max() > 2.0  # and went past it
