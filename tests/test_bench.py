@@ -48,6 +48,7 @@ def test_report_marks_missed_targets_and_missing_rows() -> None:
         "saturation_fraction": {"tau_x": 0.0, "tau_psi": 0.1},
         "finite": True,
         "sim_s": 50.0,
+        "rate_hz": 50.0,
     }
     case = {
         "controllers": {"rCBF (paper law)": figures, "rCBF (robust)": figures, "MPC-CBF": None},
@@ -72,6 +73,6 @@ def test_report_marks_missed_targets_and_missing_rows() -> None:
     assert "1 target: 20.0 µs mean (target ≤ 10: **missed**)" in text
     assert "100 targets: 50.0 µs mean (target ≤ 100: met)" in text
     assert "50× real time** (target ≥ 100×: **missed**)" in text
-    assert "compute = n/a× (target ≥ 100×: n/a)" in text
+    assert "second = n/a× (target ≥ 100×: n/a)" in text
     assert "not measured (service not yet available)" in text
     assert "first 4 scenarios: 1 worker(s): 300, 2 worker(s): 550 scenarios/min" in text

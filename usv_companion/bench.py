@@ -36,6 +36,7 @@ import numpy as np
 import yaml
 
 from usv_companion.control.barrier import TargetState
+from usv_companion.control.mpc import MpcSettings
 from usv_companion.metrics import step_stats_us, summarise
 from usv_companion.mission import Mission, MissionError, parse_mission
 from usv_companion.runner import build_controller, run_mission
@@ -91,6 +92,7 @@ def case_figures(m: Mission) -> dict[str, Any]:
         "saturation_fraction": summ["saturation_fraction"],
         "finite": summ["finite"],
         "sim_s": res.duration_s,
+        "rate_hz": res.rate_hz,
     }
 
 
@@ -108,12 +110,16 @@ def cases(config_dir: Path = CONFIG_DIR, duration_s: float | None = None) -> dic
                 m = m.with_sim(dataclasses.replace(m.sim, duration_s=duration_s))
             rows[label] = case_figures(m)
         mpc, paper = rows.get("MPC-CBF"), rows.get("rCBF (paper law)")
-        ratio = (
-            round(mpc["compute_ms_per_sim_s"] / paper["compute_ms_per_sim_s"], 1)
-            if mpc and paper and paper["compute_ms_per_sim_s"] > 0
-            else None
-        )
-        out[f"case_{case}"] = {"controllers": rows, "ratio_mpc_over_rcbf": ratio}
+        ratio = per_update = None
+        if mpc and paper and paper["compute_ms_per_sim_s"] > 0:
+            ratio = mpc["compute_ms_per_sim_s"] / paper["compute_ms_per_sim_s"]
+            # one MPC update (a solve every Ts) against one rCBF update (a step every 1/rate)
+            per_update = ratio * MpcSettings().ts * paper["rate_hz"]
+        out[f"case_{case}"] = {
+            "controllers": rows,
+            "ratio_mpc_over_rcbf": None if ratio is None else round(ratio, 1),
+            "ratio_per_update": None if per_update is None else round(per_update, 1),
+        }
     return out
 
 
@@ -448,8 +454,10 @@ def report(r: dict[str, Any]) -> str:
         ratio = c["ratio_mpc_over_rcbf"]
         ok = None if ratio is None else ratio >= TARGETS["compute_ratio_min"]
         ratio_lines.append(
-            f"- Case {case[-1].upper()}: MPC-CBF / rCBF (paper law) compute = "
-            f"{_fmt(ratio, 1)}× (target ≥ {TARGETS['compute_ratio_min']:g}×: {_verdict(ok)})"
+            f"- Case {case[-1].upper()}: MPC-CBF / rCBF (paper law) compute per simulated "
+            f"second = {_fmt(ratio, 1)}× (target ≥ {TARGETS['compute_ratio_min']:g}×: "
+            f"{_verdict(ok)}); per control update (one solve every Ts against one step every "
+            f"control period) = {_fmt(c.get('ratio_per_update'), 1)}×"
         )
     lines += ["", *ratio_lines, ""]
     lines += ["### 2. One controller step vs number of targets (µs, mean / p99)", ""]
