@@ -1,4 +1,4 @@
-"""Shared fixtures of the core test suite: the CLI in-process, mission files, cached runs."""
+"""Shared fixtures of the core test suite: the repository root, the CLI in-process, cached runs."""
 
 from __future__ import annotations
 
