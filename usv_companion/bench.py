@@ -20,7 +20,6 @@ import contextlib
 import copy
 import dataclasses
 import functools
-import importlib.util
 import math
 import platform
 import statistics
@@ -74,8 +73,12 @@ def mission_variant(path: Path, overrides: dict[str, Any]) -> Mission | None:
 
 
 def has_casadi() -> bool:
-    """Whether the `mpc` extra is installed."""
-    return importlib.util.find_spec("casadi") is not None
+    """Whether the `mpc` extra is installed (and imports)."""
+    try:
+        import casadi  # noqa: F401
+    except ImportError:
+        return False
+    return True
 
 
 def case_figures(m: Mission) -> dict[str, Any]:
