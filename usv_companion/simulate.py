@@ -30,6 +30,13 @@ COLUMNS = (
 )  # fmt: skip
 
 
+#: Columns that must stay finite for a run to count as finite (state, commands, error);
+#: diagnostics such as the multiplier of (41) or the distance with no target may be inf.
+_PHYSICAL = [COLUMNS.index(c) for c in (
+    "x", "y", "psi", "u", "v", "r", "tracking_error", "tau_x", "tau_psi", "u_c", "v_c", "r_c",
+)]  # fmt: skip
+
+
 @dataclass(frozen=True)
 class SimTarget:
     """A simulated target: its motion (NED), the radius to keep (m), and how it is reported.
@@ -167,6 +174,6 @@ def simulate(
         duration_s=duration_s,
         wall_time_s=time.perf_counter() - wall0,
         step_ns=step_ns[:n_done],
-        finite=finite and bool(np.all(np.isfinite(rows[:n_done]))),
+        finite=finite and bool(np.all(np.isfinite(rows[:n_done, _PHYSICAL]))),
         limits={"tau_x": plant.tau_x_max_n, "tau_psi": plant.tau_psi_max_nm},
     )

@@ -62,6 +62,15 @@ def reciprocal_term(dist: float, r_min: float, k: float) -> tuple[float, float]:
     return 0.5 / d, -(dist ** (inv_k - 2.0)) / (2.0 * k * d * d)
 
 
+def target_gradient(
+    x: float, y: float, tg: TargetState, k: float
+) -> tuple[float, float, float, float]:
+    """One target's term of (34), its gradient dB/dx0~ (35), and dB/dx0~ . xdot_0."""
+    dx, dy = x - tg.x, y - tg.y
+    term, c = reciprocal_term(math.hypot(dx, dy), tg.r_min, k)
+    return term, c * dx, c * dy, c * (dx * tg.vx + dy * tg.vy)
+
+
 def barrier(
     ex: float, ey: float, x: float, y: float, targets: Sequence[TargetState], k: float
 ) -> float:
@@ -97,12 +106,11 @@ def safety_filter(
     gx, gy = ex, ey  # dB/dx~ (38) + sum of dB/dx0~ (35)
     target_term = 0.0  # sum of dB/dx0~ . xdot_0
     for tg in targets:
-        dx, dy = x - tg.x, y - tg.y
-        term, c = reciprocal_term(math.hypot(dx, dy), tg.r_min, k)
+        term, tgx, tgy, tdot = target_gradient(x, y, tg, k)
         b += term
-        gx += c * dx
-        gy += c * dy
-        target_term += c * (dx * tg.vx + dy * tg.vy)
+        gx += tgx
+        gy += tgy
+        target_term += tdot
     i_val = gx * cmd_vx + gy * cmd_vy - (ex * vd_x + ey * vd_y) - target_term
     j_val = alpha * b + beta
     g2 = gx * gx + gy * gy

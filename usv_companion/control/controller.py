@@ -25,7 +25,14 @@ from usv_companion.control.guard import (
     guard_rows,
     polygon_vertices,
 )
-from usv_companion.control.robust import SafetyConfig, keep_moving, predict, radii
+from usv_companion.control.robust import (
+    SafetyConfig,
+    heading_demand,
+    heading_stage,
+    per_target_filter,
+    predict,
+    radii,
+)
 from usv_companion.control.trajectory import Trajectory, TrajectoryPoint
 from usv_companion.model import VesselParams, VesselState, hydro_accel, ned_to_body
 from usv_companion.schema import spec
@@ -132,14 +139,16 @@ class Controller:
         self._v_hat: DscFilter | None = None
         self._r_c = 0.0
         self._last_tau = (0.0, 0.0)
+        self._astern = False
 
-    def _start_filters(self, h: float, s: VesselState, u_c: float, v_c: float) -> None:
+    def _start_filters(self, h: float, s: VesselState, first: float, second: float) -> None:
+        """DSC channels: (u_c, v_c) for the paper's stage, (u_d, psi_d) for the robust one."""
         t_d = self.gains.t_d
         if self.safety.robust:
             t_d = max(t_d, self.safety.filter_periods * h)
         start = self.gains.filter_start == "command"
-        self._u_hat = DscFilter(t_d, u_c if start else 0.0)
-        self._v_hat = DscFilter(t_d, v_c if start else 0.0)
+        self._u_hat = DscFilter(t_d, first if start else 0.0)
+        self._v_hat = DscFilter(t_d, second if start or self.safety.robust else 0.0)
         self._r_c = s.r
 
     def step(
@@ -160,23 +169,35 @@ class Controller:
             guard_targets, targets = radii(cfg, targets)
         d = self.trajectory.sample(t)
         ex, ey, cmd_vx, cmd_vy = tracking_command(g, s.x, s.y, d)
-        filt = safety_filter(
-            s.x, s.y, ex, ey, cmd_vx, cmd_vy, d.vx, d.vy, targets, g.alpha, g.beta, g.k
-        )
-        vx, vy = filt.vx, filt.vy
         if robust:
-            vx, vy = keep_moving(filt, (cmd_vx, cmd_vy), cfg.boundary_speed_mps)
-        u_c, v_c = ned_to_body(s.psi, vx, vy)
+            filt = per_target_filter(
+                s.x, s.y, ex, ey, (cmd_vx, cmd_vy), (d.vx, d.vy), targets, g, cfg
+            )
+            vx, vy = filt.vx, filt.vy
+            prev = s.psi if self._v_hat is None else self._v_hat.value
+            psi_d, self._astern = heading_demand(prev, s.psi, vx, vy, self._astern, cfg)
+            u_c, v_c = ned_to_body(s.psi, vx, vy)  # u_c: the command's bow component
+        else:
+            filt = safety_filter(
+                s.x, s.y, ex, ey, cmd_vx, cmd_vy, d.vx, d.vy, targets, g.alpha, g.beta, g.k
+            )
+            u_c, v_c = ned_to_body(s.psi, filt.vx, filt.vy)
         if self._u_hat is None or self._v_hat is None:
-            self._start_filters(h, s, u_c, v_c)
+            self._start_filters(h, s, u_c, psi_d if robust else v_c)
             assert self._u_hat is not None and self._v_hat is not None
         u_c_dot = self._u_hat.update(u_c, h)
-        v_c_dot = self._v_hat.update(v_c, h)
         r_c = self._r_c
-        r_c_dot, tau_x_cmd, tau_psi_cmd = dynamic_stage(
-            self.params, g, s, u_c, v_c, r_c, u_c_dot, v_c_dot
-        )
-        self._r_c = r_c + h * r_c_dot
+        if robust:
+            self._r_c = self._v_hat.update(psi_d, h)  # r_d, the rate of the heading demand
+            tau_x_cmd, tau_psi_cmd = heading_stage(
+                self.params, cfg, s, u_c, u_c_dot, psi_d, self._r_c
+            )
+        else:
+            v_c_dot = self._v_hat.update(v_c, h)
+            r_c_dot, tau_x_cmd, tau_psi_cmd = dynamic_stage(
+                self.params, g, s, u_c, v_c, r_c, u_c_dot, v_c_dot
+            )
+            self._r_c = r_c + h * r_c_dot
         act = actuate(self.params, tau_x_cmd, tau_psi_cmd)
         if robust:
             rows = guard_rows(self.params, s, guard_targets, cfg.guard_rate, _GUARD_HORIZON_M)

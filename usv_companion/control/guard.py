@@ -14,8 +14,7 @@ and u-dot = f_x + tau_x / m11, v-dot = f_y + a_y tau_psi / m33 (eqs. 18-20), so 
 affine in the inputs. The guard keeps h-ddot + 2 lam h-dot + lam^2 h >= 0, which makes
 h >= 0 forward invariant while the condition is feasible. Each target gives one row
 a . tau >= c; the closest input (in limit-normalised units) to the nominal one that meets
-every row inside the actuator polygon is found exactly: the optimum lies on one row's
-line, clipped to the polygon and the other rows, so a handful of candidates decide it.
+every row inside the actuator polygon is found exactly by `halfplanes.closest_point`.
 """
 
 from __future__ import annotations
@@ -25,6 +24,7 @@ from collections.abc import Sequence
 from typing import NamedTuple
 
 from usv_companion.control.barrier import TargetState
+from usv_companion.control.halfplanes import closest_point, least_relaxed
 from usv_companion.model import VesselParams, VesselState, hydro_accel
 
 #: A linear constraint a_x * z_x + a_psi * z_psi >= c in limit-normalised inputs.
@@ -107,31 +107,6 @@ def guard_rows(
     return rows
 
 
-def _clip_line(
-    q0: tuple[float, float],
-    direction: tuple[float, float],
-    halfplanes: Sequence[tuple[float, float]],
-    rows: Sequence[Row],
-    skip: int,
-) -> tuple[float, float] | None:
-    """Range of s for which q0 + s * direction stays in the polygon and meets the rows."""
-    lo, hi = -math.inf, math.inf
-    cons = [(a, b, 1.0) for a, b in halfplanes]
-    cons += [(-ra, -rb, -rc) for j, (ra, rb, rc) in enumerate(rows) if j != skip]
-    for a, b, bound in cons:  # a . (q0 + s d) <= bound
-        slope = a * direction[0] + b * direction[1]
-        rest = bound + 1e-12 - (a * q0[0] + b * q0[1])
-        if abs(slope) < 1e-15:
-            if rest < 0:
-                return None
-            continue
-        if slope > 0:
-            hi = min(hi, rest / slope)
-        else:
-            lo = max(lo, rest / slope)
-    return (lo, hi) if lo <= hi else None
-
-
 def enforce(
     p: VesselParams,
     halfplanes: Sequence[tuple[float, float]],
@@ -142,33 +117,19 @@ def enforce(
 ) -> GuardResult:
     """The input closest to (tau_x, tau_psi) that meets every row within the actuator set.
 
-    Distances are measured in units of the paper's limits. When no input meets every row,
-    the vertex of the actuator set with the largest worst-case normalised slack is taken.
+    Distances are measured in units of the paper's limits. When no input meets every row
+    (targets on both sides along the bow), every row is relaxed by the same smallest
+    amount that makes them compatible: the least violating input, not a corner.
     """
     sx, sp = p.tau_x_max_n, p.tau_psi_max_nm
     z = (tau_x / sx, tau_psi / sp)
     if all(a * z[0] + b * z[1] >= c for a, b, c in rows):
         return GuardResult(tau_x, tau_psi, False, True)
-    best, best_d2 = None, math.inf
-    for i, (a, b, c) in enumerate(rows):
-        n2 = a * a + b * b
-        if n2 < 1e-18:
-            continue
-        k = (c - a * z[0] - b * z[1]) / n2
-        q0 = (z[0] + k * a, z[1] + k * b)  # projection of z onto the line a . z = c
-        span = _clip_line(q0, (-b, a), halfplanes, rows, i)
-        if span is None:
-            continue
-        t = min(max(0.0, span[0]), span[1])
-        cand = (q0[0] - t * b, q0[1] + t * a)
-        d2 = (cand[0] - z[0]) ** 2 + (cand[1] - z[1]) ** 2
-        if d2 < best_d2:
-            best, best_d2 = cand, d2
-    if best is not None:
-        return GuardResult(best[0] * sx, best[1] * sp, True, True)
-
-    def worst_slack(q: tuple[float, float]) -> float:
-        return min((a * q[0] + b * q[1] - c) / math.hypot(a, b) for a, b, c in rows)
-
-    q = max(vertices, key=worst_slack)
+    need = [(-a, -b, -c) for a, b, c in rows]
+    box = [(a, b, 1.0) for a, b in halfplanes]
+    q = closest_point(z, box + need)
+    if q is not None:
+        return GuardResult(q[0] * sx, q[1] * sp, True, True)
+    found = least_relaxed(z, box, need, 1e3)
+    q = found[0] if found is not None else z
     return GuardResult(q[0] * sx, q[1] * sp, True, False)

@@ -15,11 +15,15 @@ from __future__ import annotations
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass
-from typing import Literal
+from typing import TYPE_CHECKING, Literal
 
-from usv_companion.control.barrier import FilterResult, TargetState
-from usv_companion.model import VesselParams, VesselState, rk4_step
+from usv_companion.control.barrier import FilterResult, TargetState, target_gradient
+from usv_companion.control.halfplanes import Plane, closest_point, least_relaxed
+from usv_companion.model import VesselParams, VesselState, hydro_accel, rk4_step, wrap_angle
 from usv_companion.schema import spec
+
+if TYPE_CHECKING:
+    from usv_companion.control.controller import Gains
 
 
 @dataclass(frozen=True)
@@ -57,6 +61,20 @@ class SafetyConfig:
     predict_delay: bool = spec(
         True, doc="robust: predict the state and targets forward over the measurement age"
     )
+    speed_gain: float = spec(0.5, doc="robust: surge speed gain", unit="1/s", gt=0, le=10)
+    heading_gain: float = spec(1.0, doc="robust: heading gain", unit="1/s^2", gt=0, le=20)
+    yaw_damping: float = spec(1.6, doc="robust: yaw rate gain", unit="1/s", gt=0, le=20)
+    max_speed_mps: float = spec(
+        3.0, doc="robust: largest north or east speed the filter may command", unit="m/s", gt=0
+    )
+    reverse_angle_deg: float = spec(
+        120.0, doc="robust: a command this far off the bow is made going astern", unit="deg",
+        ge=90, le=180,
+    )  # fmt: skip
+    hold_speed_mps: float = spec(
+        0.1, doc="robust: below this commanded speed the heading demand is held", unit="m/s",
+        ge=0,
+    )  # fmt: skip
 
     @property
     def robust(self) -> bool:
@@ -108,3 +126,116 @@ def keep_moving(
     if along >= speed:
         return filt.vx, filt.vy
     return filt.vx + (speed - along) * tx, filt.vy + (speed - along) * ty
+
+
+def heading_demand(
+    psi_d_prev: float,
+    psi: float,
+    vx: float,
+    vy: float,
+    astern: bool,
+    cfg: SafetyConfig,
+) -> tuple[float, bool]:
+    """Heading demand for the NED velocity command, unwrapped next to the previous demand,
+    and whether the boat should make that velocity going astern.
+
+    The bow follows the command's direction; a command more than `reverse_angle_deg` off
+    the bow (an escape backwards) is made astern, with the stern towards it, until it
+    swings back the same amount: the WAM-V brakes and reverses at about 24 m/s^2 but turns
+    round in seconds. Below `hold_speed_mps` a command's direction means little (noise
+    turns it around), so the previous demand is kept.
+    """
+    if math.hypot(vx, vy) < cfg.hold_speed_mps:
+        return psi_d_prev, astern
+    direction = math.atan2(vy, vx)
+    limit = math.radians(cfg.reverse_angle_deg)
+    off_bow = abs(wrap_angle(direction - psi))
+    if astern and math.pi - off_bow > limit:
+        astern = False
+    elif not astern and off_bow > limit:
+        astern = True
+    axis = direction + math.pi if astern else direction
+    return psi_d_prev + wrap_angle(axis - psi_d_prev), astern
+
+
+def heading_stage(
+    p: VesselParams,
+    cfg: SafetyConfig,
+    s: VesselState,
+    u_d: float,
+    u_d_dot: float,
+    psi_d: float,
+    r_d: float,
+) -> tuple[float, float]:
+    """(tau_x, tau_psi) that make the boat point along the velocity command and match its
+    speed along the bow: the robust mode's replacement for the sway channel of (56).
+
+    tau_x = m11 [-k_s (u - u_d) - f_x + u_d-dot] as in (56) with u_d the command's bow
+    component; tau_psi = (m33 / a_psi) [-k_h (psi - psi_d) - k_d (r - r_d) - f_psi] from
+    the yaw row of (15). Regulating the heading removes the yaw instability of the paper's
+    law below about 0.46 m/s and when the command points astern (PAPER-NOTES).
+    """
+    f_x, _, f_psi = hydro_accel(p, s.u, s.v, s.r)
+    tau_x = p.m11 * (-cfg.speed_gain * (s.u - u_d) - f_x + u_d_dot)
+    e_psi = wrap_angle(s.psi - psi_d)
+    tau_psi = p.m33 / p.a_psi * (-cfg.heading_gain * e_psi - cfg.yaw_damping * (s.r - r_d) - f_psi)
+    return tau_x, tau_psi
+
+
+def per_target_filter(
+    x: float,
+    y: float,
+    ex: float,
+    ey: float,
+    cmd: tuple[float, float],
+    vd: tuple[float, float],
+    targets: Sequence[TargetState],
+    gains: Gains,
+    cfg: SafetyConfig,
+) -> FilterResult:
+    """The filter (8) with one constraint (3b) per target instead of one summed barrier.
+
+    Target i has B_i = x~.x~/2 + its term of (34); its constraint is the paper's,
+    grad(B_i) . v <= alpha B_i + beta + x~ . xdot_d + dB_i/dx0~ . xdot_0. With one target
+    this is exactly (8). With several, the summed barrier of the paper has a saddle
+    between overlapping circles where its gradient vanishes; separate constraints keep
+    each circle's own push. The NED command closest to the tracking command that meets
+    every constraint and |v_n|, |v_e| <= max_speed_mps is found by
+    `halfplanes.closest_point`, then `keep_moving` is applied and the result projected
+    again; if no command meets every constraint, all are relaxed by the same least
+    amount. Diagnostics are those of the most binding target.
+    """
+    a, b0 = gains.alpha, gains.beta
+    track = 0.5 * (ex * ex + ey * ey)
+    xd_dot = ex * vd[0] + ey * vd[1]
+    planes: list[Plane] = []
+    worst = None
+    for tg in targets:
+        term, tgx, tgy, tdot = target_gradient(x, y, tg, gains.k)
+        gx, gy = ex + tgx, ey + tgy
+        b_i = track + term
+        rhs = a * b_i + b0 + xd_dot + tdot
+        planes.append((gx, gy, rhs))
+        excess = gx * cmd[0] + gy * cmd[1] - rhs
+        if worst is None or excess > worst[0]:
+            worst = (excess, b_i, gx, gy, rhs)
+    if worst is None:
+        return FilterResult(cmd[0], cmd[1], track, 0.0, 1.0, False, 0.0, 0.0)
+    excess, b_i, gx, gy, rhs = worst
+    g = math.hypot(gx, gy)
+    i_val = excess + a * b_i + b0
+    j_val = a * b_i + b0
+    if excess <= 0:
+        return FilterResult(cmd[0], cmd[1], b_i, i_val, j_val, False, 0.0, g, gx, gy)
+    vmax = cfg.max_speed_mps
+    planes += [(1.0, 0.0, vmax), (-1.0, 0.0, vmax), (0.0, 1.0, vmax), (0.0, -1.0, vmax)]
+    q = closest_point(cmd, planes)
+    lam = 2.0 * excess / (g * g) if g > 1e-12 else math.inf
+    first = FilterResult(q[0], q[1], b_i, i_val, j_val, True, lam, g, gx, gy) if q else None
+    if first is not None:
+        moved = keep_moving(first, cmd, cfg.boundary_speed_mps)
+        q2 = closest_point(moved, planes)
+        return first._replace(vx=q2[0], vy=q2[1]) if q2 else first
+    found = least_relaxed(cmd, planes[-4:], planes[:-4], 1e6)
+    q = found[0] if found is not None else (0.0, 0.0)
+    return FilterResult(q[0], q[1], b_i, i_val, j_val, True, lam, g, gx, gy)
