@@ -120,7 +120,19 @@ def vfr_hud(e: Estimate, ap: Autopilot) -> Message:
 
 def sys_status() -> Message:
     return mavlink.MAVLink_sys_status_message(
-        SENSORS, SENSORS, SENSORS, 100, 12600, -1, -1, 0, 0, 0, 0, 0, 0
+        SENSORS,
+        SENSORS,
+        SENSORS | mavlink.MAV_SYS_STATUS_GEOFENCE,
+        100,
+        12600,
+        -1,
+        -1,
+        0,
+        0,
+        0,
+        0,
+        0,
+        0,
     )
 
 

@@ -207,6 +207,15 @@ def test_realism_mismatch_and_lag_change_the_plant() -> None:
     assert t_left == pytest.approx(2250.0 * (1 - math.exp(-1.0)), rel=1e-3)
 
 
+def test_sensor_delay_reports_the_state_of_that_long_ago() -> None:
+    m = parse_mission({**MISSION, "initial_state": {"u_mps": 2.0, "heading_deg": 0.0},
+                       "sitl": {"realism": {"sensor_delay_s": 0.25}}})  # fmt: skip
+    sim = Simulation(m)
+    rows = [sim.step() for _ in range(1000)]
+    assert sim.measured().x == rows[750][1]  # the state at t = 1.0 - 0.25 s
+    assert sim.state.x > sim.measured().x > rows[0][1]
+
+
 def test_ground_truth_round_trip_and_torn_last_line(tmp_path) -> None:
     sim = Simulation(parse_mission(MISSION))
     meta = {"physics_hz": sim.physics_hz,
