@@ -1,0 +1,167 @@
+"""Decoded MAVLink messages -> checked domain values: vehicle state and target reports.
+
+Pure: messages are anything with the pymavlink field attributes, times are arguments.
+A message with any bad field (NaN, out of range, a jump beyond physical limits, a stale
+timestamp) is rejected whole; the reason is returned for counting and logging.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Any, NamedTuple
+
+from usv_companion.geo import geodetic_to_ned
+from usv_companion.mavlink.protocol import parse_ais_vessel, parse_radar_track
+from usv_companion.model import VesselState, ned_to_body
+from usv_companion.targets import Report
+
+#: A decrease of the autopilot's time_boot_ms by more than this (s) means it rebooted.
+REBOOT_BACKSTEP_S = 2.0
+
+
+@dataclass(frozen=True)
+class Limits:
+    """Plausibility limits (see `FailsafeConfig`)."""
+
+    max_speed_mps: float = 15.0
+    max_yaw_rate_rps: float = math.pi
+    jump_margin_m: float = 5.0
+
+
+class Rejected(NamedTuple):
+    """Why a message was not used."""
+
+    reason: str
+
+
+class TimedState(NamedTuple):
+    """The vehicle state and the receive times (service clock, s) of its two sources."""
+
+    state: VesselState
+    t_position: float
+    t_attitude: float
+
+    @property
+    def t(self) -> float:
+        """Time of the older of the two sources."""
+        return min(self.t_position, self.t_attitude)
+
+
+def _finite(*values: float) -> bool:
+    return all(math.isfinite(v) for v in values)
+
+
+def _valid_latlon(lat: float, lon: float) -> bool:
+    return _finite(lat, lon) and -90.0 <= lat <= 90.0 and -180.0 <= lon <= 180.0
+
+
+class StateDecoder:
+    """Vehicle state in the mission's NED frame from GLOBAL_POSITION_INT and ATTITUDE.
+
+    Position and NED velocity come from GLOBAL_POSITION_INT (geodetic, converted around the
+    mission origin), heading and yaw rate from ATTITUDE; body velocities are the NED
+    velocities rotated by the heading (`ned_to_body`).
+    """
+
+    def __init__(self, origin_lat_deg: float, origin_lon_deg: float, limits: Limits) -> None:
+        self.origin = (origin_lat_deg, origin_lon_deg)
+        self.limits = limits
+        self.reset()
+
+    def reset(self) -> None:
+        """Forget everything (after an autopilot reboot)."""
+        self._pos: tuple[float, float, float, float] | None = None  # x, y, vn, ve
+        self._pos_boot_s: float | None = None
+        self._att: tuple[float, float] | None = None  # psi, r
+        self._att_boot_s: float | None = None
+        self._t_pos = -math.inf
+        self._t_att = -math.inf
+
+    @staticmethod
+    def _order(last_boot_s: float | None, boot_s: float) -> str | None:
+        if last_boot_s is not None and boot_s <= last_boot_s:
+            return "out of order" if last_boot_s - boot_s < REBOOT_BACKSTEP_S else None
+        return None
+
+    def position(self, msg: Any, t: float) -> Rejected | None:
+        """Take a GLOBAL_POSITION_INT received at t; None if accepted."""
+        lat, lon = msg.lat * 1e-7, msg.lon * 1e-7
+        vn, ve = msg.vx / 100.0, msg.vy / 100.0
+        boot_s = msg.time_boot_ms / 1000.0
+        if not _valid_latlon(lat, lon):
+            return Rejected("position out of range")
+        lim = self.limits
+        if math.hypot(vn, ve) > lim.max_speed_mps:
+            return Rejected("speed out of range")
+        if (why := self._order(self._pos_boot_s, boot_s)) is not None:
+            return Rejected(why)
+        x, y = geodetic_to_ned(lat, lon, *self.origin)
+        if self._pos is not None and self._pos_boot_s is not None:
+            dt = abs(boot_s - self._pos_boot_s)
+            if math.hypot(x - self._pos[0], y - self._pos[1]) > lim.max_speed_mps * dt + (
+                lim.jump_margin_m
+            ):
+                return Rejected("position jump")
+        self._pos = (x, y, vn, ve)
+        self._pos_boot_s = boot_s
+        self._t_pos = t
+        return None
+
+    def attitude(self, msg: Any, t: float) -> Rejected | None:
+        """Take an ATTITUDE received at t; None if accepted."""
+        psi, r = float(msg.yaw), float(msg.yawspeed)
+        boot_s = msg.time_boot_ms / 1000.0
+        if not _finite(psi, r) or abs(psi) > 2.0 * math.pi:
+            return Rejected("heading out of range")
+        if abs(r) > self.limits.max_yaw_rate_rps:
+            return Rejected("yaw rate out of range")
+        if (why := self._order(self._att_boot_s, boot_s)) is not None:
+            return Rejected(why)
+        self._att = (psi, r)
+        self._att_boot_s = boot_s
+        self._t_att = t
+        return None
+
+    @property
+    def position_boot_s(self) -> float:
+        """The autopilot's time_boot_ms (s) of the latest accepted position (0 before one)."""
+        return self._pos_boot_s or 0.0
+
+    def current(self) -> TimedState | None:
+        """The latest state, or None until both a position and an attitude were accepted."""
+        if self._pos is None or self._att is None:
+            return None
+        x, y, vn, ve = self._pos
+        psi, r = self._att
+        u, v = ned_to_body(psi, vn, ve)
+        return TimedState(VesselState(x, y, psi, u, v, r), self._t_pos, self._t_att)
+
+
+def ais_report(
+    msg: Any, t: float, origin: tuple[float, float], limits: Limits
+) -> Report | Rejected:
+    """An AIS_VESSEL received at t as a report observed at t - tslc."""
+    a = parse_ais_vessel(msg)
+    if not _valid_latlon(a.lat_deg, a.lon_deg):
+        return Rejected("AIS position out of range")
+    if not 0 <= msg.COG < 36000 or a.sog_mps > limits.max_speed_mps:
+        return Rejected("AIS course or speed out of range")
+    x, y = geodetic_to_ned(a.lat_deg, a.lon_deg, *origin)
+    vx, vy = a.sog_mps * math.cos(a.cog_rad), a.sog_mps * math.sin(a.cog_rad)
+    return Report("ais", a.mmsi, t - a.tslc_s, x, y, vx, vy, 0.0)
+
+
+def radar_report(
+    msg: Any, t_obs: float, origin: tuple[float, float], limits: Limits
+) -> Report | Rejected:
+    """A radar-track FOLLOW_TARGET as a report observed at t_obs (service clock)."""
+    r = parse_radar_track(msg)
+    if not _valid_latlon(r.lat_deg, r.lon_deg):
+        return Rejected("radar position out of range")
+    if not _finite(r.vn_mps, r.ve_mps, r.sigma_m) or math.hypot(r.vn_mps, r.ve_mps) > (
+        limits.max_speed_mps
+    ):
+        return Rejected("radar velocity out of range")
+    x, y = geodetic_to_ned(r.lat_deg, r.lon_deg, *origin)
+    return Report("radar", r.track_id, t_obs, x, y, r.vn_mps, r.ve_mps, r.sigma_m)

@@ -1,0 +1,175 @@
+"""A thin asyncio transport around pymavlink: UDP as a DatagramProtocol, serial and TCP
+through a reader thread. Nothing here blocks the event loop.
+
+Every packet in either direction is appended to a telemetry log in pymavlink's .tlog
+format (an 8-byte big-endian microsecond UNIX time, then the raw packet), so the run can be
+read back with `mavlogdump.py`.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import os
+import socket
+import struct
+import threading
+import time
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any, BinaryIO
+
+from pymavlink.dialects.v20 import ardupilotmega as mavlink
+
+#: Called with each decoded message.
+OnMessage = Callable[[Any], None]
+
+
+class TlogWriter:
+    """Appends packets to a .tlog file."""
+
+    def __init__(self, path: Path) -> None:
+        self._f: BinaryIO = path.open("ab")
+
+    def write(self, packet: bytes) -> None:
+        self._f.write(struct.pack(">Q", int(time.time() * 1e6)) + packet)
+
+    def close(self) -> None:
+        self._f.flush()
+        self._f.close()
+
+
+def parse_endpoint(endpoint: str) -> tuple[str, str, int]:
+    """`udpin:H:P` / `udpout:H:P` / `tcp:H:P` -> (kind, host, port); anything else is serial."""
+    kind, _, rest = endpoint.partition(":")
+    if kind in ("udpin", "udpout", "udp", "tcp"):
+        host, _, port = rest.rpartition(":")
+        if not host or not port.isdigit():
+            raise ValueError(f"bad endpoint {endpoint!r}: expected {kind}:HOST:PORT")
+        return ("udpin" if kind == "udp" else kind), host, int(port)
+    return "serial", endpoint, 0
+
+
+class Transport:
+    """Packs and sends our messages, decodes incoming packets, logs both directions."""
+
+    def __init__(self, on_message: OnMessage, tlog: TlogWriter | None) -> None:
+        self.on_message = on_message
+        self.tlog = tlog
+        self.packer = mavlink.MAVLink(None, srcSystem=0, srcComponent=0)
+        self.parser = mavlink.MAVLink(None)
+        self.parser.robust_parsing = True
+        self.sent = 0
+        self.received = 0
+
+    def set_identity(self, system: int, component: int) -> None:
+        """Source system and component of the packets we send."""
+        self.packer.srcSystem, self.packer.srcComponent = system, component
+
+    def send(self, msg: Any) -> None:
+        """Pack (MAVLink 2) and send one message."""
+        buf = msg.pack(self.packer)
+        self.packer.seq = (self.packer.seq + 1) % 256
+        if self.tlog is not None:
+            self.tlog.write(buf)
+        self.sent += 1
+        self._write(buf)
+
+    def feed(self, data: bytes) -> None:
+        """Decode received bytes and hand each message on."""
+        for msg in self.parser.parse_buffer(data) or []:
+            if msg.get_type() == "BAD_DATA":
+                continue
+            self.received += 1
+            if self.tlog is not None:
+                self.tlog.write(bytes(msg.get_msgbuf()))
+            self.on_message(msg)
+
+    def _write(self, buf: bytes) -> None:
+        raise NotImplementedError
+
+    def close(self) -> None:
+        """Stop and release the link; the tlog is flushed."""
+        if self.tlog is not None:
+            self.tlog.close()
+            self.tlog = None
+
+
+class UdpTransport(Transport, asyncio.DatagramProtocol):
+    """`udpin` listens and answers the last sender; `udpout` sends to a fixed address."""
+
+    def __init__(self, on_message: OnMessage, tlog: TlogWriter | None) -> None:
+        Transport.__init__(self, on_message, tlog)
+        self._udp: asyncio.DatagramTransport | None = None
+        self.peer: tuple[str, int] | None = None
+
+    def datagram_received(self, data: bytes, addr: tuple[str, int]) -> None:
+        self.peer = addr
+        self.feed(data)
+
+    def _write(self, buf: bytes) -> None:
+        if self._udp is not None and self.peer is not None:
+            self._udp.sendto(buf, self.peer)
+
+    def close(self) -> None:
+        if self._udp is not None:
+            self._udp.close()
+        super().close()
+
+
+class ThreadTransport(Transport):
+    """Serial or TCP through pymavlink's mavutil, read by a daemon thread."""
+
+    def __init__(self, on_message: OnMessage, tlog: TlogWriter | None, conn: Any,
+                 loop: asyncio.AbstractEventLoop) -> None:  # fmt: skip
+        super().__init__(on_message, tlog)
+        self.conn = conn
+        self._loop = loop
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._reader, name="mavlink-rx", daemon=True)
+        self._thread.start()
+
+    def _reader(self) -> None:
+        while not self._stop.is_set():
+            try:
+                data = self.conn.recv(512)
+            except OSError:
+                time.sleep(0.05)
+                continue
+            if data:
+                self._loop.call_soon_threadsafe(self.feed, bytes(data))
+            else:
+                time.sleep(0.002)  # mavutil's serial and TCP ports do not block
+
+    def _write(self, buf: bytes) -> None:
+        self.conn.write(buf)
+
+    def close(self) -> None:
+        self._stop.set()
+        self._thread.join(timeout=1.0)
+        self.conn.close()
+        super().close()
+
+
+async def open_transport(
+    endpoint: str, on_message: OnMessage, tlog: TlogWriter | None = None, baud: int = 115200
+) -> Transport:
+    """Open the link an endpoint string names."""
+    kind, host, port = parse_endpoint(endpoint)
+    loop = asyncio.get_running_loop()
+    if kind in ("udpin", "udpout"):
+        proto = UdpTransport(on_message, tlog)
+        if kind == "udpin":
+            udp, _ = await loop.create_datagram_endpoint(lambda: proto, local_addr=(host, port))
+        else:
+            udp, _ = await loop.create_datagram_endpoint(lambda: proto, family=socket.AF_INET)
+            proto.peer = (host, port)
+        proto._udp = udp
+        return proto
+    os.environ.setdefault("MAVLINK20", "1")
+    from pymavlink import mavutil
+
+    device = f"tcp:{host}:{port}" if kind == "tcp" else host
+    conn = await asyncio.to_thread(
+        mavutil.mavlink_connection, device, baud=baud, autoreconnect=True
+    )
+    return ThreadTransport(on_message, tlog, conn, loop)

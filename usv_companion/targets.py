@@ -1,0 +1,145 @@
+"""The target table: AIS vessels by MMSI and radar tracks by id, predicted between reports.
+
+Pure: every method takes the time explicitly (seconds on the service's clock); no I/O.
+
+Uncertainty rule. A report observed at time t_obs with 1-sigma position accuracy sigma_0
+is predicted at constant velocity; its 1-sigma position error at age a = t - t_obs is
+sigma(a) = sqrt(sigma_0^2 + (speed_sigma * a)^2), and the controller keeps the radius
+r_min + k_sigma * sigma(a) from it. A fresh, exact report keeps r_min; an old one keeps more.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass
+from typing import Literal, NamedTuple
+
+from usv_companion.control.barrier import TargetState
+
+Source = Literal["ais", "radar"]
+
+
+class Report(NamedTuple):
+    """One target report in mission NED: position (m), velocity (m/s), sigma_0 (m)."""
+
+    source: Source
+    ident: int
+    t_obs: float
+    x: float
+    y: float
+    vx: float
+    vy: float
+    sigma_m: float
+
+
+@dataclass(frozen=True)
+class Interest:
+    """A target the mission names: its key, stand-off radius and staleness limit."""
+
+    name: str
+    source: Source
+    ident: int
+    r_min_m: float
+    accuracy_m: float
+    max_age_s: float
+
+
+class TrackView(NamedTuple):
+    """A tracked target at one instant: prediction, age and the radius the controller keeps."""
+
+    name: str
+    state: TargetState
+    age_s: float
+    sigma_m: float
+    of_interest: bool
+
+
+@dataclass(frozen=True)
+class TrackingRule:
+    """Uncertainty growth and the treatment of other traffic (see the module docstring)."""
+
+    speed_sigma_mps: float = 0.05
+    k_sigma: float = 2.0
+    r_avoid_m: float | None = None
+    other_max_age_s: float = 60.0
+    other_accuracy_m: float = 10.0
+
+
+class TargetTable:
+    """Latest report per (source, id); the mission's targets of interest and other AIS traffic."""
+
+    def __init__(self, interests: Sequence[Interest], rule: TrackingRule) -> None:
+        self.interests = list(interests)
+        self.rule = rule
+        self._by_key = {(i.source, i.ident): i for i in self.interests}
+        self._reports: dict[tuple[Source, int], Report] = {}
+
+    def clear(self) -> None:
+        """Forget every report."""
+        self._reports.clear()
+
+    def update(self, report: Report) -> bool:
+        """Store a report unless an equally new one is already held; True if stored.
+
+        Reports of radar tracks and of AIS vessels that are neither of interest nor to be
+        avoided (no `r_avoid_m`) are not kept.
+        """
+        key = (report.source, report.ident)
+        if key not in self._by_key and (report.source != "ais" or self.rule.r_avoid_m is None):
+            return False
+        old = self._reports.get(key)
+        if old is not None and old.t_obs >= report.t_obs:
+            return False
+        self._reports[key] = report
+        return True
+
+    def sigma(self, sigma_0: float, age_s: float) -> float:
+        """1-sigma position error of a report `age_s` old."""
+        return math.hypot(sigma_0, self.rule.speed_sigma_mps * max(0.0, age_s))
+
+    def _view(self, name: str, rep: Report, t: float, r_min: float, sigma_0: float,
+              of_interest: bool) -> TrackView:  # fmt: skip
+        age = t - rep.t_obs
+        dt = max(0.0, age)
+        sig = self.sigma(sigma_0, age)
+        state = TargetState(
+            rep.x + rep.vx * dt, rep.y + rep.vy * dt, rep.vx, rep.vy,
+            r_min + self.rule.k_sigma * sig,
+        )  # fmt: skip
+        return TrackView(name, state, age, sig, of_interest)
+
+    def interest_view(self, interest: Interest, t: float) -> TrackView | None:
+        """The prediction of one target of interest at t, or None before its first report."""
+        rep = self._reports.get((interest.source, interest.ident))
+        if rep is None:
+            return None
+        sigma_0 = max(interest.accuracy_m, rep.sigma_m)
+        return self._view(interest.name, rep, t, interest.r_min_m, sigma_0, True)
+
+    def others(self, t: float) -> list[TrackView]:
+        """Other AIS vessels to keep r_avoid from, forgetting those older than their limit."""
+        r_avoid = self.rule.r_avoid_m
+        out = []
+        for key, rep in list(self._reports.items()):
+            if key in self._by_key:
+                continue
+            if r_avoid is None or t - rep.t_obs > self.rule.other_max_age_s:
+                del self._reports[key]
+                continue
+            sigma_0 = max(self.rule.other_accuracy_m, rep.sigma_m)
+            out.append(self._view(f"mmsi {rep.ident}", rep, t, r_avoid, sigma_0, False))
+        return out
+
+    def missing(self) -> list[Interest]:
+        """Targets of interest never reported."""
+        return [i for i in self.interests if (i.source, i.ident) not in self._reports]
+
+    def stale(self, t: float) -> list[Interest]:
+        """Targets of interest whose last report is older than their `max_age_s` at t."""
+        return [
+            i
+            for i in self.interests
+            if (rep := self._reports.get((i.source, i.ident))) is not None
+            and t - rep.t_obs > i.max_age_s
+        ]
