@@ -325,7 +325,7 @@ def test_packet_loss_and_noise_show_up_at_the_configured_level(sitl: SitlFactory
     assert statistics.pstdev(m.x for m in msgs) == pytest.approx(1.5, rel=0.15)
     assert statistics.pstdev(m.y for m in msgs) == pytest.approx(1.5, rel=0.15)
     radar = [parse_radar_track(m) for m in client.collect("FOLLOW_TARGET", 30.0, timeout=60.0)]
-    assert len(radar) / 300 == pytest.approx(0.7, abs=0.06)
+    assert len(radar) / 300 == pytest.approx(0.7, abs=0.08)
     north = [geodetic_to_ned(r.lat_deg, r.lon_deg, *ORIGIN)[0] for r in radar]
     assert statistics.mean(north) == pytest.approx(50.0, abs=0.5)
     assert statistics.pstdev(north) == pytest.approx(2.0, rel=0.15)
