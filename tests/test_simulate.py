@@ -120,12 +120,8 @@ def test_divergence_stops_the_run_and_is_reported() -> None:
     assert len(res.series["t"]) == 11  # stopped after the first bad interval
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason="simulate() marks a run without targets as not finite: nearest_distance is inf "
-    "(min(..., default=math.inf)) and `finite` checks every logged column",
-)
 def test_run_without_targets_is_finite() -> None:
+    """No target: nearest_distance is inf, which must not make the run count as diverged."""
     p = VesselParams()
     res = simulate(p, Controller(p, Gains(), PLAN), START, [], 5.0, 20.0)
     assert np.all(np.isfinite(res.series["x"]))
