@@ -21,6 +21,7 @@ import copy
 import dataclasses
 import functools
 import math
+import os
 import platform
 import statistics
 import subprocess
@@ -367,6 +368,7 @@ def machine() -> dict[str, Any]:
         "implementation": platform.python_implementation(),
         "platform": platform.platform(),
         "numpy": np.__version__,
+        "load average at start (1/5/15 min)": " / ".join(f"{x:.2f}" for x in os.getloadavg()),
     }
     if has_casadi():
         import casadi
@@ -582,6 +584,23 @@ offline simulator, divided by the simulated time; the min distance is checked at
 ## Results
 
 {table}
+## Why the missed targets are missed
+
+- Compute ratio: the baseline is a good MPC-CBF, not the paper's MATLAB `nlmpc`
+  (163 s for 30 s, about 5 s per simulated second): CasADi builds the NLP once with exact
+  derivatives and IPOPT, warm-started, solves it in about 3 ms. It solves at 5 Hz while
+  the rCBF controller steps at 50 Hz, so per simulated second the gap is about 35×; per
+  control update (one solve against one step) it is over 300×.
+- Loop latency: the service runs its control step on its own 50 Hz timer, not on the
+  arrival of the state. State arrival → setpoint is then the phase between the SITL's
+  stream and that timer (anything from 0 to 20 ms, fixed within a run); the processing
+  itself (control tick → setpoint on the socket) is well under 1 ms at p99.
+- Service CPU: a little above 3 % of a core; at 50 Hz it goes to asyncio's per-period
+  `wait_for` (a task each period) and pymavlink decoding of the streams, not to the
+  controller (about 10 µs a step).
+- The machine is shared (see the load average): p99 figures and the 2-worker campaign
+  suffer most from other work on the two cores.
+
 ## Notes
 
 - The MPC-CBF is the re-implementation of Sec. VI in `usv_companion/control/mpc.py`

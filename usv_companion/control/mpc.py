@@ -45,7 +45,13 @@ _ACTIVE_MULTIPLIER = 1e-3
 
 @dataclass(frozen=True)
 class MpcSettings:
-    """Parameters of the MPC-CBF; defaults are the paper's (60), (63), (65), (66)."""
+    """Parameters of the MPC-CBF; defaults are the paper's.
+
+    ts: sample time of (60) (s); horizon: N; q, r: the diagonals of Q (63a), R (63b) on
+    [x, y, psi, u, v, r] errors and [tau_x, tau_psi]; gamma: of (61f); xy_box_m, the
+    half-width of the position box, heading_band, the heading box about the reference, and
+    speed_box, the bounds on |u|, |v|, |r|: (65a); max_iter, tol: IPOPT's.
+    """
 
     ts: float = 0.2
     horizon: int = 10
@@ -62,7 +68,8 @@ class MpcSettings:
 class MpcPlan(NamedTuple):
     """The last solution: predicted states (N+1 rows of x, y, psi, u, v, r), inputs
     (N rows of tau_x, tau_psi in N, N m), h of (66) per step and target, solve status, IPOPT
-    iterations."""
+    iterations. After a failed solve that has a previous plan to fall back on, `inputs` is
+    the one input applied: that plan's next."""
 
     t: float
     states: tuple[tuple[float, ...], ...]
@@ -75,7 +82,6 @@ class MpcPlan(NamedTuple):
 class _Nlp(NamedTuple):
     solver: Any
     n_targets: int
-    n_w: int
     n_dyn: int
 
 
@@ -173,7 +179,7 @@ class MpcCbfController:
             "ipopt.tol": st.tol,
             "ipopt.warm_start_init_point": "yes",
         }
-        nlp = _Nlp(ca.nlpsol("mpc_cbf", "ipopt", prob, opts), n_targets, w.numel(), 6 * n)
+        nlp = _Nlp(ca.nlpsol("mpc_cbf", "ipopt", prob, opts), n_targets, 6 * n)
         self._nlps[n_targets] = nlp
         return nlp
 
