@@ -112,8 +112,9 @@ def gps_raw_int(e: Estimate, realism: RealismConfig) -> Message:
 
 
 def vfr_hud(e: Estimate, ap: Autopilot) -> Message:
+    """VFR_HUD; throttle is the magnitude in percent (uint16), as ArduPilot sends it."""
     left, right = ap.setpoints(e.t)
-    throttle = round(50.0 * (left + right))
+    throttle = min(100, abs(round(50.0 * (left + right))))
     heading = round(math.degrees(e.state.psi)) % 360
     return mavlink.MAVLink_vfr_hud_message(0.0, math.hypot(e.vn, e.ve), heading, throttle, 0.0, 0.0)
 
