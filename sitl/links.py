@@ -5,8 +5,9 @@
 - `udpin:HOST:PORT` (or `udp:`) listens on HOST:PORT and sends to every peer heard from in
   the last `PEER_TIMEOUT_S` seconds.
 
-Each link has its own MAVLink 2 encoder (sequence numbers per link, system 1 component 1)
-and parser. Every datagram sent passes through a `drop()` callable (packet loss).
+Each link has its own `Wire` (MAVLink 2 encoder with sequence numbers per link, system 1
+component 1, and parser; signing when configured). Every datagram sent passes through a
+`drop()` callable (packet loss); rejected incoming packets are counted by reason.
 """
 
 from __future__ import annotations
@@ -14,12 +15,16 @@ from __future__ import annotations
 import ipaddress
 import socket
 import time
+from collections import Counter
 from collections.abc import Callable, Iterable
 from typing import NamedTuple
 
-from pymavlink.dialects.v20 import ardupilotmega as mavlink
+from usv_companion.mavlink import protocol
+from usv_companion.mavlink.signing import Signing
+from usv_companion.mavlink.wire import Wire
 
 from .autopilot import COMPID, SYSID, Message
+from .faults import Shaper
 
 #: A udpin peer silent for this long (wall clock) is no longer sent to.
 PEER_TIMEOUT_S = 30.0
@@ -39,17 +44,10 @@ class Endpoint(NamedTuple):
 
 def parse_endpoint(text: str) -> Endpoint:
     """`udpout:HOST:PORT` / `udpin:HOST:PORT` / `udp:HOST:PORT`; ValueError if malformed."""
-    parts = text.split(":")
-    if len(parts) != 3 or parts[0] not in ("udp", "udpin", "udpout"):
-        raise ValueError(f"{text!r}: expected udpout:HOST:PORT or udpin:HOST:PORT")
-    kind = "udpout" if parts[0] == "udpout" else "udpin"
-    try:
-        port = int(parts[2])
-    except ValueError:
-        raise ValueError(f"{text!r}: port {parts[2]!r} is not a number") from None
-    if not 0 < port < 65536 and not (kind == "udpin" and port == 0):
-        raise ValueError(f"{text!r}: port {port} is out of range")
-    return Endpoint(kind, parts[1] or "0.0.0.0", port)
+    kind, host, port = protocol.parse_endpoint(text)
+    if kind not in ("udpin", "udpout"):
+        raise ValueError(f"{text!r}: the SITL serves udpout:HOST:PORT or udpin:HOST:PORT")
+    return Endpoint(kind, host, port)
 
 
 def _is_loopback(host: str) -> bool:
@@ -60,12 +58,19 @@ def _is_loopback(host: str) -> bool:
 
 
 class UdpLink:
-    """One endpoint: a non-blocking UDP socket, its peers, a MAVLink encoder and parser."""
+    """One endpoint: a non-blocking UDP socket, its peers, a `Wire` and a fault `Shaper`."""
 
-    def __init__(self, endpoint: str, drop: Callable[[], bool] = lambda: False) -> None:
+    def __init__(
+        self,
+        endpoint: str,
+        drop: Callable[[], bool] = lambda: False,
+        signing: Signing | None = None,
+        shaper: Shaper | None = None,
+    ) -> None:
         self.endpoint = parse_endpoint(endpoint)
         self.name = endpoint
         self.drop = drop
+        self.shaper = shaper
         self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         self.sock.setblocking(False)
         kind, host, port = self.endpoint
@@ -77,10 +82,13 @@ class UdpLink:
             self.fixed = (socket.gethostbyname(host), port)
             self.sock.bind(("127.0.0.1" if _is_loopback(host) else "0.0.0.0", 0))
         self.peers: dict[Address, float] = {}
-        self.mav = mavlink.MAVLink(self, srcSystem=SYSID, srcComponent=COMPID)
-        self.mav.robust_parsing = True
+        self.rejected: Counter[str] = Counter()
+        self.wire = Wire(SYSID, COMPID, signing, self._reject)
         self.sent = 0
         self.dropped = 0
+
+    def _reject(self, reason: str) -> None:
+        self.rejected[reason] += 1
 
     def fileno(self) -> int:
         return self.sock.fileno()
@@ -93,7 +101,7 @@ class UdpLink:
         return out
 
     def write(self, buf: bytes) -> None:
-        """Called by the encoder with one packed message: send it to every destination."""
+        """Send one packet to every destination (unless `drop()` loses it)."""
         for addr in self.destinations(time.monotonic()):
             if self.drop():
                 self.dropped += 1
@@ -104,12 +112,21 @@ class UdpLink:
             except OSError:
                 pass  # nobody listening, or a full buffer: UDP is lossy, keep going
 
-    def send(self, msgs: Iterable[Message]) -> None:
+    def send(self, msgs: Iterable[Message], t: float = 0.0) -> None:
+        """Encode and send messages at simulated time t (through the shaper, if any)."""
         for msg in msgs:
-            self.mav.send(msg)
+            buf = self.wire.encode(msg)
+            for out in [buf] if self.shaper is None else self.shaper.push(t, buf):
+                self.write(out)
+
+    def flush(self, t: float) -> None:
+        """Send the delayed datagrams due at simulated time t."""
+        if self.shaper is not None:
+            for out in self.shaper.due(t):
+                self.write(out)
 
     def receive(self, now: float) -> list[Message]:
-        """Every message waiting on the socket (decoded); remembers who sent them."""
+        """Every accepted message waiting on the socket; remembers who sent them."""
         out: list[Message] = []
         while True:
             try:
@@ -118,10 +135,10 @@ class UdpLink:
                 return out
             except OSError:
                 continue  # an ICMP error reported on the socket
-            self.peers[addr] = now
-            for msg in self.mav.parse_buffer(data) or []:
-                if msg.get_type() != "BAD_DATA":
-                    out.append(msg)
+            msgs = self.wire.decode(data)
+            if msgs:
+                self.peers[addr] = now
+            out += msgs
 
     def close(self) -> None:
         self.sock.close()

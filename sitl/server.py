@@ -13,15 +13,19 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import random
 import selectors
 import sys
 import time
+from collections import Counter
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
+from usv_companion.mavlink.signing import open_signing
 from usv_companion.mission import Mission
 
+from .faults import Shaper
 from .groundtruth import GroundTruthWriter
 from .links import UdpLink
 from .simulation import Simulation
@@ -40,6 +44,7 @@ class RunStats:
     wall_time_s: float
     max_lag_s: float
     steps: int
+    rejected: dict[str, int]
 
 
 def _meta(mission: Mission, sim: Simulation, speedup: float, seed: int | None) -> dict:
@@ -77,7 +82,14 @@ def serve(
     if not speedup > 0:
         raise ValueError(f"speedup must be positive, got {speedup}")
     sim = Simulation(mission, seed, boot_unix_s=time.time())
-    links = [UdpLink(e, sim.lost) for e in endpoints]
+    signing = open_signing(mission.sitl.signing, "sitl")
+    faults = mission.sitl.faults
+    shaping = faults.duplicate > 0 or faults.reorder > 0 or faults.delay_s > 0
+    links = [
+        UdpLink(e, sim.lost, signing, Shaper(faults, random.Random(sim.rng.random())) if shaping
+                else None)
+        for e in endpoints
+    ]  # fmt: skip
     writer = None
     if log_dir is not None:
         writer = GroundTruthWriter(log_dir, sim.columns, _meta(mission, sim, speedup, seed))
@@ -95,7 +107,8 @@ def serve(
             now = time.monotonic()
             for link in links:
                 for msg in link.receive(now):
-                    link.send(sim.receive(msg))
+                    link.send(sim.receive(msg), sim.t)
+                link.flush(sim.t)
             due = math.floor((now - wall0) / h_wall)
             if n_end is not None:
                 due = min(due, n_end)
@@ -105,14 +118,17 @@ def serve(
                     writer.write(row)
                 out = sim.outgoing()
                 if out:
-                    _broadcast(links, out)
+                    _broadcast(links, out, sim.t)
             max_lag_steps = max(max_lag_steps, due - sim.k)
             wait = wall0 + (sim.k + 1) * h_wall - time.monotonic()
             if wait > 0:
                 selector.select(max(wait, MIN_WAIT_S))
     finally:
         wall = time.monotonic() - wall0
-        stats = RunStats(sim.t, wall, max_lag_steps * sim.h, sim.k)
+        rejected = sum((link.rejected for link in links), Counter())
+        stats = RunStats(sim.t, wall, max_lag_steps * sim.h, sim.k, dict(rejected))
+        if signing is not None:
+            signing.close()
         if writer is not None:
             writer.close(
                 sim_time_s=stats.sim_time_s,
@@ -125,9 +141,9 @@ def serve(
     return stats
 
 
-def _broadcast(links: Sequence[UdpLink], msgs: list) -> None:
+def _broadcast(links: Sequence[UdpLink], msgs: list, t: float = 0.0) -> None:
     for link in links:
-        link.send(msgs)
+        link.send(msgs, t)
 
 
 def banner(mission: Mission, endpoints: Sequence[str], speedup: float) -> None:

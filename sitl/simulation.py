@@ -25,6 +25,7 @@ from usv_companion.realism import DelayLine, ThrusterLag, lost, noisy_state
 
 from . import telemetry as tm
 from .autopilot import Autopilot, Message
+from .faults import within
 
 #: Columns of the ground-truth log, in order; then `tgt<i>_x`, `tgt<i>_y` per target.
 COLUMNS: tuple[str, ...] = (
@@ -58,6 +59,8 @@ class Simulation:
         self.boot_unix_s = boot_unix_s
         self.rng = random.Random(cfg.seed if seed is None else seed)
         self.autopilot = Autopilot(mission.output, cfg)
+        self.faults = cfg.faults
+        self.t_booted = 0.0  # simulated time at which the autopilot (last) booted
         self.thrusters = mission.output.thrusters
         self.plant = self.realism.plant(mission.vehicle)
         self.state: VesselState = mission.initial_state.resolve(mission.trajectory.build())
@@ -75,20 +78,37 @@ class Simulation:
         """Simulated time (s): a whole number of physics steps."""
         return self.k * self.h
 
+    @property
+    def t_boot(self) -> float:
+        """The autopilot's time since its (last) boot: what time_boot_ms says."""
+        return self.t - self.t_booted
+
+    def down(self) -> bool:
+        """Whether the autopilot is rebooting now (`sitl.faults.reboot_at_s`): it is silent."""
+        f = self.faults
+        return within(f.reboot_at_s, f.reboot_s, self.t)
+
     def lost(self) -> bool:
-        """Whether the next packet is lost (`sitl.realism.packet_loss`)."""
-        return lost(self.realism, self.rng)
+        """Whether the next packet is lost (`sitl.realism.packet_loss`, a loss burst)."""
+        f = self.faults
+        return within(f.loss_at_s, f.loss_s, self.t) or lost(self.realism, self.rng)
 
     def receive(self, msg: Message) -> list[Message]:
         """Apply one received message now (unless it is lost); return the replies."""
-        if self.lost():
+        if self.lost() or self.down():
             return []
-        return self.autopilot.handle(msg, self.t)
+        return self.autopilot.handle(msg, self.t_boot)
+
+    def _reboot(self) -> None:
+        f = self.faults
+        assert f.reboot_at_s is not None
+        self.autopilot = Autopilot(self.mission.output, self.mission.sitl)
+        self.t_booted = f.reboot_at_s + f.reboot_s
 
     def step(self) -> tuple[float, ...]:
         """Advance one physics step; the ground-truth row of the step (see `columns`)."""
         t, s = self.t, self.state
-        n_left, n_right = self.autopilot.setpoints(t)
+        n_left, n_right = self.autopilot.setpoints(self.t_boot)
         cmd_left = self.thrusters.thrust_from_normalised(n_left)
         cmd_right = self.thrusters.thrust_from_normalised(n_right)
         t_left, t_right = self.lag.update(cmd_left, cmd_right, self.h)
@@ -102,6 +122,9 @@ class Simulation:
             row += (p.x, p.y)
         self.state = rk4_step(self.plant, s, tau_x, tau_psi, self.h)
         self.k += 1
+        reboot = self.faults.reboot_at_s
+        if reboot is not None and t < reboot <= self.t:
+            self._reboot()
         if self.delay is not None:
             self.delay.push(self.t, self.state)
         return row
@@ -111,6 +134,9 @@ class Simulation:
         s = self.state
         if self.delay is not None:
             s = self.delay.get(self.t) or s
+        f = self.faults
+        if within(f.gps_glitch_at_s, f.gps_glitch_s, self.t):
+            s = s._replace(x=s.x + f.gps_glitch_m)
         return noisy_state(self.realism, s, self.rng)
 
     def target_reports(self) -> list[tm.TargetReport]:
@@ -127,10 +153,12 @@ class Simulation:
 
     def outgoing(self) -> list[Message]:
         """The messages due at the current time (streams and one-off requests)."""
-        ids = self.autopilot.due(self.t)
+        if self.down():
+            return []
+        t, ap = self.t_boot, self.autopilot
+        ids = ap.due(t)
         if not ids:
             return []
-        t, ap = self.t, self.autopilot
         est: tm.Estimate | None = None
         out: list[Message] = []
         for msg_id in ids:
@@ -151,7 +179,7 @@ class Simulation:
             elif msg_id == mavlink.MAVLINK_MSG_ID_SYS_STATUS:
                 out.append(tm.sys_status())
             elif msg_id == mavlink.MAVLINK_MSG_ID_SYSTEM_TIME:
-                out.append(tm.system_time(t, self.boot_unix_s))
+                out.append(tm.system_time(t, self.boot_unix_s + self.t_booted))
             elif msg_id == mavlink.MAVLINK_MSG_ID_SERVO_OUTPUT_RAW:
                 out.append(tm.servo_output_raw(t, ap))
             elif msg_id == mavlink.MAVLINK_MSG_ID_RC_CHANNELS:
@@ -160,7 +188,13 @@ class Simulation:
                 out.append(tm.autopilot_version())
             elif msg_id == mavlink.MAVLINK_MSG_ID_AIS_VESSEL:
                 reports = self.target_reports()
-                out += [tm.ais_vessel(r, self.origin) for r in reports if r.mmsi is not None]
+                f = self.faults
+                jump = f.ais_jump_m if within(f.ais_jump_at_s, f.ais_jump_s, self.t) else 0.0
+                out += [
+                    tm.ais_vessel(r._replace(x=r.x + jump), self.origin)
+                    for r in reports
+                    if r.mmsi is not None
+                ]
             elif msg_id == mavlink.MAVLINK_MSG_ID_FOLLOW_TARGET:
                 reports = self.target_reports()
                 out += [

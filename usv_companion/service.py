@@ -7,7 +7,11 @@ moves messages, keeps time and writes the run directory:
 
 - `mavlink.tlog`: every packet in both directions (pymavlink .tlog, read with mavlogdump);
 - `controller.csv`: one row of controller internals per engaged control period;
-- `service.log`: the log lines (each session notice is one line).
+- `service.log`: the log lines (each session notice is one line);
+- `status.json`: at the end, the session's `status()` and the packet counts.
+
+With `link.signing` set, every packet sent is signed and every packet received is checked
+(`mavlink.signing`); rejected packets are counted in the status by reason.
 
 `time_scale` runs the service's clock faster than real time, for a SITL run with
 `--speedup`: the controller's sample period h stays the simulated period 1 / rate_hz.
@@ -18,6 +22,7 @@ from __future__ import annotations
 import asyncio
 import contextlib
 import csv
+import json
 import logging
 import math
 import signal
@@ -36,7 +41,9 @@ from usv_companion.mavlink.session import (
     Send,
     Session,
 )
+from usv_companion.mavlink.signing import Signing, open_signing
 from usv_companion.mavlink.transport import TlogWriter, Transport, open_transport
+from usv_companion.mavlink.wire import Wire
 from usv_companion.mission import Mission
 from usv_companion.runner import build_controller
 
@@ -84,6 +91,7 @@ class Service:
         self.out_dir = out_dir
         self.on_tick = on_tick
         self.transport: Transport | None = None
+        self.signing: Signing | None = None
         self._csv_file: TextIO | None = None
         self._csv: Any = None
         self._log_handler: logging.Handler | None = None
@@ -131,6 +139,19 @@ class Service:
     def _on_message(self, msg: Any) -> None:
         self._dispatch(self.session.receive(msg, self.clock.now()))
 
+    def _on_reject(self, reason: str) -> None:
+        self._dispatch(self.session.rejected(reason))
+
+    def status(self) -> dict[str, Any]:
+        """The session's status with the packet counts of the link."""
+        tr = self.transport
+        return {
+            **self.session.status(),
+            "received": tr.received if tr is not None else 0,
+            "sent": tr.sent if tr is not None else 0,
+            "signing": self.signing is not None,
+        }
+
     # ----------------------------------------------------------------- run
 
     async def run(self, stop: asyncio.Event | None = None) -> int:
@@ -144,13 +165,16 @@ class Service:
                 installed.append(sig)
             except (NotImplementedError, RuntimeError):
                 pass
+        self.signing = open_signing(self.mission.link.signing, "service")
+        wire = Wire(0, 0, self.signing, self._on_reject)
         tlog = self._open_logs()
         self.transport = await open_transport(
-            self.endpoint, self._on_message, tlog, self.mission.link.baud
+            self.endpoint, self._on_message, tlog, self.mission.link.baud, wire
         )
         log.info(
-            "listening on %s, control at %g Hz, engagement mode %s",
+            "listening on %s, control at %g Hz, engagement mode %s, signing %s",
             self.endpoint, self.rate_hz, self.session.mode_name,
+            "on" if self.signing is not None else "off",
         )  # fmt: skip
         try:
             await self._control_loop(stop)
@@ -183,4 +207,8 @@ class Service:
             log.info("messages received %d, sent %d; rejected %s", tr.received, tr.sent,
                      rej or "none")  # fmt: skip
             tr.close()
+        if self.signing is not None:
+            self.signing.close()
+        if self.out_dir is not None:
+            (self.out_dir / "status.json").write_text(json.dumps(self.status(), indent=1))
         self._close_logs()

@@ -9,7 +9,9 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import Literal
 
-from usv_companion.mavlink.protocol import ROVER_MODES
+from pymavlink.dialects.v20 import ardupilotmega as mavlink
+
+from usv_companion.mavlink.protocol import ROVER_MODES, parse_endpoint
 from usv_companion.schema import ConfigError, spec
 
 #: Default engagement mode per output mode (see `EngagementConfig.mode`).
@@ -18,6 +20,48 @@ DEFAULT_MODES: dict[str, str] = {
     "rc_passthrough": "GUIDED",
     "actuator": "GUIDED",
 }
+
+
+_MESSAGE_NAMES = frozenset(m.msgname for m in mavlink.mavlink_map.values())
+
+
+@dataclass(frozen=True)
+class SigningConfig:
+    """MAVLink 2 signing of one end of the link (README, Security); off unless a key is named."""
+
+    key_file: str | None = spec(
+        None,
+        doc="file holding the 32-byte secret key as 64 hex digits (`usv-companion key` makes "
+        "one); signing is on when this or `passphrase_file` is set",
+    )
+    passphrase_file: str | None = spec(
+        None,
+        doc="file holding a passphrase (one line); the key is its SHA-256, as MAVProxy's "
+        "`signing setup PASSPHRASE` makes it",
+    )
+    timestamp_file: str | None = spec(
+        None,
+        doc="where the signing timestamp is kept across restarts (default: the key or "
+        "passphrase file's path + `.service-timestamp` or `.sitl-timestamp`)",
+    )
+    allow_unsigned: list[str] = spec(
+        ["RADIO_STATUS"], doc="messages accepted unsigned (MAVLink message names)"
+    )
+    link_id: int = spec(0, doc="link id put in our signatures", ge=0, le=255)
+
+    def check(self) -> None:
+        if self.key_file is not None and self.passphrase_file is not None:
+            raise ConfigError(
+                "passphrase_file", "give either key_file or passphrase_file, not both"
+            )
+        for i, name in enumerate(self.allow_unsigned):
+            if name not in _MESSAGE_NAMES:
+                raise ConfigError(f"allow_unsigned[{i}]", f"unknown MAVLink message {name!r}")
+
+    @property
+    def enabled(self) -> bool:
+        """Whether a key is configured."""
+        return self.key_file is not None or self.passphrase_file is not None
 
 
 @dataclass(frozen=True)
@@ -61,6 +105,28 @@ class LinkConfig:
         unit="s",
         gt=0,
     )
+    autopilot_sysid: int | None = spec(
+        None,
+        doc="system id of the autopilot (SYSID_THISMAV); unset: the first autopilot heartbeat "
+        "heard (component 1) decides",
+        ge=1,
+        le=255,
+    )
+    gcs_sysids: list[int] = spec(
+        [255],
+        doc="system ids whose commands to the service (COMMAND_LONG to component 191) are "
+        "obeyed; commands from any other system are counted and ignored",
+    )
+    signing: SigningConfig = spec(SigningConfig(), doc="MAVLink 2 signing (off by default)")
+
+    def check(self) -> None:
+        try:
+            parse_endpoint(self.connect)
+        except ValueError as e:
+            raise ConfigError("connect", str(e)) from None
+        for i, sysid in enumerate(self.gcs_sysids):
+            if not 1 <= sysid <= 255:
+                raise ConfigError(f"gcs_sysids[{i}]", f"a system id is 1..255, got {sysid}")
 
 
 @dataclass(frozen=True)
@@ -150,3 +216,16 @@ class TrackingConfig:
     other_accuracy_m: float = spec(
         10.0, doc="1-sigma position accuracy assumed for other AIS vessels", unit="m", ge=0
     )
+    sources: list[tuple[int, int]] = spec(
+        [],
+        doc="[system, component] pairs AIS_VESSEL and FOLLOW_TARGET reports are taken from "
+        "(component 0: any); empty: any component of the autopilot's system",
+    )
+
+    def check(self) -> None:
+        for i, (system, component) in enumerate(self.sources):
+            if not 1 <= system <= 255 or not 0 <= component <= 255:
+                raise ConfigError(
+                    f"sources[{i}]",
+                    f"expected [system 1..255, component 0..255], got [{system}, {component}]",
+                )

@@ -12,6 +12,43 @@ from dataclasses import dataclass
 
 from usv_companion.realism import RealismConfig
 from usv_companion.schema import spec
+from usv_companion.service_config import SigningConfig
+
+
+@dataclass(frozen=True)
+class FaultConfig:
+    """Faults the SITL injects to test the service (all off). Times are simulated seconds."""
+
+    loss_at_s: float | None = spec(
+        None, doc="start of a burst in which every packet, in and out, is lost", unit="s", ge=0
+    )
+    loss_s: float = spec(1.5, doc="length of the loss burst", unit="s", gt=0)
+    duplicate: float = spec(0.0, doc="fraction of sent datagrams sent twice", ge=0, le=1)
+    reorder: float = spec(
+        0.0, doc="fraction of sent datagrams held back and sent after the next one", ge=0, le=1
+    )
+    delay_s: float = spec(
+        0.0, doc="every sent datagram leaves this much later", unit="s", ge=0, le=5
+    )
+    ais_jump_at_s: float | None = spec(
+        None, doc="from this time AIS_VESSEL positions are off by ais_jump_m north", unit="s", ge=0
+    )
+    ais_jump_m: float = spec(100.0, doc="size of the AIS position jump", unit="m")
+    ais_jump_s: float = spec(6.0, doc="how long the AIS positions are off", unit="s", gt=0)
+    gps_glitch_at_s: float | None = spec(
+        None, doc="from this time the reported own position is off by gps_glitch_m north",
+        unit="s", ge=0,
+    )  # fmt: skip
+    gps_glitch_m: float = spec(50.0, doc="size of the GPS glitch", unit="m")
+    gps_glitch_s: float = spec(3.0, doc="how long the GPS glitch lasts", unit="s", gt=0)
+    reboot_at_s: float | None = spec(
+        None,
+        doc="the autopilot reboots at this time: silent for reboot_s, then disarmed in MANUAL "
+        "with time_boot_ms from 0 (the boat drifts on)",
+        unit="s",
+        ge=0,
+    )
+    reboot_s: float = spec(1.0, doc="how long the rebooting autopilot is silent", unit="s", gt=0)
 
 
 @dataclass(frozen=True)
@@ -56,3 +93,7 @@ class SitlConfig:
         le=255,
     )
     seed: int = spec(0, doc="seed of the noise and packet-loss generator (--seed overrides)", ge=0)
+    faults: FaultConfig = spec(FaultConfig(), doc="injected faults (all off)")
+    signing: SigningConfig = spec(
+        SigningConfig(), doc="MAVLink 2 signing of the SITL, as ArduPilot's (off by default)"
+    )

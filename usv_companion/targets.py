@@ -64,6 +64,8 @@ class TrackingRule:
     r_avoid_m: float | None = None
     other_max_age_s: float = 60.0
     other_accuracy_m: float = 10.0
+    max_speed_mps: float = 15.0
+    jump_margin_m: float = 5.0
 
 
 class TargetTable:
@@ -93,6 +95,21 @@ class TargetTable:
             return False
         self._reports[key] = report
         return True
+
+    def implausible(self, report: Report) -> bool:
+        """Whether a report is further from the last one of its target than the target can
+        have gone (max_speed_mps over the time between them, plus jump_margin_m and three
+        sigma of both positions)."""
+        old = self._reports.get((report.source, report.ident))
+        if old is None:
+            return False
+        interest = self._by_key.get((report.source, report.ident))
+        accuracy = interest.accuracy_m if interest is not None else self.rule.other_accuracy_m
+        sigma = max(accuracy, old.sigma_m) + max(accuracy, report.sigma_m)
+        reach = self.rule.max_speed_mps * abs(report.t_obs - old.t_obs)
+        return math.hypot(report.x - old.x, report.y - old.y) > (
+            reach + self.rule.jump_margin_m + 3.0 * sigma
+        )
 
     def sigma(self, sigma_0: float, age_s: float) -> float:
         """1-sigma position error of a report `age_s` old."""

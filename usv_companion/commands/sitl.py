@@ -72,7 +72,8 @@ def main(args: argparse.Namespace) -> int:
         return 1
     print(
         f"sitl: stopped at t = {stats.sim_time_s:.3f} s after {stats.wall_time_s:.2f} s wall "
-        f"(largest lag {stats.max_lag_s:.3f} s)",
+        f"(largest lag {stats.max_lag_s:.3f} s); rejected "
+        f"{', '.join(f'{k}: {v}' for k, v in stats.rejected.items()) or 'none'}",
         file=sys.stderr,
     )
     return 0

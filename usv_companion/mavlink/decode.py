@@ -18,6 +18,8 @@ from usv_companion.targets import Report
 
 #: A decrease of the autopilot's time_boot_ms by more than this (s) means it rebooted.
 REBOOT_BACKSTEP_S = 2.0
+#: A sender's timestamp may run ahead of its clock as mapped to ours by this much (s).
+FUTURE_TOLERANCE_S = 1.0
 
 
 @dataclass(frozen=True)
@@ -46,6 +48,27 @@ class TimedState(NamedTuple):
     def t(self) -> float:
         """Time of the older of the two sources."""
         return min(self.t_position, self.t_attitude)
+
+
+class SenderClock:
+    """A sender's clock mapped to ours: offset = the smallest (receive time - stamp) seen.
+
+    A stamp that maps more than `FUTURE_TOLERANCE_S` past the receive time is from the
+    future; it is rejected and does not move the offset (one bad stamp cannot make every
+    later report look old or fresh).
+    """
+
+    def __init__(self) -> None:
+        self.offset = math.inf
+
+    def future(self, stamp_s: float, t: float) -> bool:
+        """Whether `stamp_s`, received at t, is ahead of the sender's clock."""
+        return math.isfinite(self.offset) and stamp_s + self.offset > t + FUTURE_TOLERANCE_S
+
+    def update(self, stamp_s: float, t: float) -> float:
+        """Take an accepted stamp; the time on our clock it stands for."""
+        self.offset = min(self.offset, t - stamp_s)
+        return stamp_s + self.offset
 
 
 def _finite(*values: float) -> bool:
@@ -77,6 +100,11 @@ class StateDecoder:
         self._att_boot_s: float | None = None
         self._t_pos = -math.inf
         self._t_att = -math.inf
+        self.clock = SenderClock()
+
+    def from_future(self, boot_s: float, t: float) -> bool:
+        """Whether a time_boot_ms (s) received at t is ahead of the autopilot's clock."""
+        return self.clock.future(boot_s, t)
 
     @staticmethod
     def _order(last_boot_s: float | None, boot_s: float) -> str | None:
@@ -106,6 +134,7 @@ class StateDecoder:
         self._pos = (x, y, vn, ve)
         self._pos_boot_s = boot_s
         self._t_pos = t
+        self.clock.update(boot_s, t)
         return None
 
     def attitude(self, msg: Any, t: float) -> Rejected | None:
@@ -121,6 +150,7 @@ class StateDecoder:
         self._att = (psi, r)
         self._att_boot_s = boot_s
         self._t_att = t
+        self.clock.update(boot_s, t)
         return None
 
     @property

@@ -187,3 +187,30 @@ def parse_radar_track(msg: Any) -> RadarReport:
         ve_mps=float(msg.vel[1]),
         sigma_m=math.sqrt(max(0.0, 0.5 * (cov[0] + cov[1]))),
     )
+
+
+def parse_endpoint(text: str) -> tuple[str, str, int]:
+    """An endpoint string as (kind, host, port); ValueError naming the problem if malformed.
+
+    `udpin:HOST:PORT` (or `udp:`; HOST may be empty for 0.0.0.0, PORT 0 for any),
+    `udpout:HOST:PORT`, `tcp:HOST:PORT`, or a serial device: an absolute path such as
+    `/dev/serial0` or a Windows port `COM3`, as ("serial", device, 0).
+    """
+    kind, _, rest = text.partition(":")
+    if kind in ("udpin", "udpout", "udp", "tcp"):
+        kind = "udpin" if kind == "udp" else kind
+        host, sep, port = rest.rpartition(":")
+        if not sep or (not host and kind != "udpin"):
+            raise ValueError(f"{text!r}: expected {kind}:HOST:PORT")
+        if not port.isdigit():
+            raise ValueError(f"{text!r}: port {port!r} is not a number")
+        number = int(port)
+        if not 0 < number < 65536 and not (kind == "udpin" and number == 0):
+            raise ValueError(f"{text!r}: port {number} is out of range (1..65535)")
+        return kind, host or "0.0.0.0", number
+    if text.startswith("/") or (text[:3].upper() == "COM" and text[3:].isdigit()):
+        return "serial", text, 0
+    raise ValueError(
+        f"{text!r}: expected udpin:HOST:PORT, udpout:HOST:PORT, tcp:HOST:PORT or a serial "
+        "device such as /dev/serial0"
+    )

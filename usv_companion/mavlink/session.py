@@ -16,6 +16,17 @@ Failsafes latch until the pilot takes over (disarms or leaves the mode). While l
 service sends neutral thrust (state timeout, target lost with policy `neutral`), hands back
 the outputs (target lost with policy `release`) or, when the autopilot's heartbeat is lost,
 sends nothing; it sends no heartbeat of its own.
+
+Senders. Vehicle state, heartbeats and acks are taken only from the autopilot (its system
+id, component 1; `link.autopilot_sysid` or the first autopilot heartbeat heard), target
+reports only from `tracking.sources` (default: the autopilot's system), and commands to the
+service (COMMAND_LONG to component 191) only from `link.gcs_sysids`; anything else of
+those kinds is counted and ignored, as is every message with a bad field. The first of
+each kind of rejection is one notice (log line and STATUSTEXT); `status()` has the counts.
+
+Commands. MAV_CMD_DO_PAUSE_CONTINUE: param1 0 stops driving (outputs released) and keeps
+the service from engaging; 1 lets it engage again (the trajectory clock restarts). Any
+other command is answered MAV_RESULT_UNSUPPORTED.
 """
 
 from __future__ import annotations
@@ -34,6 +45,7 @@ from usv_companion.mavlink.decode import (
     REBOOT_BACKSTEP_S,
     Limits,
     Rejected,
+    SenderClock,
     StateDecoder,
     ais_report,
     radar_report,
@@ -48,6 +60,8 @@ from usv_companion.targets import Interest, TargetTable, TrackingRule
 COMPONENT_ID = mavlink.MAV_COMP_ID_ONBOARD_COMPUTER
 #: Seconds between our heartbeats.
 HEARTBEAT_PERIOD_S = 1.0
+#: Messages only the autopilot may send us.
+AUTOPILOT_KINDS = frozenset(("GLOBAL_POSITION_INT", "ATTITUDE", "COMMAND_ACK"))
 #: STATUSTEXT severities used.
 INFO, NOTICE, WARNING, CRITICAL = (
     mavlink.MAV_SEVERITY_INFO,
@@ -163,6 +177,8 @@ class Session:
                 tr.r_avoid_m,
                 tr.other_max_age_s,
                 tr.other_accuracy_m,
+                fs.max_speed_mps,
+                fs.jump_margin_m,
             ),
         )
         self._fixed = [tg for tg in mission.targets if tg.mmsi is None and tg.track_id is None]
@@ -174,6 +190,8 @@ class Session:
         self.sysid: int | None = None
         self.ap = _Autopilot()
         self.counters = Counters()
+        self.commands_accepted = 0
+        self.paused = False
         self.phase = "idle"  # idle | engaged | faulted
         self.fault = ""
         self._handover_seen = False
@@ -183,7 +201,7 @@ class Session:
         self._requests: list[_Request] = []
         self._next_heartbeat = -math.inf
         self._next_telemetry = -math.inf
-        self._clock_offsets: dict[tuple[int, int], float] = {}
+        self._radar_clocks: dict[tuple[int, int], SenderClock] = {}
         self._lost_warned: set[str] = set()
         self._t0: float | None = None
         self.last_sample: dict[str, float] | None = None
@@ -198,54 +216,119 @@ class Session:
         src = (msg.get_srcSystem(), msg.get_srcComponent())
         if kind == "HEARTBEAT":
             return self._heartbeat(msg, src, now)
-        if kind == "AIS_VESSEL":
-            return self._report(ais_report(msg, now, self.origin, self.limits))
-        if kind == "FOLLOW_TARGET":
-            stamp = msg.timestamp / 1000.0
-            offset = min(self._clock_offsets.get(src, math.inf), now - stamp)
-            self._clock_offsets[src] = offset
-            return self._report(radar_report(msg, stamp + offset, self.origin, self.limits))
-        if self.sysid is None or src != (self.sysid, 1):
+        if kind in ("AIS_VESSEL", "FOLLOW_TARGET"):
+            if not self._target_source(src):
+                return self.rejected("target report from an unconfigured source")
+            if kind == "AIS_VESSEL":
+                return self._report(ais_report(msg, now, self.origin, self.limits))
+            return self._radar(msg, src, now)
+        if kind == "COMMAND_LONG":
+            return self._command(msg, src)
+        if kind not in AUTOPILOT_KINDS:
             return []
+        if self.sysid is None or src != (self.sysid, 1):
+            return self.rejected(f"{kind} not from the autopilot")
         if kind == "COMMAND_ACK":
             return self._ack(msg)
-        handler = {"GLOBAL_POSITION_INT": self.decoder.position, "ATTITUDE": self.decoder.attitude}
-        if kind not in handler:
-            return []
-        events = self._check_reboot(msg.time_boot_ms / 1000.0, now)
-        return events + self._reject(handler[kind](msg, now))
+        boot_s = msg.time_boot_ms / 1000.0
+        if self.decoder.from_future(boot_s, now):
+            return self.rejected("timestamp from the future")
+        events = self._check_reboot(boot_s, now)
+        decode = self.decoder.position if kind == "GLOBAL_POSITION_INT" else self.decoder.attitude
+        return events + self._reject(decode(msg, now))
+
+    def rejected(self, reason: str) -> list[Event]:
+        """Count one rejected message; the first of each reason is a warning notice."""
+        if self.counters.count(reason):
+            return self._notice(WARNING, f"rejected: {reason}")
+        return []
 
     def _reject(self, r: Rejected | None) -> list[Event]:
-        if r is None:
-            return []
-        if self.counters.count(r.reason):
-            return [Notice(WARNING, f"rejected: {r.reason}")]
-        return []
+        return [] if r is None else self.rejected(r.reason)
+
+    def _target_source(self, src: tuple[int, int]) -> bool:
+        sources = self.mission.tracking.sources
+        if not sources:
+            return self.sysid is not None and src[0] == self.sysid
+        return any(src[0] == sy and comp in (0, src[1]) for sy, comp in sources)
+
+    def _radar(self, msg: Any, src: tuple[int, int], now: float) -> list[Event]:
+        stamp = msg.timestamp / 1000.0
+        clock = self._radar_clocks.setdefault(src, SenderClock())
+        if clock.future(stamp, now):
+            return self.rejected("radar timestamp from the future")
+        r = radar_report(msg, stamp + min(clock.offset, now - stamp), self.origin, self.limits)
+        if not isinstance(r, Rejected):
+            clock.update(stamp, now)
+        return self._report(r)
 
     def _report(self, r: Any) -> list[Event]:
         if isinstance(r, Rejected):
             return self._reject(r)
+        if self.targets.implausible(r):
+            return self.rejected(f"{r.source} position jump")
         self.targets.update(r)
         return []
 
+    def _command(self, msg: Any, src: tuple[int, int]) -> list[Event]:
+        if self.sysid is None or (msg.target_system, msg.target_component) != (
+            self.sysid,
+            COMPONENT_ID,
+        ):
+            return []  # for someone else
+        if src[0] not in self.mission.link.gcs_sysids:
+            return self.rejected("command not from a ground station")
+        result = mavlink.MAV_RESULT_UNSUPPORTED
+        events: list[Event] = []
+        if msg.command == mavlink.MAV_CMD_DO_PAUSE_CONTINUE:
+            result = mavlink.MAV_RESULT_DENIED
+            if msg.param1 in (0.0, 1.0):
+                result = mavlink.MAV_RESULT_ACCEPTED
+                self.commands_accepted += 1
+                events = self._pause() if msg.param1 == 0.0 else self._continue()
+        ack = mavlink.MAVLink_command_ack_message(msg.command, result, 0, 0, *src)
+        return [Send(ack), *events]
+
+    def _pause(self) -> list[Event]:
+        self.paused = True
+        if self.phase != "engaged":
+            return self._notice(NOTICE, "paused by ground station")
+        events = self._leave("idle", "paused by ground station: outputs released")
+        self._handover_seen = True
+        return events
+
+    def _continue(self) -> list[Event]:
+        if not self.paused:
+            return []
+        self.paused = False
+        self._waiting = ""
+        return self._notice(NOTICE, "continue: engaging when armed in the mode")
+
+    def status(self) -> dict[str, Any]:
+        """Phase, autopilot, commands obeyed and rejected messages by reason."""
+        return {
+            "phase": self.phase,
+            "fault": self.fault,
+            "paused": self.paused,
+            "autopilot_sysid": self.sysid,
+            "commands_accepted": self.commands_accepted,
+            "rejected": dict(self.counters.rejected),
+        }
+
     def _heartbeat(self, msg: Any, src: tuple[int, int], now: float) -> list[Event]:
-        if (
-            src[1] != 1
-            or msg.autopilot == mavlink.MAV_AUTOPILOT_INVALID
-            or msg.type
-            in (
-                mavlink.MAV_TYPE_GCS,
-                mavlink.MAV_TYPE_ONBOARD_CONTROLLER,
-            )
+        if msg.autopilot == mavlink.MAV_AUTOPILOT_INVALID or msg.type in (
+            mavlink.MAV_TYPE_GCS,
+            mavlink.MAV_TYPE_ONBOARD_CONTROLLER,
         ):
             return []
+        expected = self.sysid or self.mission.link.autopilot_sysid
+        if src[1] != 1 or (expected is not None and src[0] != expected):
+            return self.rejected("HEARTBEAT not from the autopilot")
         events: list[Event] = []
         if self.sysid is None:
             self.sysid = src[0]
             events.append(Notice(INFO, f"autopilot found: system {self.sysid}"))
             self._queue_requests()
-        elif src[0] != self.sysid:
-            return []
         ap = self.ap
         if not ap.link_ok and ap.t_heartbeat > -math.inf:
             events.append(Notice(NOTICE, "autopilot heartbeat back"))
@@ -261,7 +344,7 @@ class Session:
         if boot_s < ap.boot_s - REBOOT_BACKSTEP_S:
             ap.boot_s = boot_s
             self.decoder.reset()
-            self._clock_offsets.clear()
+            self._radar_clocks.clear()
             self._queue_requests()
             return [Notice(WARNING, "autopilot rebooted: requesting streams again")]
         ap.boot_s = max(ap.boot_s, boot_s)
@@ -362,6 +445,8 @@ class Session:
         missing = self.targets.missing()
         if missing:
             return f"no report of target {missing[0].name}"
+        if self.paused:
+            return "paused by ground station"
         return ""
 
     def _engagement(self, now: float) -> list[Event]:

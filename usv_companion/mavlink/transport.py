@@ -18,7 +18,8 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import Any, BinaryIO
 
-from pymavlink.dialects.v20 import ardupilotmega as mavlink
+from usv_companion.mavlink.protocol import parse_endpoint
+from usv_companion.mavlink.wire import Wire, for_log
 
 #: Called with each decoded message.
 OnMessage = Callable[[Any], None]
@@ -38,51 +39,43 @@ class TlogWriter:
         self._f.close()
 
 
-def parse_endpoint(endpoint: str) -> tuple[str, str, int]:
-    """`udpin:H:P` / `udpout:H:P` / `tcp:H:P` -> (kind, host, port); anything else is serial."""
-    kind, _, rest = endpoint.partition(":")
-    if kind in ("udpin", "udpout", "udp", "tcp"):
-        host, _, port = rest.rpartition(":")
-        if not host or not port.isdigit():
-            raise ValueError(f"bad endpoint {endpoint!r}: expected {kind}:HOST:PORT")
-        return ("udpin" if kind == "udp" else kind), host, int(port)
-    return "serial", endpoint, 0
-
-
 class Transport:
-    """Packs and sends our messages, decodes incoming packets, logs both directions."""
+    """Sends our messages through a `Wire`, hands on the messages it accepts, logs both ways.
 
-    def __init__(self, on_message: OnMessage, tlog: TlogWriter | None) -> None:
+    Signed packets are logged without their signature block (MAVLink guide, Logging).
+    """
+
+    def __init__(self, on_message: OnMessage, tlog: TlogWriter | None,
+                 wire: Wire | None = None) -> None:  # fmt: skip
         self.on_message = on_message
         self.tlog = tlog
-        self.packer = mavlink.MAVLink(None, srcSystem=0, srcComponent=0)
-        self.parser = mavlink.MAVLink(None)
-        self.parser.robust_parsing = True
+        self.wire = wire or Wire(0, 0)
         self.sent = 0
         self.received = 0
 
     def set_identity(self, system: int, component: int) -> None:
         """Source system and component of the packets we send."""
-        self.packer.srcSystem, self.packer.srcComponent = system, component
+        self.wire.set_identity(system, component)
 
     def send(self, msg: Any) -> None:
-        """Pack (MAVLink 2) and send one message."""
-        buf = msg.pack(self.packer)
-        self.packer.seq = (self.packer.seq + 1) % 256
+        """Pack (MAVLink 2, signed if signing is on) and send one message."""
+        buf = self.wire.encode(msg)
         if self.tlog is not None:
-            self.tlog.write(buf)
+            self.tlog.write(for_log(buf))
         self.sent += 1
         self._write(buf)
 
-    def feed(self, data: bytes) -> None:
-        """Decode received bytes and hand each message on."""
-        for msg in self.parser.parse_buffer(data) or []:
-            if msg.get_type() == "BAD_DATA":
-                continue
+    def deliver(self, msgs: list[Any]) -> None:
+        """Log and hand on accepted messages."""
+        for msg in msgs:
             self.received += 1
             if self.tlog is not None:
-                self.tlog.write(bytes(msg.get_msgbuf()))
+                self.tlog.write(for_log(bytes(msg.get_msgbuf())))
             self.on_message(msg)
+
+    def feed(self, data: bytes) -> None:
+        """Decode received bytes and hand each accepted message on."""
+        self.deliver(self.wire.decode(data))
 
     def _write(self, buf: bytes) -> None:
         raise NotImplementedError
@@ -95,16 +88,21 @@ class Transport:
 
 
 class UdpTransport(Transport, asyncio.DatagramProtocol):
-    """`udpin` listens and answers the last sender; `udpout` sends to a fixed address."""
+    """`udpin` listens and answers the last sender of an accepted packet (a datagram that
+    does not parse, or fails the signature check, does not redirect our output); `udpout`
+    sends to a fixed address."""
 
-    def __init__(self, on_message: OnMessage, tlog: TlogWriter | None) -> None:
-        Transport.__init__(self, on_message, tlog)
+    def __init__(self, on_message: OnMessage, tlog: TlogWriter | None,
+                 wire: Wire | None = None) -> None:  # fmt: skip
+        Transport.__init__(self, on_message, tlog, wire)
         self._udp: asyncio.DatagramTransport | None = None
         self.peer: tuple[str, int] | None = None
 
     def datagram_received(self, data: bytes, addr: tuple[str, int]) -> None:
-        self.peer = addr
-        self.feed(data)
+        msgs = self.wire.decode(data)
+        if msgs:
+            self.peer = addr
+        self.deliver(msgs)
 
     def _write(self, buf: bytes) -> None:
         if self._udp is not None and self.peer is not None:
@@ -120,8 +118,8 @@ class ThreadTransport(Transport):
     """Serial or TCP through pymavlink's mavutil, read by a daemon thread."""
 
     def __init__(self, on_message: OnMessage, tlog: TlogWriter | None, conn: Any,
-                 loop: asyncio.AbstractEventLoop) -> None:  # fmt: skip
-        super().__init__(on_message, tlog)
+                 loop: asyncio.AbstractEventLoop, wire: Wire | None = None) -> None:  # fmt: skip
+        super().__init__(on_message, tlog, wire)
         self.conn = conn
         self._loop = loop
         self._stop = threading.Event()
@@ -151,13 +149,17 @@ class ThreadTransport(Transport):
 
 
 async def open_transport(
-    endpoint: str, on_message: OnMessage, tlog: TlogWriter | None = None, baud: int = 115200
+    endpoint: str,
+    on_message: OnMessage,
+    tlog: TlogWriter | None = None,
+    baud: int = 115200,
+    wire: Wire | None = None,
 ) -> Transport:
-    """Open the link an endpoint string names."""
+    """Open the link an endpoint string names (framed by `wire`, default unsigned)."""
     kind, host, port = parse_endpoint(endpoint)
     loop = asyncio.get_running_loop()
     if kind in ("udpin", "udpout"):
-        proto = UdpTransport(on_message, tlog)
+        proto = UdpTransport(on_message, tlog, wire)
         if kind == "udpin":
             udp, _ = await loop.create_datagram_endpoint(lambda: proto, local_addr=(host, port))
         else:
@@ -172,4 +174,4 @@ async def open_transport(
     conn = await asyncio.to_thread(
         mavutil.mavlink_connection, device, baud=baud, autoreconnect=True
     )
-    return ThreadTransport(on_message, tlog, conn, loop)
+    return ThreadTransport(on_message, tlog, conn, loop, wire)
