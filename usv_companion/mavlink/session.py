@@ -101,7 +101,7 @@ SAMPLE_COLUMNS = (
     "t", "vehicle_time_s", "x", "y", "psi", "u", "v", "r", "x_d", "y_d", "tracking_error",
     "tau_x", "tau_psi", "tau_x_cmd", "tau_psi_cmd", "t_left", "t_right", "n_left", "n_right",
     "u_c", "v_c", "r_c", "filter_active", "B", "I", "J", "multiplier", "nearest_distance",
-    "state_age_s", "step_ns",
+    "guard_active", "guard_infeasible", "outpaced", "state_age_s", "step_ns",
 )  # fmt: skip
 
 
@@ -226,7 +226,9 @@ class Session:
             return self._command(msg, src)
         if kind not in AUTOPILOT_KINDS:
             return []
-        if self.sysid is None or src != (self.sysid, 1):
+        if self.sysid is None:
+            return []  # nobody to compare with yet
+        if src != (self.sysid, 1):
             return self.rejected(f"{kind} not from the autopilot")
         if kind == "COMMAND_ACK":
             return self._ack(msg)
@@ -576,7 +578,10 @@ class Session:
         t = now - self._t_engage
         targets = self.current_targets(t, now)
         t0 = time.perf_counter_ns()  # timing only: the control law reads no clock
-        out = self.controller.step(t, s, targets, self.h)
+        try:
+            out = self.controller.step(t, s, targets, self.h)
+        except (ArithmeticError, ValueError) as e:  # e.g. a target reported on the boat
+            return self._fail(f"controller error ({type(e).__name__}): neutral", "neutral")
         step_ns = time.perf_counter_ns() - t0
         left, right = self.encoder.normalised(out.t_left, out.t_right)
         f = out.safety
@@ -590,8 +595,9 @@ class Session:
             "tau_psi_cmd": out.tau_psi_cmd, "t_left": out.t_left, "t_right": out.t_right,
             "n_left": left, "n_right": right, "u_c": out.u_c, "v_c": out.v_c, "r_c": out.r_c,
             "filter_active": float(f.active), "B": f.B, "I": f.I, "J": f.J,
-            "multiplier": f.multiplier, "nearest_distance": nearest, "state_age_s": now - cur.t,
-            "step_ns": step_ns,
+            "multiplier": f.multiplier, "nearest_distance": nearest,
+            "guard_active": float(out.guard_active),
+            "guard_infeasible": float(not out.guard_feasible), "outpaced": float(out.outpaced), "state_age_s": now - cur.t, "step_ns": step_ns,
         }  # fmt: skip
         self.last_sample = row
         events: list[Event] = [
