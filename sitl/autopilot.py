@@ -78,6 +78,15 @@ ON_REQUEST: tuple[int, ...] = (
 )
 
 Message = Any  # a pymavlink MAVLink_message
+#: Commands whose first two parameters are whole numbers (mode, message id, interval).
+_INDEX_COMMANDS = frozenset(
+    (
+        mavlink.MAV_CMD_DO_SET_MODE,
+        mavlink.MAV_CMD_SET_MESSAGE_INTERVAL,
+        mavlink.MAV_CMD_GET_MESSAGE_INTERVAL,
+        mavlink.MAV_CMD_REQUEST_MESSAGE,
+    )
+)
 
 
 @dataclass
@@ -191,7 +200,9 @@ class Autopilot:
         else:
             p = [msg.param1, msg.param2, msg.param3, msg.param4, msg.param5, msg.param6, msg.param7]
         extra: list[Message] = []
-        if cmd == mavlink.MAV_CMD_COMPONENT_ARM_DISARM:
+        if cmd in _INDEX_COMMANDS and not all(math.isfinite(v) for v in p[:2]):
+            result = mavlink.MAV_RESULT_DENIED  # a NaN or infinite mode or message id
+        elif cmd == mavlink.MAV_CMD_COMPONENT_ARM_DISARM:
             result = self._arm(p[0])
         elif cmd == mavlink.MAV_CMD_DO_SET_MODE:
             result = self._set_mode(int(p[0]), int(p[1]))

@@ -135,7 +135,7 @@ class UdpLink:
                 return out
             except OSError:
                 continue  # an ICMP error reported on the socket
-            msgs = self.wire.decode(data)
+            msgs = self.wire.decode(data, datagram=True)
             if msgs:
                 self.peers[addr] = now
             out += msgs

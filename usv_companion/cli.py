@@ -22,6 +22,9 @@ COMMANDS: tuple[tuple[str, str, str], ...] = (
     ("demo", "usv_companion.commands.demo", "SITL + service on loopback, flown as a pilot would"),
     ("campaign", "usv_companion.commands.campaign", "randomised scenario campaign (safety check)"),
     ("bench", "usv_companion.commands.bench", "benchmarks: controllers, simulator, loop (issue 6)"),
+    ("fuzz", "usv_companion.commands.fuzz", "fuzz the MAVLink receive paths (issue 7)"),
+    ("soak", "usv_companion.commands.soak", "two simulated hours: memory and loop drift (issue 7)"),
+    ("key", "usv_companion.commands.key", "create a MAVLink 2 signing key file"),
 )
 
 

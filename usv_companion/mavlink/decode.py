@@ -186,6 +186,8 @@ def radar_report(
     msg: Any, t_obs: float, origin: tuple[float, float], limits: Limits
 ) -> Report | Rejected:
     """A radar-track FOLLOW_TARGET as a report observed at t_obs (service clock)."""
+    if not _finite(*msg.position_cov[:2]) or min(msg.position_cov[:2]) < 0:
+        return Rejected("radar position variance out of range")
     r = parse_radar_track(msg)
     if not _valid_latlon(r.lat_deg, r.lon_deg):
         return Rejected("radar position out of range")

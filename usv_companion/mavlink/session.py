@@ -597,7 +597,8 @@ class Session:
             "filter_active": float(f.active), "B": f.B, "I": f.I, "J": f.J,
             "multiplier": f.multiplier, "nearest_distance": nearest,
             "guard_active": float(out.guard_active),
-            "guard_infeasible": float(not out.guard_feasible), "outpaced": float(out.outpaced), "state_age_s": now - cur.t, "step_ns": step_ns,
+            "guard_infeasible": float(not out.guard_feasible), "outpaced": float(out.outpaced),
+            "state_age_s": now - cur.t, "step_ns": step_ns,
         }  # fmt: skip
         self.last_sample = row
         events: list[Event] = [

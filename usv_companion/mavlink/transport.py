@@ -99,7 +99,7 @@ class UdpTransport(Transport, asyncio.DatagramProtocol):
         self.peer: tuple[str, int] | None = None
 
     def datagram_received(self, data: bytes, addr: tuple[str, int]) -> None:
-        msgs = self.wire.decode(data)
+        msgs = self.wire.decode(data, datagram=True)
         if msgs:
             self.peer = addr
         self.deliver(msgs)

@@ -50,14 +50,25 @@ class Wire:
         self.packer.seq = (self.packer.seq + 1) % 256
         return self.signing.sign(buf) if self.signing is not None else buf
 
-    def decode(self, data: bytes) -> list[Any]:
-        """The accepted messages in received bytes."""
+    def _restart(self) -> None:
+        p = self.parser
+        p.buf, p.buf_index, p.expected_length = bytearray(), 0, mavlink.HEADER_LEN_V1 + 2
+
+    def decode(self, data: bytes, datagram: bool = False) -> list[Any]:
+        """The accepted messages in received bytes.
+
+        A `datagram` (UDP) holds whole packets: what is left of it unparsed is dropped, so
+        a malformed datagram cannot swallow the packets of the next ones.
+        """
         try:
             msgs = self.parser.parse_buffer(data) or []
         except Exception:  # pymavlink raises more than MAVError on hostile bytes
-            self.parser.buf, self.parser.buf_index = bytearray(), 0
+            self._restart()
             self.on_reject(BAD_PACKET)
             return []
+        if datagram and self.parser.buf_len() > 0:
+            self._restart()
+            self.on_reject(BAD_PACKET)
         out = []
         for msg in msgs:
             if msg.get_type() == "BAD_DATA":
