@@ -313,7 +313,7 @@ def test_segments_trajectory(tmp_path: Path) -> None:
         "trajectory:\n  type: segments\n  start_m: [0, 0]\n  heading_deg: 90\n  speed_mps: 1.0\n"
         "  segments: [{kind: line, length_m: 10}, {kind: arc, radius_m: 5, turn_deg: -90}]"
     )
-    m = load_mission(write(tmp_path, mission_text(trajectory=traj)))
+    m = load_mission(write(tmp_path, mission_text(trajectory=traj, targets=None)))
     path = m.trajectory.build()
     assert path.sample(10.0)[:4] == pytest.approx((0.0, 10.0, 0.0, 1.0))
     # a quarter turn to port from east ends heading north, 5 m north and 5 m east on

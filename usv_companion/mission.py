@@ -320,6 +320,16 @@ class Mission:
         for i, n in enumerate(names):
             if n in names[:i]:
                 raise ConfigError(f"targets[{i}].name", f"name {n!r} is used twice")
+        start = self.initial_state.resolve(self.trajectory.build())
+        for i, tg in enumerate(self.targets):
+            p = tg.motion().sample(0.0)
+            d = math.hypot(start.x - p.x, start.y - p.y)
+            if d <= tg.r_min_m:
+                raise ConfigError(
+                    f"targets[{i}].r_min_m",
+                    f"{tg.r_min_m:g} m covers the vessel's start, {d:.1f} m from {tg.name!r}: "
+                    "the boat must start outside every stand-off circle",
+                )
 
     def with_sim(self, sim: SimConfig) -> Mission:
         """The mission with other simulation settings (checked like the file's: ranges too)."""

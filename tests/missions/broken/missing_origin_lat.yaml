@@ -1,0 +1,6 @@
+# expect: origin.lat_deg: required key is missing
+name: broken
+origin: {lon_deg: -4.0}
+trajectory: {type: line, start_m: [-25.0, -25.0], velocity_mps: [1.0, 1.0]}
+targets:
+  - {name: buoy, r_min_m: 5.0, position_m: [0.5, -0.5]}

@@ -1,0 +1,6 @@
+# expect: targets[0].r_min_m: 40 m covers the vessel's start, 35.4 m from 'buoy': the boat must start outside every stand-off circle
+name: broken
+origin: {lat_deg: 50.0, lon_deg: -4.0}
+trajectory: {type: line, start_m: [-25.0, -25.0], velocity_mps: [1.0, 1.0]}
+targets:
+  - {name: buoy, r_min_m: 40.0, position_m: [0.5, -0.5]}

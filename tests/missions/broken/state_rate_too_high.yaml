@@ -1,0 +1,7 @@
+# expect: link.state_rate_hz: must be at most 400 Hz, got 1000
+name: broken
+origin: {lat_deg: 50.0, lon_deg: -4.0}
+trajectory: {type: line, start_m: [-25.0, -25.0], velocity_mps: [1.0, 1.0]}
+targets:
+  - {name: buoy, r_min_m: 5.0, position_m: [0.5, -0.5]}
+link: {state_rate_hz: 1000.0}

@@ -1,0 +1,6 @@
+# expect: targets[0].waypoints_m: give either velocity_mps or waypoints_m, not both
+name: broken
+origin: {lat_deg: 50.0, lon_deg: -4.0}
+trajectory: {type: line, start_m: [-25.0, -25.0], velocity_mps: [1.0, 1.0]}
+targets:
+  - {name: buoy, r_min_m: 5.0, position_m: [0.5, -0.5], velocity_mps: [1.0, 0.0], waypoints_m: [[9.0, 9.0]]}

@@ -1,0 +1,7 @@
+# expect: tracking.sources[0]: expected a list of 2 numbers, got a list
+name: broken
+origin: {lat_deg: 50.0, lon_deg: -4.0}
+trajectory: {type: line, start_m: [-25.0, -25.0], velocity_mps: [1.0, 1.0]}
+targets:
+  - {name: buoy, r_min_m: 5.0, position_m: [0.5, -0.5]}
+tracking: {sources: [[1]]}
