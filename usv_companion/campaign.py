@@ -222,6 +222,12 @@ def scenario_row(spec_: CampaignSpec, seed: int, index: int) -> dict[str, Any]:
         else 0
     )
     r = sc.realism
+    plan_speed = sc.description["plan_speed_mps"]
+    claimed = all(t["speed_mps"] <= plan_speed for t in sc.description["targets"])
+    inside = np.flatnonzero(res.series["nearest_distance"] < sc.description["r_min_m"])
+    flagged = np.flatnonzero(res.series["outpaced"] > 0)
+    entered_s = float(res.series["t"][inside[0]]) if len(inside) else None
+    reported_s = float(res.series["t"][flagged[0]]) if len(flagged) else None
     return {
         "id": index,
         "rate_hz": sc.rate_hz,
@@ -239,6 +245,9 @@ def scenario_row(spec_: CampaignSpec, seed: int, index: int) -> dict[str, Any]:
         "min_distance_m": round(res.min_distance, 4),
         "min_clearance_m": round(res.min_clearance, 4),
         "violation": bool(res.min_clearance < 0),
+        "claimed": claimed,
+        "entered_s": entered_s,
+        "outpaced_reported_s": reported_s,
         "max_tracking_error_m": round(float(err.max()), 3) if n else math.nan,
         "final_tracking_error_m": round(float(err[-1]), 3) if n else math.nan,
         "saturation_tau_x": round(sat_x, 4),
@@ -248,13 +257,21 @@ def scenario_row(spec_: CampaignSpec, seed: int, index: int) -> dict[str, Any]:
 
 
 def aggregate(rows: list[dict[str, Any]]) -> dict[str, Any]:
-    """The campaign summary (the `--json` object)."""
-    clear = np.array([r["min_clearance_m"] for r in rows])
+    """The campaign summary (the `--json` object).
+
+    `violations` counts the scenarios the guarantee covers (no target faster than the
+    planned speed) in which the boat came inside r_min; `outpaced` reports the others.
+    """
+    claimed = [r for r in rows if r["claimed"]]
+    clear = np.array([r["min_clearance_m"] for r in claimed])
     err = np.array([r["max_tracking_error_m"] for r in rows])
-    viol = [r for r in rows if r["violation"]]
-    worst = min(rows, key=lambda r: r["min_clearance_m"]) if rows else None
+    viol = [r for r in claimed if r["violation"]]
+    worst = min(claimed, key=lambda r: r["min_clearance_m"]) if claimed else None
+    other = [r for r in rows if not r["claimed"]]
+    entered = [r for r in other if r["violation"]]
     return {
         "scenarios": len(rows),
+        "claimed_scenarios": len(claimed),
         "violations": {
             "count": len(viol),
             "ids": sorted(r["id"] for r in viol)[:50],
@@ -275,7 +292,18 @@ def aggregate(rows: list[dict[str, Any]]) -> dict[str, Any]:
             else 0,
         },
         "non_finite": sum(1 for r in rows if not r["finite"]),
-        "within_0_5_m": sum(1 for r in rows if r["min_clearance_m"] <= 0.5),
+        "within_0_5_m": sum(1 for r in claimed if r["min_clearance_m"] <= 0.5),
+        "outpaced": {
+            "scenarios": len(other),
+            "entered": len(entered),
+            "reported_before_entry": sum(
+                1
+                for r in entered
+                if r["outpaced_reported_s"] is not None
+                and r["outpaced_reported_s"] <= r["entered_s"]
+            ),
+            "ids": sorted(r["id"] for r in entered)[:50],
+        },
     }
 
 

@@ -171,13 +171,20 @@ def main(args: argparse.Namespace) -> int:
     else:
         v = summary["violations"]
         c = summary["clearance_m"]
+        o = summary["outpaced"]
         print(
-            f"{spec.name} ({mode}): {summary['scenarios']} scenarios, {v['count']} inside r_min, "
+            f"{spec.name} ({mode}): {summary['scenarios']} scenarios, "
+            f"{summary['claimed_scenarios']} covered by the guarantee: {v['count']} inside r_min, "
             f"{summary['non_finite']} non-finite"
         )
+        if c:
+            print(
+                f"  clearance (min distance - r_min): min {c['min']:.3f} m, p1 {c['p1']:.3f} m, "
+                f"median {c['median']:.3f} m; worst scenario {v['worst']['id']}"
+            )
         print(
-            f"  clearance (min distance - r_min): min {c['min']:.3f} m, p1 {c['p1']:.3f} m, "
-            f"median {c['median']:.3f} m; worst scenario {v['worst']['id']}"
+            f"  {o['scenarios']} with a target faster than the planned speed (not covered): "
+            f"{o['entered']} entered, {o['reported_before_entry']} of them reported before"
         )
         print(f"  {summary['scenarios_per_minute']:.0f} scenarios/min; written to {out}/")
         if v["count"]:

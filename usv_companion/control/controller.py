@@ -12,6 +12,7 @@ The controller is pure: time and sample period are arguments, it reads no clock.
 
 from __future__ import annotations
 
+import math
 from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Literal, NamedTuple
@@ -29,6 +30,7 @@ from usv_companion.control.robust import (
     SafetyConfig,
     heading_demand,
     heading_stage,
+    is_outpaced,
     per_target_filter,
     predict,
     radii,
@@ -62,7 +64,13 @@ _GUARD_HORIZON_M = 15.0
 
 
 class StepResult(NamedTuple):
-    """Everything one step computed. Forces in N, moments in N m, velocities body-frame."""
+    """Everything one step computed. Forces in N, moments in N m, velocities body-frame.
+
+    Robust mode only: `guard_active` when the dynamic guard changed the input,
+    `guard_feasible` false when no input could meet it (the distance cannot be promised),
+    `outpaced` when a target faster than the planned speed is bearing down inside its plan
+    circle's reach: the cases the guarantee does not cover, reported.
+    """
 
     tau_x: float
     tau_psi: float
@@ -76,6 +84,9 @@ class StepResult(NamedTuple):
     ex: float
     ey: float
     safety: FilterResult
+    guard_active: bool = False
+    guard_feasible: bool = True
+    outpaced: bool = False
 
 
 def tracking_command(
@@ -166,7 +177,7 @@ class Controller:
         if robust:
             if cfg.predict_delay:
                 s, targets = predict(self.params, s, targets, self._last_tau, age)
-            guard_targets, targets = radii(cfg, targets)
+            guard_targets, targets = radii(cfg, s, targets)
         d = self.trajectory.sample(t)
         ex, ey, cmd_vx, cmd_vy = tracking_command(g, s.x, s.y, d)
         if robust:
@@ -199,16 +210,19 @@ class Controller:
             )
             self._r_c = r_c + h * r_c_dot
         act = actuate(self.params, tau_x_cmd, tau_psi_cmd)
+        guard_active, feasible, outpaced = False, True, False
         if robust:
             rows = guard_rows(self.params, s, guard_targets, cfg.guard_rate, _GUARD_HORIZON_M)
             if rows:
                 gr = enforce(
                     self.params, self._halfplanes, self._vertices, act.tau_x, act.tau_psi, rows
                 )
+                guard_active, feasible = gr.active, gr.feasible
                 if gr.active:
                     act = actuate(self.params, gr.tau_x, gr.tau_psi)
+            outpaced = is_outpaced(s, targets, math.hypot(d.vx, d.vy))
         self._last_tau = (act.tau_x, act.tau_psi)
         return StepResult(
             act.tau_x, act.tau_psi, tau_x_cmd, tau_psi_cmd, act.t_left, act.t_right,
-            u_c, v_c, r_c, ex, ey, filt,
+            u_c, v_c, r_c, ex, ey, filt, guard_active, feasible, outpaced,
         )  # fmt: skip

@@ -19,7 +19,13 @@ from typing import TYPE_CHECKING, Literal
 
 from usv_companion.control.barrier import FilterResult, TargetState, target_gradient
 from usv_companion.control.halfplanes import Plane, closest_point, least_relaxed
-from usv_companion.model import VesselParams, VesselState, hydro_accel, rk4_step, wrap_angle
+from usv_companion.model import (
+    VesselParams,
+    VesselState,
+    hydro_accel,
+    rk4_step,
+    wrap_angle,
+)
 from usv_companion.schema import spec
 
 if TYPE_CHECKING:
@@ -45,14 +51,14 @@ class SafetyConfig:
         0.05, doc="robust: guard radius = r_min + uncertainty + this", unit="m", ge=0
     )
     plan_margin_m: float = spec(
-        0.25, doc="robust: the kinematic filter hugs guard radius + this", unit="m", ge=0
+        0.05, doc="robust: the kinematic filter hugs guard radius + this", unit="m", ge=0
     )
     guard_rate: float = spec(
         0.8, doc="robust: rate lambda of the dynamic guard (h'' + 2 lam h' + lam^2 h >= 0)",
         unit="1/s", gt=0, le=10,
     )  # fmt: skip
     boundary_speed_mps: float = spec(
-        0.5, doc="robust: minimum speed along the boundary while the filter is active",
+        0.8, doc="robust: minimum speed along the boundary while the filter is active",
         unit="m/s", ge=0, le=3,
     )  # fmt: skip
     filter_periods: float = spec(
@@ -62,11 +68,26 @@ class SafetyConfig:
         True, doc="robust: predict the state and targets forward over the measurement age"
     )
     speed_gain: float = spec(0.5, doc="robust: surge speed gain", unit="1/s", gt=0, le=10)
-    heading_gain: float = spec(1.0, doc="robust: heading gain", unit="1/s^2", gt=0, le=20)
-    yaw_damping: float = spec(1.6, doc="robust: yaw rate gain", unit="1/s", gt=0, le=20)
+    heading_gain: float = spec(4.0, doc="robust: heading gain", unit="1/s^2", gt=0, le=20)
+    yaw_damping: float = spec(3.5, doc="robust: yaw rate gain", unit="1/s", gt=0, le=20)
+    max_yaw_rate_dps: float = spec(
+        45.0, doc="robust: largest yaw rate the heading stage asks for", unit="deg/s", gt=0
+    )
+    lateral_accel_mps2: float = spec(
+        1.0, doc="robust: largest turn rate times surge speed asked for", unit="m/s^2", gt=0
+    )
     max_speed_mps: float = spec(
         3.0, doc="robust: largest north or east speed the filter may command", unit="m/s", gt=0
     )
+    relevance_m: float = spec(
+        20.0, doc="robust: targets farther than this beyond their circle are ignored", unit="m",
+        gt=0,
+    )  # fmt: skip
+    reaction_s: float = spec(
+        1.0, doc="robust: the plan circle grows by this times the target's speed towards "
+        "the boat", unit="s",
+        ge=0, le=10,
+    )  # fmt: skip
     reverse_angle_deg: float = spec(
         120.0, doc="robust: a command this far off the bow is made going astern", unit="deg",
         ge=90, le=180,
@@ -82,16 +103,44 @@ class SafetyConfig:
 
 
 def radii(
-    cfg: SafetyConfig, targets: Sequence[TargetState]
+    cfg: SafetyConfig, s: VesselState, targets: Sequence[TargetState]
 ) -> tuple[list[TargetState], list[TargetState]]:
-    """(guard targets, plan targets): r_min widened by uncertainty and the two margins."""
+    """(guard targets, plan targets): r_min widened by uncertainty and the margins.
+
+    Targets farther than `relevance_m` (plus 5 s of their own speed) beyond their circle are
+    left out: their constraints cannot bind, and leaving them out keeps a step with
+    100 AIS vessels in range cheap.
+
+    The plan circle also grows by `reaction_s` times the speed at which the target itself
+    moves towards the boat, so the filter turns away from a target bearing down on it
+    early enough for the boat, which needs seconds to turn, to follow.
+    """
     guard, plan = [], []
     k, nav2 = cfg.confidence_sigmas, cfg.nav_accuracy_m**2
     for tg in targets:
         rho = tg.r_min + k * math.sqrt(nav2 + tg.sigma * tg.sigma) + cfg.guard_margin_m
+        dx, dy = s.x - tg.x, s.y - tg.y
+        d = math.hypot(dx, dy) or 1.0
+        if d - rho > cfg.relevance_m + 5.0 * math.hypot(tg.vx, tg.vy):
+            continue
         guard.append(tg._replace(r_min=rho))
-        plan.append(tg._replace(r_min=rho + cfg.plan_margin_m))
+        closing = (dx * tg.vx + dy * tg.vy) / d
+        plan.append(tg._replace(r_min=rho + cfg.plan_margin_m + cfg.reaction_s * max(0.0, closing)))
     return guard, plan
+
+
+def is_outpaced(s: VesselState, plan_targets: Sequence[TargetState], plan_speed: float) -> bool:
+    """Whether a target faster than the boat's planned speed closes in on it within twice
+    its plan radius: the guarantee assumes targets slower than the plan."""
+    for tg in plan_targets:
+        speed = math.hypot(tg.vx, tg.vy)
+        if speed <= plan_speed:
+            continue
+        dx, dy = s.x - tg.x, s.y - tg.y
+        d = math.hypot(dx, dy)
+        if d < 2.0 * tg.r_min and dx * tg.vx + dy * tg.vy > 0:
+            return True
+    return False
 
 
 def predict(
@@ -109,20 +158,26 @@ def predict(
 
 
 def keep_moving(
-    filt: FilterResult, nominal: tuple[float, float], speed: float
+    filt: FilterResult,
+    nominal: tuple[float, float],
+    speed: float,
+    target_velocity: tuple[float, float] = (0.0, 0.0),
 ) -> tuple[float, float]:
-    """The filtered NED velocity with at least `speed` along the barrier's level set.
+    """The filtered NED velocity with at least `speed`, relative to the target, along the
+    barrier's level set.
 
     The added component is perpendicular to grad(B), so B-dot and the constraint (3b) are
-    unchanged; its sense follows the unfiltered command's tangential part.
+    unchanged; its sense follows the unfiltered command's tangential part (relative to
+    the target's motion).
     """
     g = filt.grad_norm
     if not filt.active or g < 1e-12 or speed <= 0:
         return filt.vx, filt.vy
     tx, ty = -filt.gy / g, filt.gx / g
-    if tx * nominal[0] + ty * nominal[1] < 0:
+    vx0, vy0 = target_velocity
+    if tx * (nominal[0] - vx0) + ty * (nominal[1] - vy0) < 0:
         tx, ty = -tx, -ty
-    along = tx * filt.vx + ty * filt.vy
+    along = tx * (filt.vx - vx0) + ty * (filt.vy - vy0)
     if along >= speed:
         return filt.vx, filt.vy
     return filt.vx + (speed - along) * tx, filt.vy + (speed - along) * ty
@@ -171,14 +226,19 @@ def heading_stage(
     speed along the bow: the robust mode's replacement for the sway channel of (56).
 
     tau_x = m11 [-k_s (u - u_d) - f_x + u_d-dot] as in (56) with u_d the command's bow
-    component; tau_psi = (m33 / a_psi) [-k_h (psi - psi_d) - k_d (r - r_d) - f_psi] from
-    the yaw row of (15). Regulating the heading removes the yaw instability of the paper's
+    component; tau_psi = (m33 / a_psi) [-k_d (r - r_ref) - f_psi] from the yaw row of
+    (15), with r_ref = r_d - (k_h / k_d)(psi - psi_d) limited to `max_yaw_rate_dps` and to
+    `lateral_accel_mps2` / u: a fast turn skids the hull outwards (the sway balance of
+    (21) settles at v = -(m11 u + drag_v_r) r / drag_v_v), towards a target the boat is
+    turning away from. Regulating the heading removes the yaw instability of the paper's
     law below about 0.46 m/s and when the command points astern (PAPER-NOTES).
     """
     f_x, _, f_psi = hydro_accel(p, s.u, s.v, s.r)
     tau_x = p.m11 * (-cfg.speed_gain * (s.u - u_d) - f_x + u_d_dot)
     e_psi = wrap_angle(s.psi - psi_d)
-    tau_psi = p.m33 / p.a_psi * (-cfg.heading_gain * e_psi - cfg.yaw_damping * (s.r - r_d) - f_psi)
+    limit = min(math.radians(cfg.max_yaw_rate_dps), cfg.lateral_accel_mps2 / max(abs(s.u), 0.1))
+    r_ref = max(-limit, min(limit, r_d - cfg.heading_gain / cfg.yaw_damping * e_psi))
+    tau_psi = p.m33 / p.a_psi * (-cfg.yaw_damping * (s.r - r_ref) - f_psi)
     return tau_x, tau_psi
 
 
@@ -218,10 +278,10 @@ def per_target_filter(
         planes.append((gx, gy, rhs))
         excess = gx * cmd[0] + gy * cmd[1] - rhs
         if worst is None or excess > worst[0]:
-            worst = (excess, b_i, gx, gy, rhs)
+            worst = (excess, b_i, gx, gy, (tg.vx, tg.vy))
     if worst is None:
         return FilterResult(cmd[0], cmd[1], track, 0.0, 1.0, False, 0.0, 0.0)
-    excess, b_i, gx, gy, rhs = worst
+    excess, b_i, gx, gy, v0 = worst
     g = math.hypot(gx, gy)
     i_val = excess + a * b_i + b0
     j_val = a * b_i + b0
@@ -233,7 +293,7 @@ def per_target_filter(
     lam = 2.0 * excess / (g * g) if g > 1e-12 else math.inf
     first = FilterResult(q[0], q[1], b_i, i_val, j_val, True, lam, g, gx, gy) if q else None
     if first is not None:
-        moved = keep_moving(first, cmd, cfg.boundary_speed_mps)
+        moved = keep_moving(first, cmd, cfg.boundary_speed_mps, v0)
         q2 = closest_point(moved, planes)
         return first._replace(vx=q2[0], vy=q2[1]) if q2 else first
     found = least_relaxed(cmd, planes[-4:], planes[:-4], 1e6)
