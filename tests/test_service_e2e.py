@@ -26,6 +26,7 @@ from usv_companion.demo import PILOT_COMPID, PILOT_SYSID, Pilot, free_udp_port
 from usv_companion.geo import ned_to_geodetic
 from usv_companion.mavlink.protocol import ROVER_MODES, ais_vessel_fields
 from usv_companion.mavlink.transport import open_transport
+from usv_companion.mavlink.wire import Wire
 from usv_companion.mission import load_mission
 from usv_companion.service import Service
 
@@ -120,7 +121,9 @@ class Rig:
 
 
 @asynccontextmanager
-async def rig(tmp_path: Path, mission_path: Path, mode: str | None = None) -> AsyncIterator[Rig]:
+async def rig(
+    tmp_path: Path, mission_path: Path, mode: str | None = None, pilot_wire: Wire | None = None
+) -> AsyncIterator[Rig]:
     mission = load_mission(mission_path)
     relay_port, service_port, pilot_port = free_udp_port(), free_udp_port(), free_udp_port()
     loop = asyncio.get_running_loop()
@@ -140,15 +143,15 @@ async def rig(tmp_path: Path, mission_path: Path, mode: str | None = None) -> As
     service = Service(mission, f"udpin:127.0.0.1:{service_port}", tmp_path / "svc", SPEEDUP)
     pilot = Pilot(ROVER_MODES[mode or service.session.mode_name])
     pilot.want_armed = False
-    pilot.transport = await open_transport(f"udpin:127.0.0.1:{pilot_port}", pilot.on_message)
+    pilot.transport = await open_transport(
+        f"udpin:127.0.0.1:{pilot_port}", pilot.on_message, wire=pilot_wire
+    )
     pilot.transport.set_identity(PILOT_SYSID, PILOT_COMPID)
     pilot_stop = asyncio.Event()
     tasks = [asyncio.create_task(service.run(stop)), asyncio.create_task(pilot.fly(pilot_stop))]
     try:
         r = Rig(relay, pilot, service, sitl_dir)
         await pilot.heard.wait()
-        # work-around: the SITL's VFR_HUD cannot pack a negative throttle (reverse thrust)
-        pilot.command(mavlink.MAV_CMD_SET_MESSAGE_INTERVAL, mavlink.MAVLINK_MSG_ID_VFR_HUD, -1.0)
         await r.until(lambda: service.session.sysid is not None and service.session.ap.link_ok)
         yield r
     finally:
