@@ -7,6 +7,7 @@ Uses the loopback rig of test_service_e2e (SITL child process, relay, service, p
 
 from __future__ import annotations
 
+import itertools
 import math
 from pathlib import Path
 from typing import Any
@@ -70,7 +71,7 @@ async def test_duplicated_reordered_delayed_packets_keep_r_min(
         assert r.service.session.phase == "engaged"
         rejected = r.service.session.counters.rejected
     seqs = [m.get_seq() for m in r.relay.to_service]
-    backwards = sum(0 < (a - b) % 256 < 128 for a, b in zip(seqs, seqs[1:], strict=False))
+    backwards = sum(0 < (a - b) % 256 < 128 for a, b in itertools.pairwise(seqs))
     if "duplicate" in faults:
         assert rejected["out of order"] > 0  # the copies of state messages
     if "reorder" in faults:
