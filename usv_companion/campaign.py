@@ -164,15 +164,18 @@ def draw(spec_: CampaignSpec, seed: int, index: int) -> Scenario:
     )
     rate = rng.choice(spec_.rates_hz)
     # Start outside every unsafe circle: push targets that would start on the boat away.
-    targets = [_clear_of_start(tg, initial, spec_) for tg in targets]
+    cleared = [_clear_of_start(tg, initial) for tg in targets]
     desc = {
         "plan": "curved" if curved else "straight",
         "plan_speed_mps": round(speed, 3),
         "turn_deg": round(math.degrees(turn), 1),
         "targets": desc_targets,
         "r_min_m": round(r_min, 3),
+        "moved_at_start": [
+            k for k, (a, b) in enumerate(zip(targets, cleared, strict=True)) if a != b
+        ],
     }
-    return Scenario(index, rate, traj, initial, targets, realism, nav_sigma,
+    return Scenario(index, rate, traj, initial, cleared, realism, nav_sigma,
                     tc + spec_.after_s, desc)  # fmt: skip
 
 
@@ -186,8 +189,8 @@ def _bounded_bias(rng: random.Random, sigma: float, bound_sigmas: float) -> tupl
             return (bx, by)
 
 
-def _clear_of_start(tg: SimTarget, s0: VesselState, spec_: CampaignSpec) -> SimTarget:
-    """The target, moved along its own track if it would start within 2 r_min of the boat."""
+def _clear_of_start(tg: SimTarget, s0: VesselState) -> SimTarget:
+    """The target, moved straight away from the boat if it would start within 2 r_min."""
     p = tg.motion.sample(0.0)
     if math.hypot(p.x - s0.x, p.y - s0.y) >= 2.0 * tg.r_min + 3.0 * tg.sigma:
         return tg

@@ -64,7 +64,8 @@ def polygon_vertices(halfplanes: Sequence[tuple[float, float]]) -> list[tuple[fl
             if abs(det) < 1e-12:
                 continue
             z = ((b2 - b1) / det, (a1 - a2) / det)
-            if all(a * z[0] + b * z[1] <= 1.0 + 1e-9 for a, b in halfplanes):
+            fits = all(a * z[0] + b * z[1] <= 1.0 + 1e-9 for a, b in halfplanes)
+            if fits and all(math.dist(z, q) > 1e-9 for q in out):
                 out.append(z)
     return out
 

@@ -1,0 +1,106 @@
+"""The scenario campaign: deterministic draws, the safety claim on a small campaign, rerun
+by id, and the same results on a Dask cluster."""
+
+from __future__ import annotations
+
+import json
+import math
+from pathlib import Path
+
+import pytest
+
+from usv_companion.campaign import CampaignSpec, draw, scenario_row
+from usv_companion.commands.campaign import load_spec, run_campaign
+
+SPEC_FILE = Path(__file__).resolve().parents[1] / "config" / "campaign.yaml"
+
+
+@pytest.fixture(scope="module")
+def spec() -> CampaignSpec:
+    return load_spec(str(SPEC_FILE))
+
+
+def test_scenarios_depend_only_on_seed_and_id(spec: CampaignSpec) -> None:
+    a = [draw(spec, 5, i).description for i in (3, 1, 2)]
+    b = [draw(spec, 5, i).description for i in (1, 2, 3)]
+    assert a == [b[2], b[0], b[1]]
+    assert draw(spec, 5, 1).description != draw(spec, 6, 1).description
+
+
+def test_drawn_scenarios_stay_in_the_spec_ranges(spec: CampaignSpec) -> None:
+    for i in range(200):
+        sc = draw(spec, 1, i)
+        r = sc.realism
+        assert spec.plan_speed_mps[0] <= sc.description["plan_speed_mps"] <= spec.plan_speed_mps[1]
+        assert spec.targets[0] <= len(sc.targets) <= spec.targets[1]
+        assert sc.rate_hz in spec.rates_hz
+        assert spec.delay_s[0] <= r.sensor_delay_s <= spec.delay_s[1]
+        assert r.position_noise_m <= spec.position_noise_m
+        assert abs(r.mass_scale - 1) <= spec.mismatch and abs(r.drag_scale - 1) <= spec.mismatch
+        for tg in sc.targets:
+            assert math.hypot(*tg.bias) <= spec.safety.confidence_sigmas * tg.sigma + 1e-12
+            p = tg.motion.sample(0.0)
+            assert math.hypot(p.x - sc.initial.x, p.y - sc.initial.y) > tg.r_min
+            assert math.hypot(p.vx, p.vy) <= spec.target_speed_mps[1] + 1e-9
+        if 0 in sc.description["moved_at_start"] or sc.description["plan"] == "curved":
+            continue  # pushed clear of the start, or met on the corner arc
+        first = sc.targets[0].motion.sample(spec.encounter_s)
+        plan = sc.trajectory.sample(spec.encounter_s)
+        limit = max(map(abs, spec.offset_m)) + 1e-9
+        assert math.hypot(first.x - plan.x, first.y - plan.y) <= limit
+
+
+def test_small_campaign_keeps_r_min_in_every_covered_scenario(spec: CampaignSpec) -> None:
+    rows = run_campaign(spec, seed=11, n=48, workers=2)
+    assert [r["id"] for r in rows] == list(range(48))
+    covered = [r for r in rows if r["claimed"]]
+    assert len(covered) > 30
+    assert all(r["finite"] for r in rows)
+    assert min(r["min_clearance_m"] for r in covered) >= 0.0
+    # and it hugs: some covered scenario comes within 0.5 m of r_min
+    assert min(r["min_clearance_m"] for r in covered) < 0.5
+
+
+def test_the_paper_law_enters_the_circle_in_the_same_campaign(spec: CampaignSpec) -> None:
+    paper = load_spec(str(SPEC_FILE), safety="paper")
+    rows = [scenario_row(paper, 11, i) for i in range(6)]
+    assert sum(r["violation"] for r in rows) >= 3
+
+
+def test_cli_summary_and_rerun_by_id(run_cli, tmp_path: Path) -> None:
+    res = run_cli("campaign", str(SPEC_FILE), "--scenarios", "4", "--seed", "2", "--workers",
+                  "1", "--json", "--no-plots", "--out", str(tmp_path / "c"))  # fmt: skip
+    assert res.code == 0
+    summary = json.loads(res.out)
+    keys = ("scenarios", "claimed_scenarios", "violations", "clearance_m",
+            "max_tracking_error_m", "non_finite", "outpaced", "scenarios_per_minute")  # fmt: skip
+    assert set(keys) <= set(summary)
+    assert summary["scenarios"] == 4
+    csv_rows = (tmp_path / "c" / "scenarios.csv").read_text().splitlines()
+    assert len(csv_rows) == 5
+    one = run_cli("campaign", str(SPEC_FILE), "--seed", "2", "--scenario", "3", "--json",
+                  "--no-plots", "--out", str(tmp_path / "r"))  # fmt: skip
+    again = json.loads(one.out)
+    header = csv_rows[0].split(",")
+    row = dict(zip(header, csv_rows[4].split(","), strict=True))
+    assert again["min_distance_m"] == pytest.approx(float(row["min_distance_m"]), abs=1e-4)
+    assert (tmp_path / "r" / "scenario-3" / "timeseries.csv").exists()
+
+
+def test_a_broken_spec_is_one_line_naming_the_key(run_cli, tmp_path: Path) -> None:
+    bad = tmp_path / "bad.yaml"
+    bad.write_text("plan_speed_mps: [2.0, 0.5]\n")
+    res = run_cli("campaign", str(bad), "--scenarios", "1")
+    assert res.code == 2
+    assert f"{bad}: plan_speed_mps: range [2, 0.5] is empty" in res.err
+
+
+def test_dask_cluster_gives_the_same_rows(spec: CampaignSpec) -> None:
+    distributed = pytest.importorskip("distributed")
+    with distributed.LocalCluster(
+        n_workers=2, threads_per_worker=1, host="127.0.0.1", dashboard_address=None,
+        processes=True,
+    ) as cluster:  # fmt: skip
+        rows = run_campaign(spec, seed=3, n=4, scheduler=cluster.scheduler_address)
+    local = [scenario_row(spec, 3, i) for i in range(4)]
+    assert rows == local

@@ -1,0 +1,249 @@
+"""The robust mode's terms, each against an independent computation."""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from usv_companion.control.allocation import allocate
+from usv_companion.control.barrier import FilterResult, TargetState, safety_filter
+from usv_companion.control.controller import Controller, Gains
+from usv_companion.control.guard import (
+    actuator_halfplanes,
+    enforce,
+    guard_rows,
+    polygon_vertices,
+)
+from usv_companion.control.robust import (
+    SafetyConfig,
+    heading_demand,
+    heading_stage,
+    keep_moving,
+    per_target_filter,
+    predict,
+    radii,
+)
+from usv_companion.control.trajectory import LineTrajectory
+from usv_companion.model import VesselParams, VesselState, rk4_step
+
+P = VesselParams()
+LAM = 0.8
+
+states = st.builds(
+    VesselState,
+    st.floats(-6, 6), st.floats(-6, 6), st.floats(-math.pi, math.pi),
+    st.floats(-1.5, 2.5), st.floats(-0.5, 0.5), st.floats(-0.4, 0.4),
+)  # fmt: skip
+targets = st.builds(
+    TargetState,
+    st.floats(-20, 20), st.floats(-20, 20), st.floats(-1.5, 1.5), st.floats(-1.5, 1.5),
+    st.just(5.0),
+)  # fmt: skip
+
+
+def distance_along(s: VesselState, tg: TargetState, tau: tuple[float, float], t: float) -> float:
+    """||p(t) - p0(t)|| after integrating (15) for t seconds under a held input."""
+    n = 200
+    for _ in range(n):
+        s = rk4_step(P, s, tau[0], tau[1], t / n)
+    return math.hypot(s.x - (tg.x + tg.vx * t), s.y - (tg.y + tg.vy * t))
+
+
+@settings(max_examples=60, deadline=None)
+@given(s=states, tg=targets, z=st.tuples(st.floats(-1, 1), st.floats(-1, 1)))
+def test_guard_row_is_the_second_order_barrier_of_the_model(s, tg, z) -> None:
+    """a . z - c = h'' + 2 lam h' + lam^2 h, with h'' and h' by finite differences of (15)."""
+    d0 = math.hypot(s.x - tg.x, s.y - tg.y)
+    if not 5.5 < d0 < 18.0:
+        return
+    rows = guard_rows(P, s, [tg], LAM, horizon_m=1e9)
+    assert len(rows) == 1
+    a, b, c = rows[0]
+    tau = (z[0] * P.tau_x_max_n, z[1] * P.tau_psi_max_nm)
+    dt = 1e-3
+    hp, hm = distance_along(s, tg, tau, dt), distance_along(s, tg, tau, -dt)
+    h_dot = (hp - hm) / (2 * dt)
+    h_ddot = (hp - 2 * d0 + hm) / dt**2
+    expected = h_ddot + 2 * LAM * h_dot + LAM**2 * (d0 - tg.r_min)
+    assert a * z[0] + b * z[1] - c == pytest.approx(expected, abs=2e-3, rel=1e-3)
+
+
+HALF = actuator_halfplanes(P)
+VERTS = polygon_vertices(HALF)
+
+
+def reachable(tau_x: float, tau_psi: float) -> bool:
+    left, right = allocate(P, tau_x, tau_psi)
+    split = abs(left + right - tau_x) < 1e-6 and abs((left - right) - tau_psi) < 1e-6
+    return split and abs(tau_x) <= P.tau_x_max_n + 1e-6 and abs(tau_psi) <= P.tau_psi_max_nm + 1e-6
+
+
+def test_actuator_polygon_is_the_thruster_diamond_inside_the_box() -> None:
+    assert sorted((round(x, 6) + 0.0, round(y, 6) + 0.0) for x, y in VERTS) == [
+        (-1.0, 0.0), (0.0, -1.0), (0.0, 1.0), (1.0, 0.0)
+    ]  # fmt: skip  # 2 x 2250 N at 2 m: |tau_x|/2 + |tau_psi| <= 2250 (normalised by 4500)
+    big = dataclasses.replace(P, thruster_max_n=4500.0)
+    assert len(polygon_vertices(actuator_halfplanes(big))) == 4  # the paper's box
+
+
+@settings(max_examples=40, deadline=None)
+@given(s=states, tg=targets, z=st.tuples(st.floats(-1, 1), st.floats(-1, 1)))
+def test_enforce_returns_the_closest_reachable_input_meeting_the_rows(s, tg, z) -> None:
+    rows = guard_rows(P, s, [tg], LAM, horizon_m=1e9)
+    if not rows:
+        return
+    zx, zp = z[0] * 0.5, z[1] * 0.5  # a reachable nominal (inside the diamond)
+    tau = (zx * P.tau_x_max_n, zp * P.tau_psi_max_nm)
+    g = enforce(P, HALF, VERTS, *tau, rows)
+    q = (g.tau_x / P.tau_x_max_n, g.tau_psi / P.tau_psi_max_nm)
+    assert reachable(g.tau_x, g.tau_psi)
+    a, b, c = rows[0]
+    grid = np.linspace(-1, 1, 201)
+    gx, gp = np.meshgrid(grid, grid)
+    ok = (np.abs(gx) + np.abs(gp) <= 1.0) & (a * gx + b * gp >= c)
+    if g.feasible:
+        assert a * q[0] + b * q[1] >= c - 1e-9
+        if ok.any():
+            best = np.min(np.hypot(gx[ok] - zx, gp[ok] - zp))
+            assert math.hypot(q[0] - zx, q[1] - zp) <= best + 1e-9
+    else:
+        assert not ok.any()
+
+
+def test_enforce_splits_the_difference_between_targets_fore_and_aft() -> None:
+    """Rows asking for opposite surge cannot both hold: both are relaxed equally (no surge,
+    all the yaw moment that helps both); a slightly lopsided pair shifts the surge."""
+    rows = [(20.0, 0.5, 1.0), (-20.0, 0.5, 1.0)]
+    g = enforce(P, HALF, VERTS, 0.0, 0.0, rows)
+    assert not g.feasible
+    assert abs(g.tau_x) < 1.0
+    assert g.tau_psi == pytest.approx(P.tau_psi_max_nm, rel=1e-3)
+    rows = [(20.0, 0.0, 2.0), (-20.0, 0.0, 1.0)]  # z_x >= 0.1 and z_x <= -0.05
+    g = enforce(P, HALF, VERTS, 0.0, 0.0, rows)
+    assert g.tau_x / P.tau_x_max_n == pytest.approx(0.025, abs=1e-4)  # equal violations
+
+
+def test_per_target_filter_is_the_paper_filter_for_one_target() -> None:
+    rng = np.random.default_rng(3)
+    cfg = SafetyConfig(boundary_speed_mps=0.0, max_speed_mps=100.0)
+    g = Gains()
+    checked = 0
+    for _ in range(1500):
+        x, y, ex, ey = rng.uniform(-8, 8, 4)
+        cmd = tuple(rng.uniform(-2, 2, 2))
+        vd = tuple(rng.uniform(-1.5, 1.5, 2))
+        tg = TargetState(*rng.uniform(-3, 3, 2), *rng.uniform(-1, 1, 2), 5.0)
+        if math.hypot(x - tg.x, y - tg.y) < 5.2:
+            continue
+        ref = safety_filter(x, y, ex, ey, *cmd, *vd, [tg], g.alpha, g.beta, g.k)
+        got = per_target_filter(x, y, ex, ey, cmd, vd, [tg], g, cfg)
+        assert got.active == ref.active
+        assert (got.vx, got.vy) == pytest.approx((ref.vx, ref.vy), abs=1e-9)
+        checked += ref.active
+    assert checked > 40
+
+
+@settings(max_examples=200, deadline=None)
+@given(
+    gx=st.floats(-5, 5), gy=st.floats(-5, 5), v=st.tuples(st.floats(-2, 2), st.floats(-2, 2)),
+    nominal=st.tuples(st.floats(-2, 2), st.floats(-2, 2)),
+    v0=st.tuples(st.floats(-1.5, 1.5), st.floats(-1.5, 1.5)), speed=st.floats(0, 1.5),
+)  # fmt: skip
+def test_keep_moving_leaves_b_dot_alone_and_moves_along_the_boundary(
+    gx, gy, v, nominal, v0, speed
+) -> None:
+    g = math.hypot(gx, gy)
+    if g < 1e-3:
+        return
+    filt = FilterResult(v[0], v[1], 1.0, 2.0, 1.0, True, 0.0, g, gx, gy)
+    vx, vy = keep_moving(filt, nominal, speed, v0)
+    assert gx * vx + gy * vy == pytest.approx(gx * v[0] + gy * v[1], abs=1e-9)
+    tx, ty = -gy / g, gx / g
+    along = abs(tx * (vx - v0[0]) + ty * (vy - v0[1]))
+    assert along >= speed - 1e-9
+
+
+def test_heading_demand_goes_astern_and_back_with_hysteresis() -> None:
+    cfg = SafetyConfig(reverse_angle_deg=120.0)
+    psi = 0.0
+    # ahead: the bow follows the command
+    d, astern = heading_demand(0.0, psi, 1.0, 0.2, False, cfg)
+    assert not astern and d == pytest.approx(math.atan2(0.2, 1.0))
+    # 150 deg off the bow: made astern, stern towards the command
+    cmd = (math.cos(math.radians(150)), math.sin(math.radians(150)))
+    d, astern = heading_demand(0.0, psi, *cmd, False, cfg)
+    assert astern and d == pytest.approx(math.radians(150) - math.pi)
+    # 100 deg off the bow while astern (80 deg off the stern): stays astern
+    cmd = (math.cos(math.radians(100)), math.sin(math.radians(100)))
+    assert heading_demand(d, psi, *cmd, True, cfg)[1]
+    # 50 deg off the bow (130 deg off the stern): forward again
+    cmd = (math.cos(math.radians(50)), math.sin(math.radians(50)))
+    assert not heading_demand(d, psi, *cmd, True, cfg)[1]
+    # a command too slow to have a direction keeps the demand; demands unwrap
+    assert heading_demand(1.234, psi, 0.01, 0.0, False, cfg) == (1.234, False)
+    d, _ = heading_demand(3.1, 3.1, -1.0, -0.05, False, cfg)
+    assert d == pytest.approx(math.pi + math.atan2(0.05, 1.0))
+
+
+def test_heading_stage_turns_the_boat_within_its_rate_and_lateral_limits() -> None:
+    cfg = SafetyConfig()
+    s = VesselState(0, 0, 0.0, 1.5, 0, 0)
+    target = math.radians(90)
+    h = 0.02
+    peak = 0.0
+    for _ in range(int(20 / h)):
+        tx, tp = heading_stage(P, cfg, s, 1.5, 0.0, target, 0.0)
+        left, right = allocate(P, tx, tp)
+        tau = (left + right, left - right)
+        for _ in range(20):
+            s = rk4_step(P, s, tau[0], tau[1], h / 20)
+        peak = max(peak, abs(s.r))
+    assert s.psi == pytest.approx(target, abs=math.radians(2))
+    assert abs(s.u - 1.5) < 0.05
+    limit = min(math.radians(cfg.max_yaw_rate_dps), cfg.lateral_accel_mps2 / 1.4)
+    assert peak <= limit * 1.15
+
+
+def test_radii_widen_by_the_declared_uncertainty_and_drop_far_targets() -> None:
+    cfg = SafetyConfig(nav_accuracy_m=0.3, confidence_sigmas=3.0, guard_margin_m=0.05,
+                       plan_margin_m=0.1, reaction_s=2.0, relevance_m=20.0)  # fmt: skip
+    s = VesselState(0, 0, 0, 1, 0, 0)
+    near = TargetState(10, 0, -0.5, 0, 5.0, 0.4)  # 0.5 m/s straight at the boat
+    far = TargetState(100, 0, 0, 0, 5.0, 0.0)
+    guard, plan = radii(cfg, s, [near, far])
+    assert len(guard) == len(plan) == 1
+    rho = 5.0 + 3.0 * math.hypot(0.3, 0.4) + 0.05
+    assert guard[0].r_min == pytest.approx(rho)
+    assert plan[0].r_min == pytest.approx(rho + 0.1 + 2.0 * 0.5)
+
+
+def test_predict_moves_the_state_by_the_model_and_targets_by_their_velocity() -> None:
+    s = VesselState(1, 2, 0.3, 1.2, 0.1, 0.05)
+    tg = TargetState(5, 5, 1.0, -0.5, 5.0)
+    s2, (t2,) = predict(P, s, [tg], (300.0, -200.0), 0.08)
+    assert s2 == rk4_step(P, s, 300.0, -200.0, 0.08)
+    assert (t2.x, t2.y) == pytest.approx((5.08, 4.96))
+    assert predict(P, s, [tg], (0, 0), 0.0) == (s, [tg])
+
+
+def test_robust_controller_keeps_r_min_with_a_late_noisy_boat() -> None:
+    """Case A geometry at 10 Hz with 100 ms delay and noise: the paper's law enters the
+    circle; the robust mode does not (truth checked at every physics step)."""
+    from usv_companion.realism import RealismConfig
+    from usv_companion.simulate import SimTarget, simulate
+
+    traj = LineTrajectory(-25, -25, 1, 1)
+    s0 = VesselState(-25, -25, math.pi / 4, math.sqrt(2), 0, 0)
+    tgt = [SimTarget("buoy", LineTrajectory(0.5, -0.5, 0, 0), 5.0)]
+    real = RealismConfig(position_noise_m=0.05, heading_noise_deg=0.3, sensor_delay_s=0.1)
+    out = {}
+    for mode in ("paper", "robust"):
+        c = Controller(P, Gains(filter_start="command"), traj, SafetyConfig(mode=mode,
+                       nav_accuracy_m=0.05))  # fmt: skip
+        out[mode] = simulate(P, c, s0, tgt, 45.0, 10.0, 200.0, real, seed=4).min_distance
+    assert out["paper"] < 5.0 <= out["robust"] < 5.7
