@@ -130,7 +130,7 @@ def test_enforce_splits_the_difference_between_targets_fore_and_aft() -> None:
 
 def test_per_target_filter_is_the_paper_filter_for_one_target() -> None:
     rng = np.random.default_rng(3)
-    cfg = SafetyConfig(boundary_speed_mps=0.0, max_speed_mps=100.0)
+    cfg = SafetyConfig(boundary_speed_mps=0.0, max_speed_mps=100.0, tracking_relaxation=True)
     g = Gains()
     checked = 0
     for _ in range(1500):
@@ -146,6 +146,19 @@ def test_per_target_filter_is_the_paper_filter_for_one_target() -> None:
         assert (got.vx, got.vy) == pytest.approx((ref.vx, ref.vy), abs=1e-9)
         checked += ref.active
     assert checked > 40
+
+
+def test_without_relaxation_a_large_tracking_error_does_not_loosen_the_constraint() -> None:
+    """The paper's J grows with x~.x~/2; the robust per-target constraint does not."""
+    g, cfg = Gains(), SafetyConfig(boundary_speed_mps=0.0)
+    tg = [TargetState(0.0, 0.0, 0.0, 0.0, 5.0)]
+    towards = (-1.0, 0.0)  # at 6 m north of the target, 1 m/s straight at it
+    small = per_target_filter(6.0, 0.0, 0.1, 0.0, towards, (0.0, 0.0), tg, g, cfg)
+    large = per_target_filter(6.0, 0.0, 30.0, 0.0, towards, (0.0, 0.0), tg, g, cfg)
+    assert small.active and large.active
+    assert (large.vx, large.vy) == pytest.approx((small.vx, small.vy))
+    paper = safety_filter(6.0, 0.0, 30.0, 0.0, *towards, 0.0, 0.0, tg, g.alpha, g.beta, g.k)
+    assert not paper.active
 
 
 @settings(max_examples=200, deadline=None)

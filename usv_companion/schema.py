@@ -71,6 +71,11 @@ def _describe(value: Any) -> str:
     return type(value).__name__
 
 
+def _num(v: float) -> str:
+    """A bound or value as a person writes it: 999999999, not 1e+09."""
+    return str(int(v)) if float(v).is_integer() and abs(v) < 1e15 else f"{v:g}"
+
+
 def _number(value: Any, path: str, meta: dict[str, Any], integer: bool) -> float | int:
     kind = "a whole number" if integer else "a number"
     if isinstance(value, bool) or not isinstance(value, int | float):
@@ -88,7 +93,7 @@ def _number(value: Any, path: str, meta: dict[str, Any], integer: bool) -> float
     ):
         bound = meta.get(key)
         if bound is not None and not ok(bound):
-            raise ConfigError(path, f"must be {words} {bound:g}{unit}, got {value:g}")
+            raise ConfigError(path, f"must be {words} {_num(bound)}{unit}, got {_num(value)}")
     return int(value) if integer else float(value)
 
 

@@ -56,6 +56,7 @@ def reciprocal_term(dist: float, r_min: float, k: float) -> tuple[float, float]:
     written: the term is negative, which makes J negative and the filter push outward.
     """
     inv_k = 1.0 / k
+    dist = max(dist, 1e-6)  # a target on the boat: the gradient's direction is arbitrary
     d = dist**inv_k - r_min**inv_k
     if abs(d) < _D_FLOOR:
         d = -_D_FLOOR

@@ -181,6 +181,12 @@ class Controller:
         d = self.trajectory.sample(t)
         ex, ey, cmd_vx, cmd_vy = tracking_command(g, s.x, s.y, d)
         if robust:
+            speed = math.hypot(cmd_vx, cmd_vy)
+            if speed > cfg.max_speed_mps:
+                cmd_vx, cmd_vy = (
+                    cmd_vx * cfg.max_speed_mps / speed,
+                    cmd_vy * cfg.max_speed_mps / speed,
+                )
             filt = per_target_filter(
                 s.x, s.y, ex, ey, (cmd_vx, cmd_vy), (d.vx, d.vy), targets, g, cfg
             )

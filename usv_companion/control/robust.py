@@ -54,7 +54,7 @@ class SafetyConfig:
         0.05, doc="robust: the kinematic filter hugs guard radius + this", unit="m", ge=0
     )
     guard_rate: float = spec(
-        0.8, doc="robust: rate lambda of the dynamic guard (h'' + 2 lam h' + lam^2 h >= 0)",
+        1.5, doc="robust: rate lambda of the dynamic guard (h'' + 2 lam h' + lam^2 h >= 0)",
         unit="1/s", gt=0, le=10,
     )  # fmt: skip
     boundary_speed_mps: float = spec(
@@ -77,7 +77,10 @@ class SafetyConfig:
         1.0, doc="robust: largest turn rate times surge speed asked for", unit="m/s^2", gt=0
     )
     max_speed_mps: float = spec(
-        3.0, doc="robust: largest north or east speed the filter may command", unit="m/s", gt=0
+        5.0, doc="robust: largest speed commanded (tracking command and filter)", unit="m/s", gt=0
+    )
+    tracking_relaxation: bool = spec(
+        False, doc="robust: let the tracking error relax each target's constraint as in (34)"
     )
     relevance_m: float = spec(
         20.0, doc="robust: targets farther than this beyond their circle are ignored", unit="m",
@@ -255,9 +258,13 @@ def per_target_filter(
 ) -> FilterResult:
     """The filter (8) with one constraint (3b) per target instead of one summed barrier.
 
-    Target i has B_i = x~.x~/2 + its term of (34); its constraint is the paper's,
-    grad(B_i) . v <= alpha B_i + beta + x~ . xdot_d + dB_i/dx0~ . xdot_0. With one target
-    this is exactly (8). With several, the summed barrier of the paper has a saddle
+    Target i has B_i = its term of (34), plus x~.x~/2 with `tracking_relaxation`; its
+    constraint is the paper's, grad(B_i) . v <= alpha B_i + beta + x~ . xdot_d +
+    dB_i/dx0~ . xdot_0. With the relaxation and one target this is exactly (8). Without
+    it the constraint no longer loosens as the tracking error grows (alpha x~.x~/2 in J):
+    with a large error the paper's filter switches off in front of a target it has been
+    held back by, and aims the boat straight at it again. With several targets the
+    summed barrier of the paper has a saddle
     between overlapping circles where its gradient vanishes; separate constraints keep
     each circle's own push. The NED command closest to the tracking command that meets
     every constraint and |v_n|, |v_e| <= max_speed_mps is found by
@@ -266,6 +273,8 @@ def per_target_filter(
     amount. Diagnostics are those of the most binding target.
     """
     a, b0 = gains.alpha, gains.beta
+    if not cfg.tracking_relaxation:
+        ex = ey = 0.0
     track = 0.5 * (ex * ex + ey * ey)
     xd_dot = ex * vd[0] + ey * vd[1]
     planes: list[Plane] = []
