@@ -375,7 +375,7 @@ def test_telemetry_named_values() -> None:
     d.armed = True
     events = d.run(2.0)
     names = [m.name for m in sent(events, "NAMED_VALUE_FLOAT")]
-    assert set(names) == {"cbf_B", "cbf_I_J", "filter_on", "near_m", "track_err"}
+    assert set(names) == {"cbf_B", "cbf_I_J", "filter_on", "near_m", "track_err", "outpaced"}
     assert names.count("near_m") == 4
     near = [m.value for m in sent(events, "NAMED_VALUE_FLOAT") if m.name == "near_m"]
     assert all(v > 5.0 for v in near)

@@ -54,7 +54,7 @@ class SafetyConfig:
         0.05, doc="robust: the kinematic filter hugs guard radius + this", unit="m", ge=0
     )
     guard_rate: float = spec(
-        1.5, doc="robust: rate lambda of the dynamic guard (h'' + 2 lam h' + lam^2 h >= 0)",
+        1.3, doc="robust: rate lambda of the dynamic guard (h'' + 2 lam h' + lam^2 h >= 0)",
         unit="1/s", gt=0, le=10,
     )  # fmt: skip
     boundary_speed_mps: float = spec(

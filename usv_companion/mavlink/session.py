@@ -164,6 +164,7 @@ class Session:
         self.mission = mission
         self.controller = controller
         self.h = 1.0 / rate_hz
+        self._outpaced = False
         fs = mission.failsafe
         self.limits = Limits(fs.max_speed_mps, math.radians(fs.max_yaw_rate_dps), fs.jump_margin_m)
         self.origin = (mission.origin.lat_deg, mission.origin.lon_deg)
@@ -605,6 +606,14 @@ class Session:
             self._output(self.encoder.setpoint(self.sysid, left, right)),
             Sample(row),
         ]
+        if out.outpaced != self._outpaced:
+            self._outpaced = out.outpaced
+            events += self._notice(
+                WARNING if out.outpaced else INFO,
+                "target faster than the plan closing in: r_min not guaranteed"
+                if out.outpaced
+                else "no target outpacing the plan",
+            )
         rate = self.mission.link.telemetry_rate_hz
         if rate > 0 and now >= self._next_telemetry:
             self._next_telemetry = now + 1.0 / rate
@@ -612,7 +621,8 @@ class Session:
         return events
 
     def telemetry(self, row: dict[str, float], now: float) -> Sequence[Any]:
-        """NAMED_VALUE_FLOAT messages of one sample: B, I-J, filter on, nearest, error."""
+        """NAMED_VALUE_FLOAT messages of one sample: B, I-J, filter on, nearest, error,
+        and the robust mode's outpaced flag."""
         ms = int(1000.0 * (now - (self._t0 or 0.0))) & 0xFFFFFFFF
         values = {
             "cbf_B": row["B"],
@@ -620,6 +630,7 @@ class Session:
             "filter_on": row["filter_active"],
             "near_m": row["nearest_distance"],
             "track_err": row["tracking_error"],
+            "outpaced": row["outpaced"],
         }
         return [
             mavlink.MAVLink_named_value_float_message(ms, name.encode(), float(v))
