@@ -339,6 +339,12 @@ class Mission:
             raise MissionError(str(e)) from None
         return dataclasses.replace(self, sim=checked)
 
+    def with_safety_mode(self, mode: str | None) -> Mission:
+        """The mission with `safety.mode` overridden (a --safety flag); None keeps it."""
+        if mode is None:
+            return self
+        return dataclasses.replace(self, safety=dataclasses.replace(self.safety, mode=mode))
+
     def sim_targets(self) -> list[SimTarget]:
         return [
             SimTarget(t.name, t.motion(), t.r_min_m, t.position_accuracy_m) for t in self.targets

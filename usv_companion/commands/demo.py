@@ -34,11 +34,13 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--out", metavar="DIR", help="output folder (default: a new one under runs/)")
     p.add_argument("--json", action="store_true", help="print one JSON object as the summary")
     p.add_argument("--no-plots", action="store_true", help="skip the PNG figures")
+    p.add_argument("--safety", choices=("robust", "paper"), help="override safety.mode")
 
 
 def main(args: argparse.Namespace) -> int:
     path = Path(args.mission)
     mission = load_mission(path)
+    mission = mission.with_safety_mode(args.safety)
     out = (
         Path(args.out)
         if args.out

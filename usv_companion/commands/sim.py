@@ -51,10 +51,7 @@ def default_out_dir(name: str) -> Path:
 
 def main(args: argparse.Namespace) -> int:
     mission = apply_overrides(load_mission(args.mission), args.rate, args.duration)
-    if args.safety:
-        mission = dataclasses.replace(
-            mission, safety=dataclasses.replace(mission.safety, mode=args.safety)
-        )
+    mission = mission.with_safety_mode(args.safety)
     if args.controller:
         mission = dataclasses.replace(mission, controller=args.controller)
     result = run_mission(mission)
