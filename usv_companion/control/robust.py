@@ -48,7 +48,7 @@ class SafetyConfig:
         3.0, doc="robust: uncertainty is covered out to this many sigmas", ge=0, le=6
     )
     guard_margin_m: float = spec(
-        0.05, doc="robust: guard radius = r_min + uncertainty + this", unit="m", ge=0
+        0.1, doc="robust: guard radius = r_min + uncertainty + this", unit="m", ge=0
     )
     plan_margin_m: float = spec(
         0.05, doc="robust: the kinematic filter hugs guard radius + this", unit="m", ge=0
@@ -58,7 +58,7 @@ class SafetyConfig:
         unit="1/s", gt=0, le=10,
     )  # fmt: skip
     boundary_speed_mps: float = spec(
-        0.8, doc="robust: minimum speed along the boundary while the filter is active",
+        0.6, doc="robust: minimum speed along the boundary while the filter is active",
         unit="m/s", ge=0, le=3,
     )  # fmt: skip
     filter_periods: float = spec(
