@@ -98,7 +98,8 @@ async def test_ais_jump_of_100_m_is_rejected_and_r_min_kept(tmp_path: Path) -> N
 async def test_loss_burst_and_gps_glitch_give_neutral_within_the_timeout(
     tmp_path: Path, faults: dict[str, float]
 ) -> None:
-    async with rig(tmp_path, mission_file(tmp_path, sitl={"faults": faults})) as r:
+    fast = {"state_timeout_s": 0.5}  # shorter than the faults it must catch
+    async with rig(tmp_path, mission_file(tmp_path, sitl={"faults": faults}, failsafe=fast)) as r:
         r.pilot.want_armed = True
         await r.until(lambda: r.service.session.phase == "engaged")
         await r.until(lambda: r.service.session.phase == "faulted", 1000)
@@ -111,7 +112,11 @@ async def test_loss_burst_and_gps_glitch_give_neutral_within_the_timeout(
 
 
 async def test_autopilot_reboot_mid_run(tmp_path: Path) -> None:
-    path = mission_file(tmp_path, sitl={"faults": {"reboot_at_s": 12.0, "reboot_s": 1.0}})
+    path = mission_file(
+        tmp_path,
+        sitl={"faults": {"reboot_at_s": 12.0, "reboot_s": 1.0}},
+        failsafe={"state_timeout_s": 0.5},  # shorter than the reboot
+    )
     async with rig(tmp_path, path) as r:
         r.pilot.want_armed = True
         await r.until(lambda: r.service.session.phase == "engaged")

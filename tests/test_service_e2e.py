@@ -45,6 +45,9 @@ def mission_file(tmp: Path, **over: Any) -> Path:
         "targets": [{"name": "buoy", "r_min_m": 5.0, "position_m": [0.5, -0.5]}],
         "sim": {"rate_hz": 20.0, "duration_s": 50.0},
         "link": {"telemetry_rate_hz": 2.0},
+        # 1.5 simulated seconds is 0.3 s of wall time at SPEEDUP: a shared CI machine can
+        # stall that long; the timeout tests read the value from the mission
+        "failsafe": {"state_timeout_s": 1.5},
     }
     for key, value in over.items():
         data[key] = {**data[key], **value} if isinstance(data.get(key), dict) else value
