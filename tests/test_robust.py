@@ -260,3 +260,57 @@ def test_robust_controller_keeps_r_min_with_a_late_noisy_boat() -> None:
                        nav_accuracy_m=0.05))  # fmt: skip
         out[mode] = simulate(P, c, s0, tgt, 45.0, 10.0, 200.0, real, seed=4).min_distance
     assert out["paper"] < 5.0 <= out["robust"] < 5.7
+
+
+def _run(targets, duration: float, traj=None, rate: float = 20.0):
+    from usv_companion.simulate import simulate
+
+    traj = traj or LineTrajectory(-25, 0, 1.0, 0.0)  # north along y = 0 at 1 m/s
+    d0 = traj.sample(0.0)
+    s0 = VesselState(d0.x, d0.y, math.atan2(d0.vy, d0.vx), math.hypot(d0.vx, d0.vy), 0, 0)
+    c = Controller(P, Gains(filter_start="command"), traj, SafetyConfig())
+    return simulate(P, c, s0, targets, duration, rate, 200.0)
+
+
+def test_blocked_plan_holds_outside_without_spinning() -> None:
+    """Two overlapping circles across the path: no way through. The boat stays outside,
+    settles, and does not spin."""
+    from usv_companion.simulate import SimTarget
+
+    wall = [SimTarget(f"t{i}", LineTrajectory(0.0, y, 0, 0), 5.0) for i, y in enumerate((-4, 4))]
+    res = _run(wall, 70.0)
+    s = res.series
+    assert res.min_clearance >= 0.0
+    late = s["t"] > 50.0
+    assert np.all(s["x"][late] < -3.0)  # still on the near side
+    assert np.max(np.abs(s["r"][late])) < 0.2  # rad/s: holding, not spinning
+    assert np.ptp(np.unwrap(s["psi"][late])) < math.pi  # no full turns
+
+
+def test_a_target_parked_on_the_path_is_passed_and_the_plan_resumed() -> None:
+    """A slow target sitting across the path: the boat goes round it and is back on the
+    plan (below 0.2 m) once past."""
+    from usv_companion.simulate import SimTarget
+
+    res = _run([SimTarget("parked", LineTrajectory(0.0, 0.3, 0.0, 0.1), 5.0)], 70.0)
+    s = res.series
+    assert res.min_clearance >= 0.0
+    assert s["tracking_error"][-1] < 0.2
+    assert s["filter_active"].any()
+
+
+def test_a_faster_target_closing_in_is_reported_before_it_gets_in() -> None:
+    """A target at 2.5 m/s overtaking a boat planned at 1 m/s: outside the guarantee, so
+    the step output says so (outpaced) while the boat is still outside its circle."""
+    from usv_companion.simulate import SimTarget
+
+    chaser = SimTarget("chaser", LineTrajectory(-45.0, 0.0, 2.5, 0.0), 5.0)
+    res = _run([chaser], 30.0)
+    s = res.series
+    flagged = np.flatnonzero(s["outpaced"] > 0)
+    assert len(flagged)
+    inside = np.flatnonzero(s["nearest_distance"] < 5.0)
+    first_inside = inside[0] if len(inside) else len(s["t"])
+    assert flagged[0] < first_inside
+    slow = SimTarget("slow", LineTrajectory(-45.0, 0.0, 0.8, 0.0), 5.0)
+    assert not np.any(_run([slow], 30.0).series["outpaced"] > 0)
