@@ -14,7 +14,7 @@ from usv_companion.geo import ned_to_geodetic
 from usv_companion.mavlink.output import OutputEncoder
 from usv_companion.mavlink.protocol import ROVER_MODES, ais_vessel_fields, skid_mix
 from usv_companion.mavlink.session import Notice, Sample, Send, Session
-from usv_companion.mission import parse_mission
+from usv_companion.mission import MissionError, parse_mission
 from usv_companion.runner import build_controller
 
 ORIGIN = (50.0, -4.0)
@@ -250,6 +250,39 @@ def test_engages_only_armed_in_mode_with_state_and_target() -> None:
     samples = [e.row for e in events if isinstance(e, Sample)]
     assert samples[0]["t"] == 0.0  # the trajectory clock starts at engagement
     assert samples[1]["t"] == pytest.approx(H)
+
+
+def test_trajectory_clock_can_start_at_a_utc_time() -> None:
+    """engagement.start_utc: no engaging before the autopilot's UTC says so; then the
+    trajectory time is UTC minus the start, whenever the pilot handed over."""
+    start = "2026-12-15T10:00:00Z"
+    epoch = 1797328800.0  # 2026-12-15T10:00:00Z
+    s = make_session(engagement={"start_utc": start})
+    d = Driver(s)
+    d.run(1.0)
+    queued = [r.msg_id for r in s._requests]  # no ACKs in this test: all still pending
+    assert mavlink.MAVLINK_MSG_ID_SYSTEM_TIME in queued
+    plain = make_session()
+    Driver(plain).run(1.0)
+    assert mavlink.MAVLINK_MSG_ID_SYSTEM_TIME not in [r.msg_id for r in plain._requests]
+    d.armed = True
+    d.run(1.0)
+    assert s.phase == "idle" and "no UTC time" in s._waiting
+    utc_at_t0 = epoch - 3.0  # the autopilot's clock: 3 s before the start when d.t == 0
+    s.receive(wire(mavlink.MAVLink_system_time_message(round((utc_at_t0 + d.t) * 1e6),
+                                                       round(d.t * 1000))), d.t)  # fmt: skip
+    d.run(0.5)
+    assert s.phase == "idle" and s._waiting.startswith("waiting for the start time")
+    events = d.run(1.0)
+    assert s.phase == "engaged"
+    samples = [e.row for e in events if isinstance(e, Sample)]
+    assert samples[0]["t"] == pytest.approx(0.0, abs=H)  # engaged at the start time
+    assert samples[-1]["t"] == pytest.approx(d.t - H - 3.0, abs=1e-6)
+
+
+def test_a_start_time_without_zone_is_refused() -> None:
+    with pytest.raises(MissionError, match=r"engagement\.start_utc: give the time zone"):
+        make_session(engagement={"start_utc": "2026-12-15T10:00:00"})
 
 
 def test_waits_for_the_target_of_interest() -> None:

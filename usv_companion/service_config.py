@@ -7,6 +7,7 @@ default, and the README's config reference is generated from these declarations.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from datetime import datetime
 from typing import Literal
 
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
@@ -149,11 +150,31 @@ class EngagementConfig:
         ge=1,
         le=50,
     )
+    start_utc: str | None = spec(
+        None,
+        doc="start the trajectory clock at this UTC time (ISO 8601, e.g. "
+        "`2026-12-15T10:00:00Z`, from the autopilot's SYSTEM_TIME) instead of at engagement; "
+        "the service does not engage before it",
+    )
 
     def check(self) -> None:
         if self.mode is not None and self.mode not in ROVER_MODES:
             known = ", ".join(sorted(ROVER_MODES))
             raise ConfigError("mode", f"unknown Rover mode {self.mode!r} (known: {known})")
+        if self.start_utc is not None:
+            self.start_epoch_s()
+
+    def start_epoch_s(self) -> float | None:
+        """`start_utc` as seconds since 1970-01-01 UTC (None if not set)."""
+        if self.start_utc is None:
+            return None
+        try:
+            when = datetime.fromisoformat(self.start_utc.replace("Z", "+00:00"))
+        except ValueError:
+            raise ConfigError("start_utc", f"not an ISO 8601 time: {self.start_utc!r}") from None
+        if when.tzinfo is None:
+            raise ConfigError("start_utc", "give the time zone, e.g. a trailing Z for UTC")
+        return when.timestamp()
 
 
 @dataclass(frozen=True)

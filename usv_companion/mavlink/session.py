@@ -61,7 +61,7 @@ COMPONENT_ID = mavlink.MAV_COMP_ID_ONBOARD_COMPUTER
 #: Seconds between our heartbeats.
 HEARTBEAT_PERIOD_S = 1.0
 #: Messages only the autopilot may send us.
-AUTOPILOT_KINDS = frozenset(("GLOBAL_POSITION_INT", "ATTITUDE", "COMMAND_ACK"))
+AUTOPILOT_KINDS = frozenset(("GLOBAL_POSITION_INT", "ATTITUDE", "COMMAND_ACK", "SYSTEM_TIME"))
 #: STATUSTEXT severities used.
 INFO, NOTICE, WARNING, CRITICAL = (
     mavlink.MAV_SEVERITY_INFO,
@@ -205,6 +205,8 @@ class Session:
         self._radar_clocks: dict[tuple[int, int], SenderClock] = {}
         self._lost_warned: set[str] = set()
         self._t0: float | None = None
+        self._start_epoch = mission.engagement.start_epoch_s()
+        self._utc_minus_now: float | None = None
         self.last_sample: dict[str, float] | None = None
 
     # ----------------------------------------------------------------- inputs
@@ -233,6 +235,10 @@ class Session:
             return self.rejected(f"{kind} not from the autopilot")
         if kind == "COMMAND_ACK":
             return self._ack(msg)
+        if kind == "SYSTEM_TIME":
+            if msg.time_unix_usec > 0:  # 0: the autopilot has no GNSS time yet
+                self._utc_minus_now = msg.time_unix_usec / 1e6 - now
+            return []
         boot_s = msg.time_boot_ms / 1000.0
         if self.decoder.from_future(boot_s, now):
             return self.rejected("timestamp from the future")
@@ -361,6 +367,8 @@ class Session:
             _Request(mavlink.MAVLINK_MSG_ID_GLOBAL_POSITION_INT, state_us),
             _Request(mavlink.MAVLINK_MSG_ID_ATTITUDE, state_us),
         ]
+        if self._start_epoch is not None:
+            self._requests.append(_Request(mavlink.MAVLINK_MSG_ID_SYSTEM_TIME, 1e6))
 
     def _ack(self, msg: Any) -> list[Event]:
         if msg.command != mavlink.MAV_CMD_SET_MESSAGE_INTERVAL or not self._requests:
@@ -450,6 +458,11 @@ class Session:
             return f"no report of target {missing[0].name}"
         if self.paused:
             return "paused by ground station"
+        if self._start_epoch is not None:
+            if self._utc_minus_now is None:
+                return "no UTC time from the autopilot (SYSTEM_TIME)"
+            if now + self._utc_minus_now < self._start_epoch:
+                return f"waiting for the start time {self.mission.engagement.start_utc}"
         return ""
 
     def _engagement(self, now: float) -> list[Event]:
@@ -480,7 +493,11 @@ class Session:
             return events + self._wait(why)
         self.phase = "engaged"
         self._waiting = ""
-        self._t_engage = now
+        self._t_engage = (
+            now
+            if self._start_epoch is None or self._utc_minus_now is None
+            else self._start_epoch - self._utc_minus_now
+        )
         self._release_left = 0
         self._lost_warned.clear()
         self.controller.reset()
