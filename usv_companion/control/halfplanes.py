@@ -1,10 +1,11 @@
 """Closed-form 2-D projection onto an intersection of half-planes (a small exact QP).
 
 min ||q - z||^2 subject to a_i . q <= c_i, i = 1..m, in two dimensions. If z is not
-feasible, the optimum lies on the line of at least one constraint; on that line the
+feasible, the optimum lies on the line of a constraint that z violates (were it strictly
+inside every violated one, a point nearer z would still be feasible); on that line the
 feasible set is a segment (the other constraints clip it), and the closest point of the
-segment is the clamped projection. Trying each line gives the exact solution in O(m^2),
-which for the few constraints of one control step is cheaper than any iterative solver.
+segment is the clamped projection. Trying each violated line gives the exact solution in
+O(v m) for v violated constraints, cheaper than any iterative solver at these sizes.
 """
 
 from __future__ import annotations
@@ -50,7 +51,7 @@ def closest_point(z: tuple[float, float], planes: Sequence[Plane]) -> tuple[floa
     best, best_d2 = None, math.inf
     for i, (a, b, c) in enumerate(planes):
         n2 = a * a + b * b
-        if n2 < 1e-18:
+        if n2 < 1e-18 or a * z[0] + b * z[1] <= c:
             continue
         k = (c - a * z[0] - b * z[1]) / n2
         q0 = (z[0] + k * a, z[1] + k * b)
