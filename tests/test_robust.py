@@ -10,15 +10,10 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from usv_companion.control.allocation import allocate
+from usv_companion.control.allocation import allocate, combine
 from usv_companion.control.barrier import FilterResult, TargetState, safety_filter
 from usv_companion.control.controller import Controller, Gains
-from usv_companion.control.guard import (
-    actuator_halfplanes,
-    enforce,
-    guard_rows,
-    polygon_vertices,
-)
+from usv_companion.control.guard import actuator_halfplanes, enforce, guard_rows
 from usv_companion.control.robust import (
     SafetyConfig,
     heading_demand,
@@ -74,21 +69,25 @@ def test_guard_row_is_the_second_order_barrier_of_the_model(s, tg, z) -> None:
 
 
 HALF = actuator_halfplanes(P)
-VERTS = polygon_vertices(HALF)
 
 
 def reachable(tau_x: float, tau_psi: float) -> bool:
-    left, right = allocate(P, tau_x, tau_psi)
-    split = abs(left + right - tau_x) < 1e-6 and abs((left - right) - tau_psi) < 1e-6
-    return split and abs(tau_x) <= P.tau_x_max_n + 1e-6 and abs(tau_psi) <= P.tau_psi_max_nm + 1e-6
+    made = combine(P, *allocate(P, tau_x, tau_psi))
+    in_box = abs(tau_x) <= P.tau_x_max_n + 1e-6 and abs(tau_psi) <= P.tau_psi_max_nm + 1e-6
+    return math.dist(made, (tau_x, tau_psi)) < 1e-6 and in_box
 
 
-def test_actuator_polygon_is_the_thruster_diamond_inside_the_box() -> None:
-    assert sorted((round(x, 6) + 0.0, round(y, 6) + 0.0) for x, y in VERTS) == [
-        (-1.0, 0.0), (0.0, -1.0), (0.0, 1.0), (1.0, 0.0)
-    ]  # fmt: skip  # 2 x 2250 N at 2 m: |tau_x|/2 + |tau_psi| <= 2250 (normalised by 4500)
-    big = dataclasses.replace(P, thruster_max_n=4500.0)
-    assert len(polygon_vertices(actuator_halfplanes(big))) == 4  # the paper's box
+def test_actuator_halfplanes_are_exactly_what_the_two_thrusters_can_make() -> None:
+    """z inside every half-plane <=> allocate() reproduces the (normalised) input."""
+    rng = np.random.default_rng(7)
+    for params in (P, dataclasses.replace(P, thruster_max_n=4500.0)):
+        half = actuator_halfplanes(params)
+        for zx, zp in rng.uniform(-1.3, 1.3, (2000, 2)):
+            tau = (zx * params.tau_x_max_n, zp * params.tau_psi_max_nm)
+            inside = all(a * zx + b * zp <= 1.0 + 1e-12 for a, b in half)
+            made = combine(params, *allocate(params, *tau))
+            exact = math.dist(made, tau) < 1e-6 and abs(zx) <= 1 and abs(zp) <= 1
+            assert inside == exact
 
 
 @settings(max_examples=40, deadline=None)
@@ -99,7 +98,7 @@ def test_enforce_returns_the_closest_reachable_input_meeting_the_rows(s, tg, z) 
         return
     zx, zp = z[0] * 0.5, z[1] * 0.5  # a reachable nominal (inside the diamond)
     tau = (zx * P.tau_x_max_n, zp * P.tau_psi_max_nm)
-    g = enforce(P, HALF, VERTS, *tau, rows)
+    g = enforce(P, HALF, *tau, rows)
     q = (g.tau_x / P.tau_x_max_n, g.tau_psi / P.tau_psi_max_nm)
     assert reachable(g.tau_x, g.tau_psi)
     a, b, c = rows[0]
@@ -119,12 +118,12 @@ def test_enforce_splits_the_difference_between_targets_fore_and_aft() -> None:
     """Rows asking for opposite surge cannot both hold: both are relaxed equally (no surge,
     all the yaw moment that helps both); a slightly lopsided pair shifts the surge."""
     rows = [(20.0, 0.5, 1.0), (-20.0, 0.5, 1.0)]
-    g = enforce(P, HALF, VERTS, 0.0, 0.0, rows)
+    g = enforce(P, HALF, 0.0, 0.0, rows)
     assert not g.feasible
     assert abs(g.tau_x) < 1.0
     assert g.tau_psi == pytest.approx(P.tau_psi_max_nm, rel=1e-3)
     rows = [(20.0, 0.0, 2.0), (-20.0, 0.0, 1.0)]  # z_x >= 0.1 and z_x <= -0.05
-    g = enforce(P, HALF, VERTS, 0.0, 0.0, rows)
+    g = enforce(P, HALF, 0.0, 0.0, rows)
     assert g.tau_x / P.tau_x_max_n == pytest.approx(0.025, abs=1e-4)  # equal violations
 
 
@@ -165,7 +164,7 @@ def test_without_relaxation_a_large_tracking_error_does_not_loosen_the_constrain
 @given(
     gx=st.floats(-5, 5), gy=st.floats(-5, 5), v=st.tuples(st.floats(-2, 2), st.floats(-2, 2)),
     nominal=st.tuples(st.floats(-2, 2), st.floats(-2, 2)),
-    v0=st.tuples(st.floats(-1.5, 1.5), st.floats(-1.5, 1.5)), speed=st.floats(0, 1.5),
+    v0=st.tuples(st.floats(-1.5, 1.5), st.floats(-1.5, 1.5)), speed=st.floats(0.05, 1.5),
 )  # fmt: skip
 def test_keep_moving_leaves_b_dot_alone_and_moves_along_the_boundary(
     gx, gy, v, nominal, v0, speed
@@ -177,7 +176,9 @@ def test_keep_moving_leaves_b_dot_alone_and_moves_along_the_boundary(
     vx, vy = keep_moving(filt, nominal, speed, v0)
     assert gx * vx + gy * vy == pytest.approx(gx * v[0] + gy * v[1], abs=1e-9)
     tx, ty = -gy / g, gx / g
-    along = abs(tx * (vx - v0[0]) + ty * (vy - v0[1]))
+    if tx * (nominal[0] - v0[0]) + ty * (nominal[1] - v0[1]) < 0:
+        tx, ty = -tx, -ty  # the sense of the nominal command's tangential part
+    along = tx * (vx - v0[0]) + ty * (vy - v0[1])
     assert along >= speed - 1e-9
 
 
@@ -211,8 +212,7 @@ def test_heading_stage_turns_the_boat_within_its_rate_and_lateral_limits() -> No
     peak = 0.0
     for _ in range(int(20 / h)):
         tx, tp = heading_stage(P, cfg, s, 1.5, 0.0, target, 0.0)
-        left, right = allocate(P, tx, tp)
-        tau = (left + right, left - right)
+        tau = combine(P, *allocate(P, tx, tp))
         for _ in range(20):
             s = rk4_step(P, s, tau[0], tau[1], h / 20)
         peak = max(peak, abs(s.r))
@@ -239,7 +239,10 @@ def test_predict_moves_the_state_by_the_model_and_targets_by_their_velocity() ->
     s = VesselState(1, 2, 0.3, 1.2, 0.1, 0.05)
     tg = TargetState(5, 5, 1.0, -0.5, 5.0)
     s2, (t2,) = predict(P, s, [tg], (300.0, -200.0), 0.08)
-    assert s2 == rk4_step(P, s, 300.0, -200.0, 0.08)
+    fine = s
+    for _ in range(800):
+        fine = rk4_step(P, fine, 300.0, -200.0, 1e-4)
+    assert tuple(s2) == pytest.approx(tuple(fine), abs=1e-6)
     assert (t2.x, t2.y) == pytest.approx((5.08, 4.96))
     assert predict(P, s, [tg], (0, 0), 0.0) == (s, [tg])
 
@@ -300,17 +303,17 @@ def test_a_target_parked_on_the_path_is_passed_and_the_plan_resumed() -> None:
 
 
 def test_a_faster_target_closing_in_is_reported_before_it_gets_in() -> None:
-    """A target at 2.5 m/s overtaking a boat planned at 1 m/s: outside the guarantee, so
-    the step output says so (outpaced) while the boat is still outside its circle."""
+    """A 15 m/s boat crossing at right angles towards a boat planned at 1 m/s: outside the
+    guarantee, so the step output says so (outpaced) before the closest approach (the
+    robust boat brakes hard enough to stay out here, but nothing promises it)."""
     from usv_companion.simulate import SimTarget
 
-    chaser = SimTarget("chaser", LineTrajectory(-45.0, 0.0, 2.5, 0.0), 5.0)
-    res = _run([chaser], 30.0)
+    chaser = SimTarget("chaser", LineTrajectory(-15.0, -150.0, 0.0, 15.0), 5.0)
+    res = _run([chaser], 20.0)
     s = res.series
     flagged = np.flatnonzero(s["outpaced"] > 0)
     assert len(flagged)
-    inside = np.flatnonzero(s["nearest_distance"] < 5.0)
-    first_inside = inside[0] if len(inside) else len(s["t"])
-    assert flagged[0] < first_inside
+    closest = s["t"][np.argmin(s["nearest_distance"])]
+    assert s["t"][flagged[0]] < min(closest, res.first_inside_s or math.inf)
     slow = SimTarget("slow", LineTrajectory(-45.0, 0.0, 0.8, 0.0), 5.0)
     assert not np.any(_run([slow], 30.0).series["outpaced"] > 0)

@@ -384,7 +384,7 @@ def machine() -> dict[str, Any]:
             info[key.strip()] = value.strip()
     with contextlib.suppress(OSError, subprocess.SubprocessError):
         info["commit"] = subprocess.run(
-            ["git", "rev-parse", "--short", "HEAD"],
+            ["git", "describe", "--always", "--dirty"],
             capture_output=True, text=True, timeout=5, cwd=Path(__file__).parent,
         ).stdout.strip()  # fmt: skip
     return info
@@ -589,15 +589,15 @@ offline simulator, divided by the simulated time; the min distance is checked at
 - Compute ratio: the baseline is a good MPC-CBF, not the paper's MATLAB `nlmpc`
   (163 s for 30 s, about 5 s per simulated second): CasADi builds the NLP once with exact
   derivatives and IPOPT, warm-started, solves it in about 3 ms. It solves at 5 Hz while
-  the rCBF controller steps at 50 Hz, so per simulated second the gap is about 35×; per
-  control update (one solve against one step) it is over 300×.
+  the rCBF controller steps at 50 Hz, so per simulated second the gap is ten times smaller
+  than per control update (one solve against one step): the figures of section 1.
 - Loop latency: the service runs its control step on its own 50 Hz timer, not on the
   arrival of the state. State arrival → setpoint is then the phase between the SITL's
   stream and that timer (anything from 0 to 20 ms, fixed within a run); the processing
   itself (control tick → setpoint on the socket) is well under 1 ms at p99.
-- Service CPU: a little above 3 % of a core; at 50 Hz it goes to asyncio's per-period
-  `wait_for` (a task each period) and pymavlink decoding of the streams, not to the
-  controller (about 10 µs a step).
+- Service CPU (section 4): at 50 Hz it goes to asyncio's per-period `wait_for` (a task
+  each period) and pymavlink decoding of the streams, more than to the controller (the
+  robust step of section 2, tens of µs).
 - The machine is shared (see the load average): p99 figures and the 2-worker campaign
   suffer most from other work on the two cores.
 

@@ -227,9 +227,8 @@ def scenario_row(spec_: CampaignSpec, seed: int, index: int) -> dict[str, Any]:
     r = sc.realism
     plan_speed = sc.description["plan_speed_mps"]
     claimed = all(t["speed_mps"] <= plan_speed for t in sc.description["targets"])
-    inside = np.flatnonzero(res.series["nearest_distance"] < sc.description["r_min_m"])
     flagged = np.flatnonzero(res.series["outpaced"] > 0)
-    entered_s = float(res.series["t"][inside[0]]) if len(inside) else None
+    entered_s = res.first_inside_s
     reported_s = float(res.series["t"][flagged[0]]) if len(flagged) else None
     return {
         "id": index,

@@ -81,6 +81,7 @@ class SimResult:
     step_ns: np.ndarray
     finite: bool
     limits: dict[str, float] = field(default_factory=dict)
+    first_inside_s: float | None = None
 
 
 def simulate(
@@ -123,6 +124,7 @@ def simulate(
     age = 0.0
     min_dist = math.inf
     min_clear = math.inf
+    first_inside: float | None = None
     finite = True
     wall0 = time.perf_counter()
     traj = controller.trajectory
@@ -157,6 +159,8 @@ def simulate(
                 dist = math.hypot(s.x - p.x, s.y - p.y)
                 min_dist = min(min_dist, dist)
                 min_clear = min(min_clear, dist - tg.r_min)
+                if first_inside is None and dist < tg.r_min:
+                    first_inside = tk
             tau_x, tau_psi = combine(plant, *lag.update(out.t_left, out.t_right, h_phys))
             s = rk4_step(plant, s, tau_x, tau_psi, h_phys)
             history.append(s)
@@ -178,4 +182,5 @@ def simulate(
         step_ns=step_ns[:n_done],
         finite=finite and bool(np.all(np.isfinite(rows[:n_done, _PHYSICAL]))),
         limits={"tau_x": plant.tau_x_max_n, "tau_psi": plant.tau_psi_max_nm},
+        first_inside_s=first_inside,
     )

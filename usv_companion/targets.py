@@ -120,9 +120,10 @@ class TargetTable:
         age = t - rep.t_obs
         dt = max(0.0, age)
         sig = self.sigma(sigma_0, age)
+        k = self.rule.k_sigma  # 0: the controller widens the radius from sigma itself
         state = TargetState(
             rep.x + rep.vx * dt, rep.y + rep.vy * dt, rep.vx, rep.vy,
-            r_min + self.rule.k_sigma * sig,
+            r_min + k * sig, 0.0 if k else sig,
         )  # fmt: skip
         return TrackView(name, state, age, sig, of_interest)
 

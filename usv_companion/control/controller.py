@@ -24,7 +24,6 @@ from usv_companion.control.guard import (
     actuator_halfplanes,
     enforce,
     guard_rows,
-    polygon_vertices,
 )
 from usv_companion.control.robust import (
     SafetyConfig,
@@ -141,7 +140,6 @@ class Controller:
         self.trajectory = trajectory
         self.safety = safety if safety is not None else SafetyConfig(mode="paper")
         self._halfplanes = actuator_halfplanes(params)
-        self._vertices = polygon_vertices(self._halfplanes)
         self.reset()
 
     def reset(self) -> None:
@@ -220,9 +218,7 @@ class Controller:
         if robust:
             rows = guard_rows(self.params, s, guard_targets, cfg.guard_rate, _GUARD_HORIZON_M)
             if rows:
-                gr = enforce(
-                    self.params, self._halfplanes, self._vertices, act.tau_x, act.tau_psi, rows
-                )
+                gr = enforce(self.params, self._halfplanes, act.tau_x, act.tau_psi, rows)
                 guard_active, feasible = gr.active, gr.feasible
                 if gr.active:
                     act = actuate(self.params, gr.tau_x, gr.tau_psi)

@@ -55,21 +55,6 @@ def actuator_halfplanes(p: VesselParams) -> tuple[tuple[float, float], ...]:
     )  # fmt: skip
 
 
-def polygon_vertices(halfplanes: Sequence[tuple[float, float]]) -> list[tuple[float, float]]:
-    """Vertices of the polygon {z : n . z <= 1 for every n} (pairwise line intersections)."""
-    out = []
-    for i, (a1, b1) in enumerate(halfplanes):
-        for a2, b2 in halfplanes[i + 1 :]:
-            det = a1 * b2 - a2 * b1
-            if abs(det) < 1e-12:
-                continue
-            z = ((b2 - b1) / det, (a1 - a2) / det)
-            fits = all(a * z[0] + b * z[1] <= 1.0 + 1e-9 for a, b in halfplanes)
-            if fits and all(math.dist(z, q) > 1e-9 for q in out):
-                out.append(z)
-    return out
-
-
 def guard_rows(
     p: VesselParams,
     s: VesselState,
@@ -79,8 +64,8 @@ def guard_rows(
 ) -> list[Row]:
     """One constraint row per target whose guard radius (its r_min) is within reach.
 
-    Targets farther than `horizon_m` beyond their radius, and not closing faster than
-    lam * distance allows, are left out (their row could not bind).
+    A target is left out when h + 2 min(h-dot, 0) / lam, its distance beyond the radius
+    less what closing for 2 / lam seconds eats, exceeds `horizon_m`: its row cannot bind.
     """
     c, sn = math.cos(s.psi), math.sin(s.psi)
     vn, ve = s.u * c - s.v * sn, s.u * sn + s.v * c
@@ -93,13 +78,13 @@ def guard_rows(
     for tg in targets:
         dx, dy = s.x - tg.x, s.y - tg.y
         d = math.hypot(dx, dy)
-        h = d - tg.r_min
-        if h > horizon_m or d < 1e-9:
+        if d < 1e-9:
             continue
+        h = d - tg.r_min
         ex, ey = dx / d, dy / d
         rvx, rvy = vn - tg.vx, ve - tg.vy
         hdot = ex * rvx + ey * rvy
-        if h + hdot * 2.0 / lam > horizon_m:
+        if h + 2.0 * min(hdot, 0.0) / lam > horizon_m:
             continue
         ebx, eby = ex * c + ey * sn, -ex * sn + ey * c  # e in body frame
         curvature = (rvx * rvx + rvy * rvy - hdot * hdot) / d
@@ -111,7 +96,6 @@ def guard_rows(
 def enforce(
     p: VesselParams,
     halfplanes: Sequence[tuple[float, float]],
-    vertices: Sequence[tuple[float, float]],
     tau_x: float,
     tau_psi: float,
     rows: Sequence[Row],

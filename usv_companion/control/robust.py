@@ -67,6 +67,12 @@ class SafetyConfig:
     predict_delay: bool = spec(
         True, doc="robust: predict the state and targets forward over the measurement age"
     )
+    state_latency_s: float = spec(
+        0.0,
+        doc="robust, service: declared latency of the vehicle state before it reaches the "
+        "companion (estimator and link), added to the time since it arrived",
+        unit="s", ge=0, le=1,
+    )  # fmt: skip
     speed_gain: float = spec(0.5, doc="robust: surge speed gain", unit="1/s", gt=0, le=10)
     heading_gain: float = spec(4.0, doc="robust: heading gain", unit="1/s^2", gt=0, le=20)
     yaw_damping: float = spec(3.5, doc="robust: yaw rate gain", unit="1/s", gt=0, le=20)
@@ -77,7 +83,10 @@ class SafetyConfig:
         1.0, doc="robust: largest turn rate times surge speed asked for", unit="m/s^2", gt=0
     )
     max_speed_mps: float = spec(
-        5.0, doc="robust: largest speed commanded (tracking command and filter)", unit="m/s", gt=0
+        5.0,
+        doc="robust: cap on the tracking command's speed and on the filter's north and east speeds",
+        unit="m/s",
+        gt=0,
     )
     tracking_relaxation: bool = spec(
         False, doc="robust: let the tracking error relax each target's constraint as in (34)"
@@ -93,11 +102,11 @@ class SafetyConfig:
     )  # fmt: skip
     reverse_angle_deg: float = spec(
         120.0, doc="robust: a command this far off the bow is made going astern", unit="deg",
-        ge=90, le=180,
+        gt=90, le=180,
     )  # fmt: skip
     hold_speed_mps: float = spec(
         0.1, doc="robust: below this commanded speed the heading demand is held", unit="m/s",
-        ge=0,
+        gt=0,
     )  # fmt: skip
 
     @property
@@ -289,7 +298,7 @@ def per_target_filter(
         if worst is None or excess > worst[0]:
             worst = (excess, b_i, gx, gy, (tg.vx, tg.vy))
     if worst is None:
-        return FilterResult(cmd[0], cmd[1], track, 0.0, 1.0, False, 0.0, 0.0)
+        return FilterResult(cmd[0], cmd[1], track, 0.0, a * track + b0, False, 0.0, 0.0)
     excess, b_i, gx, gy, v0 = worst
     g = math.hypot(gx, gy)
     i_val = excess + a * b_i + b0

@@ -170,11 +170,13 @@ class Session:
         self.origin = (mission.origin.lat_deg, mission.origin.lon_deg)
         self.decoder = StateDecoder(*self.origin, self.limits)
         tr = mission.tracking
+        # the robust mode widens radii itself from each target's sigma (robust.radii)
+        self._k_sigma = 0.0 if mission.safety.robust else tr.k_sigma
         self.targets = TargetTable(
             interests(mission),
             TrackingRule(
                 tr.speed_sigma_mps,
-                tr.k_sigma,
+                self._k_sigma,
                 tr.r_avoid_m,
                 tr.other_max_age_s,
                 tr.other_accuracy_m,
@@ -576,12 +578,14 @@ class Session:
     # ---------------------------------------------------------------- control
 
     def current_targets(self, t_traj: float, now: float) -> list[TargetState]:
-        """Every target the controller keeps clear of, with its enlarged radius."""
-        k = self.mission.tracking.k_sigma
+        """Every target the controller keeps clear of: in paper mode with its radius
+        enlarged by k_sigma sigma, in robust mode with sigma for the controller to use."""
+        k = self._k_sigma
         out = []
         for tg, motion in zip(self._fixed, self._fixed_motion, strict=True):
             p = motion.sample(t_traj)
-            out.append(TargetState(p.x, p.y, p.vx, p.vy, tg.r_min_m + k * tg.position_accuracy_m))
+            sig = tg.position_accuracy_m
+            out.append(TargetState(p.x, p.y, p.vx, p.vy, tg.r_min_m + k * sig, 0.0 if k else sig))
         for i in self.targets.interests:
             view = self.targets.interest_view(i, now)
             if view is not None:
@@ -594,10 +598,12 @@ class Session:
         assert cur is not None and self.sysid is not None
         s = cur.state
         t = now - self._t_engage
-        targets = self.current_targets(t, now)
+        # the robust controller predicts state and targets over the age of the state
+        age = max(0.0, now - cur.t) + self.mission.safety.state_latency_s
+        targets = self.current_targets(t - age, now - age)
         t0 = time.perf_counter_ns()  # timing only: the control law reads no clock
         try:
-            out = self.controller.step(t, s, targets, self.h)
+            out = self.controller.step(t, s, targets, self.h, age)
         except (ArithmeticError, ValueError) as e:  # e.g. a target reported on the boat
             return self._fail(f"controller error ({type(e).__name__}): neutral", "neutral")
         step_ns = time.perf_counter_ns() - t0
