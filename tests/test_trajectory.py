@@ -194,7 +194,7 @@ def test_waypoint_leg_too_short_for_the_turn_radius_is_an_error() -> None:
     waypoint_path(wps, 5.0, 1.0)  # exactly fits: two 5 m cuts
 
 
-def test_waypoint_errors() -> None:
+def test_waypoint_path_refuses_bad_legs() -> None:
     with pytest.raises(ValueError, match="at least two"):
         waypoint_path([(0.0, 0.0)], 5.0, 1.0)
     with pytest.raises(ValueError, match="repeat"):
