@@ -25,4 +25,4 @@ encounter_s: 25.0
 after_s: 30.0
 physics_hz: 200.0
 gains: {filter_start: command}     # Table II gains, DSC started at the first command
-safety: {mode: robust, thruster_lag_s: 0.3}   # declared: the largest thruster lag drawn
+safety: {mode: robust}

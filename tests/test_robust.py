@@ -317,22 +317,3 @@ def test_a_faster_target_closing_in_is_reported_before_it_gets_in() -> None:
     assert s["t"][flagged[0]] < min(closest, res.first_inside_s or math.inf)
     slow = SimTarget("slow", LineTrajectory(-45.0, 0.0, 0.8, 0.0), 5.0)
     assert not np.any(_run([slow], 30.0).series["outpaced"] > 0)
-
-
-def test_a_declared_thruster_lag_makes_the_guard_act_earlier() -> None:
-    """The guard judges the state thruster_lag_s ahead: heading straight at a buoy at
-    3 m/s, it steps in at a larger distance than without the declaration."""
-    traj = LineTrajectory(-30, 0, 3.0, 0.0)
-    tg = [TargetState(0.0, 0.0, 0.0, 0.0, 5.0)]
-    first = {}
-    for lag in (0.0, 0.4):
-        c = Controller(P, Gains(filter_start="command"), traj, SafetyConfig(thruster_lag_s=lag))
-        s = VesselState(-30, 0, 0.0, 3.0, 0, 0)
-        for n in range(400):
-            out = c.step(n * 0.05, s, tg, 0.05)
-            if out.guard_active:
-                first[lag] = -s.x
-                break
-            for _ in range(10):
-                s = rk4_step(P, s, out.tau_x, out.tau_psi, 0.005)
-    assert first[0.4] > first[0.0] + 0.3

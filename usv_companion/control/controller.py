@@ -216,12 +216,7 @@ class Controller:
         act = actuate(self.params, tau_x_cmd, tau_psi_cmd)
         guard_active, feasible, outpaced = False, True, False
         if robust:
-            ahead = s
-            if cfg.thruster_lag_s > 0:  # where the boat is when a new input takes effect
-                ahead, guard_targets = predict(
-                    self.params, s, guard_targets, self._last_tau, cfg.thruster_lag_s
-                )
-            rows = guard_rows(self.params, ahead, guard_targets, cfg.guard_rate, _GUARD_HORIZON_M)
+            rows = guard_rows(self.params, s, guard_targets, cfg.guard_rate, _GUARD_HORIZON_M)
             if rows:
                 gr = enforce(self.params, self._halfplanes, act.tau_x, act.tau_psi, rows)
                 guard_active, feasible = gr.active, gr.feasible

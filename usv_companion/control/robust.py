@@ -67,12 +67,6 @@ class SafetyConfig:
     predict_delay: bool = spec(
         True, doc="robust: predict the state and targets forward over the measurement age"
     )
-    thruster_lag_s: float = spec(
-        0.0,
-        doc="robust: declared (largest) time constant of the thrusters; the guard judges the "
-        "state that far ahead, under the input already applied",
-        unit="s", ge=0, le=2,
-    )  # fmt: skip
     state_latency_s: float = spec(
         0.0,
         doc="robust, service: declared latency of the vehicle state before it reaches the "
