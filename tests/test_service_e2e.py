@@ -135,13 +135,6 @@ async def rig(
         lambda: relay, local_addr=("127.0.0.1", relay_port)
     )
     sitl_dir = tmp_path / "sitl"
-    proc = start_sitl(
-        mission_path,
-        outs=[f"udpout:127.0.0.1:{relay_port}", f"udpout:127.0.0.1:{pilot_port}"],
-        speedup=SPEEDUP,
-        log_dir=sitl_dir,
-        stdout=asyncio.subprocess.DEVNULL,
-    )
     stop = asyncio.Event()
     service = Service(mission, f"udpin:127.0.0.1:{service_port}", tmp_path / "svc", SPEEDUP)
     pilot = Pilot(ROVER_MODES[mode or service.session.mode_name])
@@ -152,6 +145,16 @@ async def rig(
     pilot.transport.set_identity(PILOT_SYSID, PILOT_COMPID)
     pilot_stop = asyncio.Event()
     tasks = [asyncio.create_task(service.run(stop)), asyncio.create_task(pilot.fly(pilot_stop))]
+    # every port of this rig is bound before the SITL opens its own ephemeral ones
+    while service.transport is None and not tasks[0].done():
+        await asyncio.sleep(0.01)
+    proc = start_sitl(
+        mission_path,
+        outs=[f"udpout:127.0.0.1:{relay_port}", f"udpout:127.0.0.1:{pilot_port}"],
+        speedup=SPEEDUP,
+        log_dir=sitl_dir,
+        stdout=asyncio.subprocess.DEVNULL,
+    )
     try:
         r = Rig(relay, pilot, service, sitl_dir)
         await pilot.heard.wait()

@@ -174,15 +174,6 @@ async def fly_demo(
 ) -> tuple[Service, float]:
     """Run SITL + service + pilot until the mission's duration is flown; (service, wall s)."""
     svc_port, pilot_port = free_udp_port(), free_udp_port()
-    sitl_dir = out / "sitl"
-    proc = start_sitl(
-        mission_path,
-        outs=[f"udpout:127.0.0.1:{svc_port}", f"udpout:127.0.0.1:{pilot_port}"],
-        speedup=speedup,
-        log_dir=sitl_dir,
-        stdout=asyncio.subprocess.DEVNULL,
-    )
-    wall0 = time.monotonic()
     stop = asyncio.Event()
     duration = mission.sim.duration_s
 
@@ -199,8 +190,20 @@ async def fly_demo(
     pilot.transport.set_identity(PILOT_SYSID, PILOT_COMPID)
     pilot_stop = asyncio.Event()
     flying = asyncio.create_task(pilot.fly(pilot_stop))
+    running = asyncio.create_task(service.run(stop))
+    # both ports are bound before the SITL opens its own ephemeral ones
+    while service.transport is None and not running.done():
+        await asyncio.sleep(0.01)
+    proc = start_sitl(
+        mission_path,
+        outs=[f"udpout:127.0.0.1:{svc_port}", f"udpout:127.0.0.1:{pilot_port}"],
+        speedup=speedup,
+        log_dir=out / "sitl",
+        stdout=asyncio.subprocess.DEVNULL,
+    )
+    wall0 = time.monotonic()
     try:
-        await asyncio.wait_for(service.run(stop), timeout_s + duration / speedup)
+        await asyncio.wait_for(running, timeout_s + duration / speedup)
     finally:
         pilot.want_armed = False
         pilot.command(mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 0.0)
