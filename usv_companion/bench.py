@@ -243,7 +243,7 @@ def service_loop(config_dir: Path = CONFIG_DIR, seconds: float = 10.0) -> dict[s
     assert m is not None
     p_service, p_pilot = free_udp_port(), free_udp_port()
     outs = [f"udpout:127.0.0.1:{p_service}", f"udpout:127.0.0.1:{p_pilot}"]
-    proc = start_sitl(path, outs, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    procs: list[Any] = []
     svc = Service(m, f"udpin:127.0.0.1:{p_service}")
     state_ids = {mav.MAVLINK_MSG_ID_GLOBAL_POSITION_INT, mav.MAVLINK_MSG_ID_ATTITUDE}
     override_id = mav.MAVLINK_MSG_ID_RC_CHANNELS_OVERRIDE
@@ -274,11 +274,8 @@ def service_loop(config_dir: Path = CONFIG_DIR, seconds: float = 10.0) -> dict[s
     svc.session.tick = timed_tick  # type: ignore[method-assign]
     svc._dispatch = timed_dispatch  # type: ignore[method-assign]
 
-    async def engage() -> None:
+    async def engage(pilot: Pilot) -> None:
         """The demo's pilot arms and sets the mode, then leaves: only the service runs."""
-        pilot = Pilot(svc.session.mode)
-        pilot.transport = await open_transport(f"udpin:127.0.0.1:{p_pilot}", pilot.on_message)
-        pilot.transport.set_identity(PILOT_SYSID, PILOT_COMPID)
         pilot_stop = asyncio.Event()
         flying = asyncio.create_task(pilot.fly(pilot_stop))
         try:
@@ -296,8 +293,14 @@ def service_loop(config_dir: Path = CONFIG_DIR, seconds: float = 10.0) -> dict[s
     async def serve() -> tuple[float, float, bool]:
         stop = asyncio.Event()
         task = asyncio.create_task(svc.run(stop))
+        pilot = Pilot(svc.session.mode)
+        pilot.transport = await open_transport(f"udpin:127.0.0.1:{p_pilot}", pilot.on_message)
+        pilot.transport.set_identity(PILOT_SYSID, PILOT_COMPID)
+        while svc.transport is None and not task.done():  # bind before the SITL's own ports
+            await asyncio.sleep(0.01)
+        procs.append(start_sitl(path, outs, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL))
         try:
-            await engage()
+            await engage(pilot)
             await asyncio.sleep(0.5)  # settle the streams
             latency.clear()
             processing.clear()
@@ -315,7 +318,8 @@ def service_loop(config_dir: Path = CONFIG_DIR, seconds: float = 10.0) -> dict[s
     except (RuntimeError, OSError) as e:
         return {"measured": False, "note": f"not measured ({e})"}
     finally:
-        stop_sitl(proc)
+        for proc in procs:
+            stop_sitl(proc)
     lat_ms, proc_ms = np.array(latency) / 1e6, np.array(processing) / 1e6
     return {
         "measured": bool(engaged and len(lat_ms)),
