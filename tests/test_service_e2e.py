@@ -22,10 +22,9 @@ from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
 from sitl.groundtruth import load_ground_truth
 from sitl.launch import start_sitl, stop_sitl
-from usv_companion.demo import PILOT_COMPID, PILOT_SYSID, Pilot, free_udp_port
+from usv_companion.demo import Pilot, free_udp_port, until_bound
 from usv_companion.geo import ned_to_geodetic
 from usv_companion.mavlink.protocol import ROVER_MODES, ais_vessel_fields
-from usv_companion.mavlink.transport import open_transport
 from usv_companion.mavlink.wire import Wire
 from usv_companion.mission import load_mission
 from usv_companion.service import Service
@@ -137,17 +136,13 @@ async def rig(
     sitl_dir = tmp_path / "sitl"
     stop = asyncio.Event()
     service = Service(mission, f"udpin:127.0.0.1:{service_port}", tmp_path / "svc", SPEEDUP)
-    pilot = Pilot(ROVER_MODES[mode or service.session.mode_name])
+    pilot = await Pilot.listen(ROVER_MODES[mode or service.session.mode_name], pilot_port,
+                               pilot_wire)  # fmt: skip
     pilot.want_armed = False
-    pilot.transport = await open_transport(
-        f"udpin:127.0.0.1:{pilot_port}", pilot.on_message, wire=pilot_wire
-    )
-    pilot.transport.set_identity(PILOT_SYSID, PILOT_COMPID)
     pilot_stop = asyncio.Event()
     tasks = [asyncio.create_task(service.run(stop)), asyncio.create_task(pilot.fly(pilot_stop))]
     # every port of this rig is bound before the SITL opens its own ephemeral ones
-    while service.transport is None and not tasks[0].done():
-        await asyncio.sleep(0.01)
+    await until_bound(service, tasks[0])
     proc = start_sitl(
         mission_path,
         outs=[f"udpout:127.0.0.1:{relay_port}", f"udpout:127.0.0.1:{pilot_port}"],

@@ -109,6 +109,12 @@ class Driver:
         self.mode = "MANUAL"
         self.state_on = True
 
+    def engage(self) -> list[Any]:
+        """Run 0.2 s disarmed, then arm (in MANUAL) and run 1 s: the pilot hands over."""
+        events = self.run(0.2)
+        self.armed = True
+        return events + self.run(1.0)
+
     def run(self, duration: float) -> list[Any]:
         events: list[Any] = []
         for _ in range(round(duration / H)):
@@ -319,9 +325,7 @@ def test_already_armed_in_mode_at_start_waits_for_a_handover() -> None:
 def test_disarm_releases_within_one_period() -> None:
     s = make_session()
     d = Driver(s)
-    d.run(0.2)
-    d.armed = True
-    d.run(1.0)
+    d.engage()
     assert s.phase == "engaged"
     s.receive(heartbeat(armed=False), d.t)
     events = s.tick(d.t)
@@ -334,9 +338,7 @@ def test_disarm_releases_within_one_period() -> None:
 def test_state_timeout_gives_neutral_and_a_warning_until_the_pilot_takes_over() -> None:
     s = make_session()
     d = Driver(s)
-    d.run(0.2)
-    d.armed = True
-    d.run(1.0)
+    d.engage()
     assert s.phase == "engaged"
     d.state_on = False
     events = d.run(1.0)
@@ -358,9 +360,7 @@ def test_state_timeout_gives_neutral_and_a_warning_until_the_pilot_takes_over() 
 def test_heartbeat_loss_stops_commanding() -> None:
     s = make_session()
     d = Driver(s)
-    d.run(0.2)
-    d.armed = True
-    d.run(1.0)
+    d.engage()
     events = []
     for _ in range(60):  # state keeps coming, heartbeats do not
         d.t = round(d.t + H, 9)
@@ -379,9 +379,7 @@ def test_heartbeat_loss_stops_commanding() -> None:
 def test_target_lost_policy(policy: str, phase: str) -> None:
     s = make_session(failsafe={"target_lost": policy})
     d = Driver(s)
-    d.run(0.2)
-    d.armed = True
-    d.run(1.0)
+    d.engage()
     assert s.phase == "engaged"
     events = []
     for _ in range(110):  # AIS stops; the vehicle goes on

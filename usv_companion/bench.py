@@ -232,9 +232,8 @@ def service_loop(config_dir: Path = CONFIG_DIR, seconds: float = 10.0) -> dict[s
         from pymavlink.dialects.v20 import ardupilotmega as mav
 
         from sitl.launch import start_sitl, stop_sitl
-        from usv_companion.demo import PILOT_COMPID, PILOT_SYSID, Pilot, free_udp_port
+        from usv_companion.demo import Pilot, free_udp_port, until_bound
         from usv_companion.mavlink.session import Send
-        from usv_companion.mavlink.transport import open_transport
         from usv_companion.service import Service
     except ImportError:
         return {"measured": False, "note": "not measured (service not yet available)"}
@@ -293,11 +292,8 @@ def service_loop(config_dir: Path = CONFIG_DIR, seconds: float = 10.0) -> dict[s
     async def serve() -> tuple[float, float, bool]:
         stop = asyncio.Event()
         task = asyncio.create_task(svc.run(stop))
-        pilot = Pilot(svc.session.mode)
-        pilot.transport = await open_transport(f"udpin:127.0.0.1:{p_pilot}", pilot.on_message)
-        pilot.transport.set_identity(PILOT_SYSID, PILOT_COMPID)
-        while svc.transport is None and not task.done():  # bind before the SITL's own ports
-            await asyncio.sleep(0.01)
+        pilot = await Pilot.listen(svc.session.mode, p_pilot)
+        await until_bound(svc, task)
         procs.append(start_sitl(path, outs, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL))
         try:
             await engage(pilot)

@@ -27,6 +27,7 @@ from sitl.groundtruth import load_ground_truth
 from sitl.launch import start_sitl, stop_sitl
 from usv_companion.mavlink.session import Session
 from usv_companion.mavlink.transport import Transport, open_transport
+from usv_companion.mavlink.wire import Wire
 from usv_companion.mission import Mission
 from usv_companion.model import VesselState, derivative
 from usv_companion.service import Service
@@ -54,6 +55,16 @@ class Pilot:
         self.heard = asyncio.Event()
         self.texts: list[str] = []
         self.transport: Transport | None = None
+
+    @classmethod
+    async def listen(cls, mode: int, port: int, wire: Wire | None = None) -> Pilot:
+        """A pilot (system PILOT_SYSID) listening on 127.0.0.1:`port`."""
+        pilot = cls(mode)
+        pilot.transport = await open_transport(
+            f"udpin:127.0.0.1:{port}", pilot.on_message, wire=wire
+        )
+        pilot.transport.set_identity(PILOT_SYSID, PILOT_COMPID)
+        return pilot
 
     def on_message(self, msg: Any) -> None:
         kind = msg.get_type()
@@ -164,6 +175,13 @@ def ground_truth_result(
     )  # fmt: skip
 
 
+async def until_bound(service: Service, running: asyncio.Task[int]) -> None:
+    """Wait until `service` (run by `running`) has bound its port: start the SITL only
+    after every local port is bound, or its ephemeral ports may take one of them."""
+    while service.transport is None and not running.done():
+        await asyncio.sleep(0.01)
+
+
 async def fly_demo(
     mission_path: Path,
     mission: Mission,
@@ -185,15 +203,11 @@ async def fly_demo(
             stop.set()
 
     service = Service(mission, f"udpin:127.0.0.1:{svc_port}", out / "service", speedup, tick)
-    pilot = Pilot(service.session.mode)
-    pilot.transport = await open_transport(f"udpin:127.0.0.1:{pilot_port}", pilot.on_message)
-    pilot.transport.set_identity(PILOT_SYSID, PILOT_COMPID)
+    pilot = await Pilot.listen(service.session.mode, pilot_port)
     pilot_stop = asyncio.Event()
     flying = asyncio.create_task(pilot.fly(pilot_stop))
     running = asyncio.create_task(service.run(stop))
-    # both ports are bound before the SITL opens its own ephemeral ones
-    while service.transport is None and not running.done():
-        await asyncio.sleep(0.01)
+    await until_bound(service, running)
     proc = start_sitl(
         mission_path,
         outs=[f"udpout:127.0.0.1:{svc_port}", f"udpout:127.0.0.1:{pilot_port}"],

@@ -145,15 +145,6 @@ def _rates(
     )
 
 
-def drag(p: VesselParams, u: float, v: float, r: float) -> tuple[float, float, float]:
-    """Hydrodynamic drag d = [d_x, d_y, d_psi] of eq. (59)."""
-    return (
-        p.drag_u_lin * u + p.drag_u_quad * u * abs(u),
-        p.drag_v_v * v + p.drag_v_r * r,
-        p.drag_r_v * v + p.drag_r_r * r,
-    )
-
-
 def hydro_accel(p: VesselParams, u: float, v: float, r: float) -> tuple[float, float, float]:
     """The unforced accelerations (f_x, f_y, f_psi) of eqs. (18)-(22)."""
     return _rates(p.coefficients, 0.0, u, v, r, 0.0, 0.0, math.cos, math.sin)[3:]

@@ -204,8 +204,9 @@ class Controller:
         r_c = self._r_c
         if robust:
             self._r_c = self._v_hat.update(psi_d, h)  # r_d, the rate of the heading demand
+            accel = hydro_accel(self.params, s.u, s.v, s.r)  # shared with the guard
             tau_x_cmd, tau_psi_cmd = heading_stage(
-                self.params, cfg, s, u_c, u_c_dot, psi_d, self._r_c
+                self.params, cfg, s, u_c, u_c_dot, psi_d, self._r_c, accel
             )
         else:
             v_c_dot = self._v_hat.update(v_c, h)
@@ -216,7 +217,9 @@ class Controller:
         act = actuate(self.params, tau_x_cmd, tau_psi_cmd)
         guard_active, feasible, outpaced = False, True, False
         if robust:
-            rows = guard_rows(self.params, s, guard_targets, cfg.guard_rate, _GUARD_HORIZON_M)
+            rows = guard_rows(
+                self.params, s, guard_targets, cfg.guard_rate, _GUARD_HORIZON_M, accel
+            )
             if rows:
                 gr = enforce(self.params, self._halfplanes, act.tau_x, act.tau_psi, rows)
                 guard_active, feasible = gr.active, gr.feasible

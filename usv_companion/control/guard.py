@@ -61,15 +61,17 @@ def guard_rows(
     targets: Sequence[TargetState],
     lam: float,
     horizon_m: float,
+    accel: tuple[float, float, float] | None = None,
 ) -> list[Row]:
     """One constraint row per target whose guard radius (its r_min) is within reach.
 
     A target is left out when h + 2 min(h-dot, 0) / lam, its distance beyond the radius
     less what closing for 2 / lam seconds eats, exceeds `horizon_m`: its row cannot bind.
+    `accel` is (f_x, f_y, f_psi) of (18)-(20) at s, when the caller has it already.
     """
     c, sn = math.cos(s.psi), math.sin(s.psi)
     vn, ve = s.u * c - s.v * sn, s.u * sn + s.v * c
-    f_x, f_y, _ = hydro_accel(p, s.u, s.v, s.r)
+    f_x, f_y, _ = accel if accel is not None else hydro_accel(p, s.u, s.v, s.r)
     ax_free = f_x - s.v * s.r  # body-frame acceleration of the position at zero input
     ay_free = f_y + s.u * s.r
     kx = p.tau_x_max_n / p.m11

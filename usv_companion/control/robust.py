@@ -161,10 +161,10 @@ def predict(
     targets: Sequence[TargetState],
     tau: tuple[float, float],
     age: float,
-) -> tuple[VesselState, list[TargetState]]:
+) -> tuple[VesselState, Sequence[TargetState]]:
     """State and targets `age` seconds after they were measured, under the held input."""
     if age <= 0:
-        return s, list(targets)
+        return s, targets
     moved = [tg._replace(x=tg.x + tg.vx * age, y=tg.y + tg.vy * age) for tg in targets]
     return rk4_step(p, s, tau[0], tau[1], age), moved
 
@@ -233,6 +233,7 @@ def heading_stage(
     u_d_dot: float,
     psi_d: float,
     r_d: float,
+    accel: tuple[float, float, float] | None = None,
 ) -> tuple[float, float]:
     """(tau_x, tau_psi) that make the boat point along the velocity command and match its
     speed along the bow: the robust mode's replacement for the sway channel of (56).
@@ -245,7 +246,7 @@ def heading_stage(
     turning away from. Regulating the heading removes the yaw instability of the paper's
     law below about 0.46 m/s and when the command points astern (PAPER-NOTES).
     """
-    f_x, _, f_psi = hydro_accel(p, s.u, s.v, s.r)
+    f_x, _, f_psi = accel if accel is not None else hydro_accel(p, s.u, s.v, s.r)
     tau_x = p.m11 * (-cfg.speed_gain * (s.u - u_d) - f_x + u_d_dot)
     e_psi = wrap_angle(s.psi - psi_d)
     limit = min(math.radians(cfg.max_yaw_rate_dps), cfg.lateral_accel_mps2 / max(abs(s.u), 0.1))
