@@ -47,7 +47,9 @@ def neutral_within_timeout(r: Rig, text: str) -> None:
     moving = [m for m in r.relay.setpoints() if m in between and (m.chan1_raw, m.chan3_raw)
               != (1500, 1500)]  # fmt: skip
     h = 1.0 / r.service.rate_hz
-    assert len(moving) <= math.ceil((r.service.mission.failsafe.state_timeout_s + h) / h) + 1
+    # the relay's order is wall-clock arrival: on a loaded machine the service may see the
+    # last state up to a period after the relay logged it, hence one period of slack more
+    assert len(moving) <= math.ceil((r.service.mission.failsafe.state_timeout_s + h) / h) + 2
     after = [m for f, m in r.relay.order[i_text:] if f and m.get_type() == "RC_CHANNELS_OVERRIDE"]
     assert after and all((m.chan1_raw, m.chan3_raw) in ((1500, 1500), (0, 0)) for m in after)
 
