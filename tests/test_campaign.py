@@ -61,6 +61,18 @@ def test_small_campaign_keeps_r_min_in_every_covered_scenario(spec: CampaignSpec
     assert min(r["min_clearance_m"] for r in covered) < 0.5
 
 
+@pytest.mark.parametrize(
+    ("seed", "index"),
+    [(2, 732), (2, 1886), (3, 1149), (4, 1546)],
+)
+def test_scenarios_that_once_got_in_keep_r_min(spec: CampaignSpec, seed: int, index: int) -> None:
+    """Covered scenarios of earlier designs that came inside r_min (docs/SAFETY.md): two
+    targets squeezing the boat between them, and 0.26-0.29 s of thruster lag."""
+    row = scenario_row(spec, seed, index)
+    assert row["claimed"]
+    assert row["min_clearance_m"] >= 0.0
+
+
 def test_the_paper_law_enters_the_circle_in_the_same_campaign(spec: CampaignSpec) -> None:
     paper = load_spec(str(SPEC_FILE), safety="paper")
     rows = [scenario_row(paper, 11, i) for i in range(6)]

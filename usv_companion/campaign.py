@@ -205,7 +205,8 @@ def _clear_of_start(tg: SimTarget, s0: VesselState) -> SimTarget:
 def run_scenario(spec_: CampaignSpec, sc: Scenario, seed: int) -> SimResult:
     """Simulate one scenario."""
     safety = replace(spec_.safety, nav_accuracy_m=sc.nav_sigma_m)
-    controller = Controller(spec_.vehicle, spec_.gains, sc.trajectory, safety)
+    declared = replace(spec_.vehicle, thruster_time_constant_s=sc.realism.thruster_lag_s)
+    controller = Controller(declared, spec_.gains, sc.trajectory, safety)
     return simulate(
         spec_.vehicle, controller, sc.initial, sc.targets, sc.duration_s, sc.rate_hz,
         spec_.physics_hz, sc.realism, seed * 1_000_003 + sc.id,

@@ -59,6 +59,10 @@ class VesselParams:
     )
     tau_x_max_n: float = spec(4500.0, doc="limit on the surge force tau_x", unit="N", gt=0)
     tau_psi_max_nm: float = spec(4500.0, doc="limit on the yaw moment tau_psi", unit="N m", gt=0)
+    thruster_time_constant_s: float = spec(
+        0.0, doc="declared first-order time constant of the thrusters (the robust guard acts "
+        "through it)", unit="s", ge=0, le=5,
+    )  # fmt: skip
 
     def check(self) -> None:
         if self.m22 * self.m33 - self.m23 * self.m32 <= 0:

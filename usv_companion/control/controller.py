@@ -20,10 +20,12 @@ from typing import Literal, NamedTuple
 from usv_companion.control.allocation import actuate
 from usv_companion.control.barrier import FilterResult, TargetState, safety_filter
 from usv_companion.control.dsc import DscFilter
+from usv_companion.control.gaps import merged
 from usv_companion.control.guard import (
     actuator_halfplanes,
     enforce,
     guard_rows,
+    through_lag,
 )
 from usv_companion.control.robust import (
     SafetyConfig,
@@ -57,6 +59,9 @@ class Gains:
         doc="initial DSC estimates: `zero` as in the paper, or the first command (no kick)",
     )
 
+
+#: Closing gaps are looked for among this many targets nearest the boat.
+_PAIRS_OF = 4
 
 #: The guard looks at targets whose guard circle is within this distance (m).
 _GUARD_HORIZON_M = 15.0
@@ -147,7 +152,7 @@ class Controller:
         self._u_hat: DscFilter | None = None
         self._v_hat: DscFilter | None = None
         self._r_c = 0.0
-        self._last_tau = (0.0, 0.0)
+        self._thrust = (0.0, 0.0)  # (tau_x, tau_psi) the thrusters give, through their lag
         self._astern = False
 
     def _start_filters(self, h: float, s: VesselState, first: float, second: float) -> None:
@@ -170,11 +175,13 @@ class Controller:
     ) -> StepResult:
         """The command at time t (s) for state s measured `age` s ago; h (s) is the period
         until the next step."""
-        g, cfg = self.gains, self.safety
+        g, cfg, p = self.gains, self.safety, self.params
         robust = cfg.robust
+        lag = p.thruster_time_constant_s
+        lag_weight = 1.0 - math.exp(-h / lag) if lag > 0 else 1.0
         if robust:
             if cfg.predict_delay:
-                s, targets = predict(self.params, s, targets, self._last_tau, age)
+                s, targets = predict(self.params, s, targets, self._thrust, age)
             guard_targets, targets = radii(cfg, s, targets)
         d = self.trajectory.sample(t)
         ex, ey, cmd_vx, cmd_vy = tracking_command(g, s.x, s.y, d)
@@ -185,8 +192,9 @@ class Controller:
                     cmd_vx * cfg.max_speed_mps / speed,
                     cmd_vy * cfg.max_speed_mps / speed,
                 )
+            gaps = merged(s.x, s.y, targets, cfg.min_gap_m, cfg.gap_horizon_s, _PAIRS_OF)
             filt = per_target_filter(
-                s.x, s.y, ex, ey, (cmd_vx, cmd_vy), (d.vx, d.vy), targets, g, cfg
+                s.x, s.y, ex, ey, (cmd_vx, cmd_vy), (d.vx, d.vy), targets, g, cfg, gaps
             )
             vx, vy = filt.vx, filt.vy
             prev = s.psi if self._v_hat is None else self._v_hat.value
@@ -221,12 +229,17 @@ class Controller:
                 self.params, s, guard_targets, cfg.guard_rate, _GUARD_HORIZON_M, accel
             )
             if rows:
-                gr = enforce(self.params, self._halfplanes, act.tau_x, act.tau_psi, rows)
+                z_now = (self._thrust[0] / p.tau_x_max_n, self._thrust[1] / p.tau_psi_max_nm)
+                rows = through_lag(rows, z_now, lag_weight)
+                gr = enforce(p, self._halfplanes, act.tau_x, act.tau_psi, rows)
                 guard_active, feasible = gr.active, gr.feasible
                 if gr.active:
                     act = actuate(self.params, gr.tau_x, gr.tau_psi)
             outpaced = is_outpaced(s, targets, math.hypot(d.vx, d.vy))
-        self._last_tau = (act.tau_x, act.tau_psi)
+        self._thrust = (
+            act.tau_x + (self._thrust[0] - act.tau_x) * (1.0 - lag_weight),
+            act.tau_psi + (self._thrust[1] - act.tau_psi) * (1.0 - lag_weight),
+        )
         return StepResult(
             act.tau_x, act.tau_psi, tau_x_cmd, tau_psi_cmd, act.t_left, act.t_right,
             u_c, v_c, r_c, ex, ey, filt, guard_active, feasible, outpaced,

@@ -95,6 +95,15 @@ def guard_rows(
     return rows
 
 
+def through_lag(rows: Sequence[Row], z_actual: tuple[float, float], w: float) -> list[Row]:
+    """The rows as constraints on the command when thrust follows it through a first-order
+    lag: the thrust after one period is z_actual + w (z_cmd - z_actual), w = 1 - e^(-h/T),
+    and that thrust must meet each row."""
+    if w >= 1.0:
+        return list(rows)
+    return [(w * a, w * b, c - (1.0 - w) * (a * z_actual[0] + b * z_actual[1])) for a, b, c in rows]
+
+
 def enforce(
     p: VesselParams,
     halfplanes: Sequence[tuple[float, float]],

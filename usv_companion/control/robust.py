@@ -104,6 +104,14 @@ class SafetyConfig:
         120.0, doc="robust: a command this far off the bow is made going astern", unit="deg",
         gt=90, le=180,
     )  # fmt: skip
+    min_gap_m: float = spec(
+        3.0, doc="robust: two plan circles closer than this (now or within gap_horizon_s) "
+        "are planned around as one obstacle", unit="m", ge=0,
+    )  # fmt: skip
+    gap_horizon_s: float = spec(
+        8.0, doc="robust: how far ahead closing gaps between targets are foreseen", unit="s",
+        ge=0, le=60,
+    )  # fmt: skip
     hold_speed_mps: float = spec(
         0.1, doc="robust: below this commanded speed the heading demand is held", unit="m/s",
         gt=0,
@@ -265,6 +273,7 @@ def per_target_filter(
     targets: Sequence[TargetState],
     gains: Gains,
     cfg: SafetyConfig,
+    gaps: Sequence[TargetState] = (),
 ) -> FilterResult:
     """The filter (8) with one constraint (3b) per target instead of one summed barrier.
 
@@ -280,7 +289,10 @@ def per_target_filter(
     every constraint and |v_n|, |v_e| <= max_speed_mps is found by
     `halfplanes.closest_point`, then `keep_moving` is applied and the result projected
     again; if no command meets every constraint, all are relaxed by the same least
-    amount. Diagnostics are those of the most binding target.
+    amount. `gaps` are the capsules of `gaps.merged`, constrained the same way; when one
+    of them binds most, the boat is held against it rather than moved along it (a flat
+    face across the path has no preferred side). Diagnostics are those of the most
+    binding constraint.
     """
     a, b0 = gains.alpha, gains.beta
     if not cfg.tracking_relaxation:
@@ -289,7 +301,7 @@ def per_target_filter(
     xd_dot = ex * vd[0] + ey * vd[1]
     planes: list[Plane] = []
     worst = None
-    for tg in targets:
+    for i, tg in enumerate((*targets, *gaps)):
         term, tgx, tgy, tdot = target_gradient(x, y, tg, gains.k)
         gx, gy = ex + tgx, ey + tgy
         b_i = track + term
@@ -297,10 +309,10 @@ def per_target_filter(
         planes.append((gx, gy, rhs))
         excess = gx * cmd[0] + gy * cmd[1] - rhs
         if worst is None or excess > worst[0]:
-            worst = (excess, b_i, gx, gy, (tg.vx, tg.vy))
+            worst = (excess, b_i, gx, gy, (tg.vx, tg.vy), i >= len(targets))
     if worst is None:
         return FilterResult(cmd[0], cmd[1], track, 0.0, a * track + b0, False, 0.0, 0.0)
-    excess, b_i, gx, gy, v0 = worst
+    excess, b_i, gx, gy, v0, at_gap = worst
     g = math.hypot(gx, gy)
     i_val = excess + a * b_i + b0
     j_val = a * b_i + b0
@@ -311,6 +323,8 @@ def per_target_filter(
     q = closest_point(cmd, planes)
     lam = 2.0 * excess / (g * g) if g > 1e-12 else math.inf
     first = FilterResult(q[0], q[1], b_i, i_val, j_val, True, lam, g, gx, gy) if q else None
+    if first is not None and at_gap:
+        return first
     if first is not None:
         moved = keep_moving(first, cmd, cfg.boundary_speed_mps, v0)
         q2 = closest_point(moved, planes)
