@@ -89,17 +89,18 @@ def test_merged_pairs_only_the_targets_whose_gap_closes() -> None:
     tc=st.floats(0.05, 0.5),
     h=st.sampled_from([0.02, 0.05, 0.1]),
 )
-def test_through_lag_makes_the_thrust_after_one_period_meet_the_row(
+def test_through_lag_makes_the_thrust_after_the_reach_time_meet_the_row(
     row, z0, nominal, tc, h
 ) -> None:
-    """The command the guard picks, fed through the plant's own thruster lag (per
-    thruster, exact), gives after one period a thrust that meets the row."""
+    """The command the guard picks, held and fed through the plant's own thruster lag
+    (per thruster, exact), gives after t = max(h, T) a thrust that meets the row."""
     a, b, c = row
     box = actuator_halfplanes(P)
     reachable = all(n0 * z[0] + n1 * z[1] <= 1 + 1e-9 for n0, n1 in box for z in (z0, nominal))
     if math.hypot(a, b) < 0.1 or not reachable:
         return
-    w = 1.0 - math.exp(-h / tc)
+    reach = max(h, tc)
+    w = 1.0 - math.exp(-reach / tc)
     sx, sp = P.tau_x_max_n, P.tau_psi_max_nm
     gr = enforce(P, box, nominal[0] * sx, nominal[1] * sp,
                  through_lag([row], z0, w))  # fmt: skip
@@ -109,7 +110,7 @@ def test_through_lag_makes_the_thrust_after_one_period_meet_the_row(
     lag.left, lag.right = allocate(P, z0[0] * sx, z0[1] * sp)
     cmd = allocate(P, gr.tau_x, gr.tau_psi)
     for _ in range(10):
-        thrust = lag.update(*cmd, h / 10)
+        thrust = lag.update(*cmd, reach / 10)
     tau_x, tau_psi = combine(P, *thrust)
     zx, zp = tau_x / sx, tau_psi / sp
     assert a * zx + b * zp >= c - 1e-6

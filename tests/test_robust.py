@@ -68,6 +68,39 @@ def test_guard_row_is_the_second_order_barrier_of_the_model(s, tg, z) -> None:
     assert a * z[0] + b * z[1] - c == pytest.approx(expected, abs=2e-3, rel=1e-3)
 
 
+def _psi_and_rate(s: VesselState, tg: TargetState, tau: tuple[float, float]) -> tuple[float, float]:
+    """psi = h'' + 2 lam h' + lam^2 h and its time derivative under a held input, from
+    finite differences of the integrated distance."""
+    dt = 2e-2
+    hs = [distance_along(s, tg, tau, k * dt) - tg.r_min for k in (-2, -1, 0, 1, 2)]
+    h1 = (hs[3] - hs[1]) / (2 * dt)
+    h2 = (hs[3] - 2 * hs[2] + hs[1]) / dt**2
+    h3 = (hs[4] - 2 * hs[3] + 2 * hs[1] - hs[0]) / (2 * dt**3)
+    return h2 + 2 * LAM * h1 + LAM**2 * hs[2], h3 + 2 * LAM * h2 + LAM**2 * h1
+
+
+@settings(max_examples=40, deadline=None)
+@given(s=states, tg=targets, z=st.tuples(st.floats(-1, 1), st.floats(-1, 1)))
+def test_guard_row_astern_judges_the_yaw_moment_ahead(s, tg, z) -> None:
+    """Going astern, the row is psi + delta * (the yaw moment's part of psi-dot), both by
+    finite differences of (15); ahead, the look-ahead changes nothing."""
+    d0 = math.hypot(s.x - tg.x, s.y - tg.y)
+    if not 5.5 < d0 < 18.0:
+        return
+    delta = 0.3
+    (row,) = guard_rows(P, s, [tg], LAM, 1e9, lookahead_s=delta)
+    if s.u >= 0:
+        assert [row] == guard_rows(P, s, [tg], LAM, 1e9)
+        return
+    tau = (z[0] * P.tau_x_max_n, z[1] * P.tau_psi_max_nm)
+    psi, _ = _psi_and_rate(s, tg, tau)
+    with_moment = _psi_and_rate(s, tg, (tau[0], P.tau_psi_max_nm))[1]
+    without = _psi_and_rate(s, tg, (tau[0], 0.0))[1]
+    expected = psi + delta * z[1] * (with_moment - without)
+    a, b, c = row
+    assert a * z[0] + b * z[1] - c == pytest.approx(expected, abs=5e-3, rel=2e-3)
+
+
 HALF = actuator_halfplanes(P)
 
 

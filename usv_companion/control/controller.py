@@ -63,6 +63,12 @@ class Gains:
 #: Closing gaps are looked for among this many targets nearest the boat.
 _PAIRS_OF = 4
 
+#: With a thruster lag, the guard's rows are asked of the thrust this many time constants
+#: ahead under the held command (at least one period). Asked of the thrust one period
+#: ahead, at 50 Hz a 0.3 s lag moves 7 % of the way: the rows turn infeasible whenever
+#: they bind and the command bangs between the limits.
+_LAG_REACH = 1.0
+
 #: The guard looks at targets whose guard circle is within this distance (m).
 _GUARD_HORIZON_M = 15.0
 
@@ -179,6 +185,7 @@ class Controller:
         robust = cfg.robust
         lag = p.thruster_time_constant_s
         lag_weight = 1.0 - math.exp(-h / lag) if lag > 0 else 1.0
+        reach_weight = 1.0 - math.exp(-max(h, lag * _LAG_REACH) / lag) if lag > 0 else 1.0
         if robust:
             if cfg.predict_delay:
                 s, targets = predict(self.params, s, targets, self._thrust, age)
@@ -226,11 +233,12 @@ class Controller:
         guard_active, feasible, outpaced = False, True, False
         if robust:
             rows = guard_rows(
-                self.params, s, guard_targets, cfg.guard_rate, _GUARD_HORIZON_M, accel
-            )
+                p, s, guard_targets, cfg.guard_rate, _GUARD_HORIZON_M, accel,
+                cfg.guard_lookahead_s,
+            )  # fmt: skip
             if rows:
                 z_now = (self._thrust[0] / p.tau_x_max_n, self._thrust[1] / p.tau_psi_max_nm)
-                rows = through_lag(rows, z_now, lag_weight)
+                rows = through_lag(rows, z_now, reach_weight)
                 gr = enforce(p, self._halfplanes, act.tau_x, act.tau_psi, rows)
                 guard_active, feasible = gr.active, gr.feasible
                 if gr.active:

@@ -55,6 +55,39 @@ def actuator_halfplanes(p: VesselParams) -> tuple[tuple[float, float], ...]:
     )  # fmt: skip
 
 
+def _hull_acceleration(
+    p: VesselParams, s: VesselState, accel: tuple[float, float, float]
+) -> list[tuple[float, float]]:
+    """p-ddot (NED) under a held input, affine in the normalised input z: [free part,
+    per z_x, per z_psi]. p-ddot = R(psi) [u-dot - v r, v-dot + u r] (eq. 15)."""
+    f_x, f_y, _ = accel
+    kx = p.tau_x_max_n / p.m11
+    ky = p.a_y * p.tau_psi_max_nm / p.m33
+    c, sn = math.cos(s.psi), math.sin(s.psi)
+    body = ((f_x - s.v * s.r, f_y + s.u * s.r), (kx, 0.0), (0.0, ky))
+    return [(bx * c - by * sn, bx * sn + by * c) for bx, by in body]
+
+
+def _yaw_moment_jerk(p: VesselParams, s: VesselState) -> tuple[float, float]:
+    """What a unit z_psi adds to p-dddot (NED) under a held input.
+
+    p-dddot = R(psi) (r S a_b + a_b-dot), S the quarter turn, a_b = [u-dot - v r,
+    v-dot + u r]; z_psi gives v-dot += k_y and r-dot += k_r, so a_b-dot gains
+    [J f_x . w - k_y r - v k_r, J f_y . w + u k_r] with w = (0, k_y, k_r), and r S a_b
+    gains r [-k_y, 0]. J f . w, the derivative of (18)-(19) along w, is taken by central
+    differences of the one copy of the model.
+    """
+    ky = p.a_y * p.tau_psi_max_nm / p.m33
+    kr = p.a_psi * p.tau_psi_max_nm / p.m33
+    eps = 1e-3
+    hi = hydro_accel(p, s.u, s.v + eps * ky, s.r + eps * kr)
+    lo = hydro_accel(p, s.u, s.v - eps * ky, s.r - eps * kr)
+    bx = (hi[0] - lo[0]) / (2 * eps) - 2.0 * ky * s.r - s.v * kr
+    by = (hi[1] - lo[1]) / (2 * eps) + s.u * kr
+    c, sn = math.cos(s.psi), math.sin(s.psi)
+    return bx * c - by * sn, bx * sn + by * c
+
+
 def guard_rows(
     p: VesselParams,
     s: VesselState,
@@ -62,8 +95,16 @@ def guard_rows(
     lam: float,
     horizon_m: float,
     accel: tuple[float, float, float] | None = None,
+    lookahead_s: float = 0.0,
 ) -> list[Row]:
     """One constraint row per target whose guard radius (its r_min) is within reach.
+
+    The row is psi = h'' + 2 lam h' + lam^2 h >= 0, affine in the input. Going astern, the
+    yaw moment's part of it is judged `lookahead_s` ahead (psi + lookahead_s psi-dot under
+    the held input, to first order): ahead, the sway a yaw moment makes and the turn it
+    starts (the hull then accelerates sideways by u r) push the same way and the
+    instantaneous row is right in sign; astern they push opposite ways, and within tenths
+    of a second the turn wins (three times the direct sway after 0.3 s at 5 m/s).
 
     A target is left out when h + 2 min(h-dot, 0) / lam, its distance beyond the radius
     less what closing for 2 / lam seconds eats, exceeds `horizon_m`: its row cannot bind.
@@ -71,11 +112,10 @@ def guard_rows(
     """
     c, sn = math.cos(s.psi), math.sin(s.psi)
     vn, ve = s.u * c - s.v * sn, s.u * sn + s.v * c
-    f_x, f_y, _ = accel if accel is not None else hydro_accel(p, s.u, s.v, s.r)
-    ax_free = f_x - s.v * s.r  # body-frame acceleration of the position at zero input
-    ay_free = f_y + s.u * s.r
-    kx = p.tau_x_max_n / p.m11
-    kp = p.a_y * p.tau_psi_max_nm / p.m33
+    accel = accel if accel is not None else hydro_accel(p, s.u, s.v, s.r)
+    ahead = lookahead_s if s.u < 0 else 0.0
+    p2 = _hull_acceleration(p, s, accel)
+    jx, jy = _yaw_moment_jerk(p, s) if ahead > 0 else (0.0, 0.0)
     rows: list[Row] = []
     for tg in targets:
         dx, dy = s.x - tg.x, s.y - tg.y
@@ -88,17 +128,24 @@ def guard_rows(
         hdot = ex * rvx + ey * rvy
         if h + 2.0 * min(hdot, 0.0) / lam > horizon_m:
             continue
-        ebx, eby = ex * c + ey * sn, -ex * sn + ey * c  # e in body frame
         curvature = (rvx * rvx + rvy * rvy - hdot * hdot) / d
-        free = ebx * ax_free + eby * ay_free + curvature
-        rows.append((ebx * kx, eby * kp, -(free + 2.0 * lam * hdot + lam * lam * h)))
+        free = ex * p2[0][0] + ey * p2[0][1] + curvature
+        a_x = ex * p2[1][0] + ey * p2[1][1]
+        a_psi = ex * p2[2][0] + ey * p2[2][1]
+        if ahead > 0:  # the yaw moment's part of psi-dot: h''' + 2 lam h''
+            ax, ay = p2[2]
+            edx, edy = (rvx - ex * hdot) / d, (rvy - ey * hdot) / d  # e-dot
+            h3 = edx * ax + edy * ay + ex * jx + ey * jy
+            h3 += 2.0 * (rvx * ax + rvy * ay - hdot * a_psi) / d
+            a_psi += ahead * (h3 + 2.0 * lam * a_psi)
+        rows.append((a_x, a_psi, -(free + 2.0 * lam * hdot + lam * lam * h)))
     return rows
 
 
 def through_lag(rows: Sequence[Row], z_actual: tuple[float, float], w: float) -> list[Row]:
     """The rows as constraints on the command when thrust follows it through a first-order
-    lag: the thrust after one period is z_actual + w (z_cmd - z_actual), w = 1 - e^(-h/T),
-    and that thrust must meet each row."""
+    lag T: held for t seconds, the command z_cmd moves the thrust from z_actual to
+    z_actual + w (z_cmd - z_actual), w = 1 - e^(-t/T), and that thrust must meet each row."""
     if w >= 1.0:
         return list(rows)
     return [(w * a, w * b, c - (1.0 - w) * (a * z_actual[0] + b * z_actual[1])) for a, b, c in rows]

@@ -57,6 +57,10 @@ class SafetyConfig:
         1.3, doc="robust: rate lambda of the dynamic guard (h'' + 2 lam h' + lam^2 h >= 0)",
         unit="1/s", gt=0, le=10,
     )  # fmt: skip
+    guard_lookahead_s: float = spec(
+        0.3, doc="robust: the guard's condition is met this far ahead, to first order (it "
+        "then sees what a yaw moment does through the yaw rate)", unit="s", ge=0, le=2,
+    )  # fmt: skip
     boundary_speed_mps: float = spec(
         0.6, doc="robust: minimum speed along the boundary while the filter is active",
         unit="m/s", ge=0, le=3,
