@@ -63,11 +63,12 @@ def test_small_campaign_keeps_r_min_in_every_covered_scenario(spec: CampaignSpec
 
 @pytest.mark.parametrize(
     ("seed", "index"),
-    [(2, 732), (2, 1886), (3, 1149), (4, 1546)],
+    [(1, 217), (2, 373), (2, 732), (2, 1886), (3, 59), (3, 1149), (4, 1546)],
 )
 def test_scenarios_that_once_got_in_keep_r_min(spec: CampaignSpec, seed: int, index: int) -> None:
     """Covered scenarios of earlier designs that came inside r_min (docs/SAFETY.md): two
-    targets squeezing the boat between them, and 0.26-0.29 s of thruster lag."""
+    targets squeezing the boat between them, 0.19-0.29 s of thruster lag, a guard that
+    spun the boat up while it fled astern or fast ahead."""
     row = scenario_row(spec, seed, index)
     assert row["claimed"]
     assert row["min_clearance_m"] >= 0.0

@@ -13,7 +13,12 @@ from hypothesis import strategies as st
 from usv_companion.control.allocation import allocate, combine
 from usv_companion.control.barrier import FilterResult, TargetState, safety_filter
 from usv_companion.control.controller import Controller, Gains
-from usv_companion.control.guard import actuator_halfplanes, enforce, guard_rows
+from usv_companion.control.guard import (
+    _FAST_AHEAD_MPS,
+    actuator_halfplanes,
+    enforce,
+    guard_rows,
+)
 from usv_companion.control.robust import (
     SafetyConfig,
     heading_demand,
@@ -80,16 +85,25 @@ def _psi_and_rate(s: VesselState, tg: TargetState, tau: tuple[float, float]) -> 
 
 
 @settings(max_examples=40, deadline=None)
-@given(s=states, tg=targets, z=st.tuples(st.floats(-1, 1), st.floats(-1, 1)))
-def test_guard_row_astern_judges_the_yaw_moment_ahead(s, tg, z) -> None:
-    """Going astern, the row is psi + delta * (the yaw moment's part of psi-dot), both by
-    finite differences of (15); ahead, the look-ahead changes nothing."""
+@given(
+    s=st.builds(
+        VesselState,
+        st.floats(-6, 6), st.floats(-6, 6), st.floats(-math.pi, math.pi),
+        st.floats(-5, 5), st.floats(-0.5, 0.5), st.floats(-0.4, 0.4),
+    ),
+    tg=targets,
+    z=st.tuples(st.floats(-1, 1), st.floats(-1, 1)),
+)  # fmt: skip
+def test_guard_row_astern_or_fast_judges_the_yaw_moment_ahead(s, tg, z) -> None:
+    """Going astern or fast ahead, the row is psi + delta * (the yaw moment's part of
+    psi-dot), both by finite differences of (15); slow ahead, the look-ahead changes
+    nothing."""
     d0 = math.hypot(s.x - tg.x, s.y - tg.y)
     if not 5.5 < d0 < 18.0:
         return
     delta = 0.3
     (row,) = guard_rows(P, s, [tg], LAM, 1e9, lookahead_s=delta)
-    if s.u >= 0:
+    if 0 <= s.u <= _FAST_AHEAD_MPS:
         assert [row] == guard_rows(P, s, [tg], LAM, 1e9)
         return
     tau = (z[0] * P.tau_x_max_n, z[1] * P.tau_psi_max_nm)

@@ -114,7 +114,11 @@ class StatusLine:
         self.stream.flush()
 
     def end(self) -> None:
-        self.stream.write("\n")
+        """Finish the line (once: later calls write nothing)."""
+        if self._next > 0.0:
+            self.stream.write("\n")
+            self.stream.flush()
+            self._next = 0.0
 
 
 def read_controller_csv(path: Path) -> dict[str, np.ndarray]:
@@ -189,8 +193,11 @@ async def fly_demo(
     speedup: float,
     on_tick: Callable[[Session, float], None] | None = None,
     timeout_s: float = 60.0,
+    before_stop: Callable[[], None] | None = None,
 ) -> tuple[Service, float]:
-    """Run SITL + service + pilot until the mission's duration is flown; (service, wall s)."""
+    """Run SITL + service + pilot until the mission's duration is flown; (service, wall s).
+
+    `before_stop` runs before the SITL is stopped (and prints its last line)."""
     svc_port, pilot_port = free_udp_port(), free_udp_port()
     stop = asyncio.Event()
     duration = mission.sim.duration_s
@@ -225,5 +232,7 @@ async def fly_demo(
         pilot_stop.set()
         await flying
         pilot.transport.close()
+        if before_stop is not None:
+            before_stop()
         stop_sitl(proc)
     return service, time.monotonic() - wall0

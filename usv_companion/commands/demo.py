@@ -48,7 +48,9 @@ def main(args: argparse.Namespace) -> int:
     )
     status = StatusLine()
     try:
-        service, wall = asyncio.run(fly_demo(path, mission, out, args.speedup, status))
+        service, wall = asyncio.run(
+            fly_demo(path, mission, out, args.speedup, status, before_stop=status.end)
+        )
     except TimeoutError:
         status.end()
         print("error: the service did not fly the mission in time", file=sys.stderr)

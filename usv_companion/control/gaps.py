@@ -16,6 +16,7 @@ This shapes only the plan. The dynamic guard keeps each target's own circle.
 
 from __future__ import annotations
 
+import heapq
 import math
 from collections.abc import Sequence
 
@@ -58,8 +59,11 @@ def merged(
 ) -> list[TargetState]:
     """Capsule points for every pair, among the `max_pairs_of` targets nearest their
     circle, whose gap is or will be within `horizon_s` narrower than `min_gap_m`."""
-    near = sorted(targets, key=lambda tg: math.hypot(x - tg.x, y - tg.y) - tg.r_min)
-    near = near[:max_pairs_of]
+    if len(targets) < 2:
+        return []
+    near = heapq.nsmallest(
+        max_pairs_of, targets, key=lambda tg: math.hypot(x - tg.x, y - tg.y) - tg.r_min
+    )
     out = []
     for i, a in enumerate(near):
         for b in near[i + 1 :]:

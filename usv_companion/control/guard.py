@@ -27,6 +27,9 @@ from usv_companion.control.barrier import TargetState
 from usv_companion.control.halfplanes import closest_point, least_relaxed
 from usv_companion.model import VesselParams, VesselState, hydro_accel
 
+#: Ahead faster than this (m/s), the guard judges the yaw moment ahead as it does astern.
+_FAST_AHEAD_MPS = 3.0
+
 #: A linear constraint a_x * z_x + a_psi * z_psi >= c in limit-normalised inputs.
 Row = tuple[float, float, float]
 
@@ -99,12 +102,14 @@ def guard_rows(
 ) -> list[Row]:
     """One constraint row per target whose guard radius (its r_min) is within reach.
 
-    The row is psi = h'' + 2 lam h' + lam^2 h >= 0, affine in the input. Going astern, the
-    yaw moment's part of it is judged `lookahead_s` ahead (psi + lookahead_s psi-dot under
-    the held input, to first order): ahead, the sway a yaw moment makes and the turn it
-    starts (the hull then accelerates sideways by u r) push the same way and the
-    instantaneous row is right in sign; astern they push opposite ways, and within tenths
-    of a second the turn wins (three times the direct sway after 0.3 s at 5 m/s).
+    The row is psi = h'' + 2 lam h' + lam^2 h >= 0, affine in the input. Going astern or
+    fast ahead, the yaw moment's part of it is judged `lookahead_s` ahead (psi +
+    lookahead_s psi-dot under the held input, to first order). A yaw moment sways the hull
+    and starts a turn, and a turning hull accelerates sideways by u r. Astern the two push
+    opposite ways and within tenths of a second the turn wins (three times the direct
+    sway after 0.3 s at 5 m/s); fast ahead the turn is most of what the moment does. Slow
+    ahead (below `_FAST_AHEAD_MPS`) they push the same way, the turn adds at most 1.7
+    times the direct sway, and the instantaneous row is kept.
 
     A target is left out when h + 2 min(h-dot, 0) / lam, its distance beyond the radius
     less what closing for 2 / lam seconds eats, exceeds `horizon_m`: its row cannot bind.
@@ -113,7 +118,7 @@ def guard_rows(
     c, sn = math.cos(s.psi), math.sin(s.psi)
     vn, ve = s.u * c - s.v * sn, s.u * sn + s.v * c
     accel = accel if accel is not None else hydro_accel(p, s.u, s.v, s.r)
-    ahead = lookahead_s if s.u < 0 else 0.0
+    ahead = lookahead_s if s.u < 0 or s.u > _FAST_AHEAD_MPS else 0.0
     p2 = _hull_acceleration(p, s, accel)
     jx, jy = _yaw_moment_jerk(p, s) if ahead > 0 else (0.0, 0.0)
     rows: list[Row] = []
