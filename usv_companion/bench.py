@@ -591,14 +591,12 @@ offline simulator, divided by the simulated time; the min distance is checked at
   derivatives and IPOPT, warm-started, solves it in about 3 ms. It solves at 5 Hz while
   the rCBF controller steps at 50 Hz, so per simulated second the gap is ten times smaller
   than per control update (one solve against one step): the figures of section 1.
-- Loop latency: the service steps as soon as a whole new vehicle state (GLOBAL_POSITION_INT
-  and ATTITUDE) has arrived, with a timer as watchdog, so state arrival → setpoint is the
-  processing itself: the robust step, the MAVLink encoding and the asyncio wake-up, about
-  0.5 ms at p50 on this machine, with a p99 above 1 ms from the load of the shared cores
-  and Python's scheduling; a faster machine or moving the encoding off the step would be
-  the next steps.
-- Service CPU (section 4): at 50 Hz it goes to pymavlink decoding of the streams and to
-  asyncio's wake-ups (two timer callbacks a period), more than to the controller (the
+- Loop latency: the service runs its control step on its own 50 Hz timer, not on the
+  arrival of the state. State arrival → setpoint is then the phase between the SITL's
+  stream and that timer (anything from 0 to 20 ms, fixed within a run); the processing
+  itself (control tick → setpoint on the socket) is well under 1 ms at p99.
+- Service CPU (section 4): at 50 Hz it goes to asyncio's per-period `wait_for` (a task
+  each period) and pymavlink decoding of the streams, more than to the controller (the
   robust step of section 2, tens of µs).
 - The machine is shared (see the load average): p99 figures and the 2-worker campaign
   suffer most from other work on the two cores.

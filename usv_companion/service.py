@@ -20,6 +20,7 @@ With `link.signing` set, every packet sent is signed and every packet received i
 from __future__ import annotations
 
 import asyncio
+import contextlib
 import csv
 import json
 import logging
@@ -47,15 +48,6 @@ from usv_companion.mission import Mission
 from usv_companion.runner import build_controller
 
 log = logging.getLogger("usv_companion.service")
-
-#: The two halves of the vehicle state; a step runs as soon as both are new.
-_STATE_KINDS = frozenset(("GLOBAL_POSITION_INT", "ATTITUDE"))
-
-#: A fresh state is stepped on no sooner than this share of the period after a step.
-_MIN_SPACING = 0.9
-
-#: Without a fresh state the step runs this many periods after the last one (watchdog).
-_WATCHDOG_PERIODS = 1.5
 
 
 class ScaledClock:
@@ -103,9 +95,6 @@ class Service:
         self._csv_file: TextIO | None = None
         self._csv: Any = None
         self._log_handler: logging.Handler | None = None
-        self._wake = asyncio.Event()
-        self._fresh = False  # a whole new vehicle state arrived since the last step
-        self._stepped_at = -math.inf
 
     # ------------------------------------------------------------ plumbing
 
@@ -149,13 +138,6 @@ class Service:
 
     def _on_message(self, msg: Any) -> None:
         self._dispatch(self.session.receive(msg, self.clock.now()))
-        if (
-            not self._fresh
-            and msg.get_type() in _STATE_KINDS
-            and self.session.state_since(self._stepped_at)
-        ):
-            self._fresh = True
-            self._wake.set()
 
     def _on_reject(self, reason: str) -> None:
         self._dispatch(self.session.rejected(reason))
@@ -183,7 +165,6 @@ class Service:
                 installed.append(sig)
             except (NotImplementedError, RuntimeError):
                 pass
-        self._wake = asyncio.Event()  # bound to this run's loop
         self.signing = open_signing(self.mission.link.signing, "service")
         wire = Wire(0, 0, self.signing, self._on_reject)
         tlog = self._open_logs()
@@ -204,39 +185,18 @@ class Service:
         return 0
 
     async def _control_loop(self, stop: asyncio.Event) -> None:
-        """Step on each whole new vehicle state (GLOBAL_POSITION_INT and ATTITUDE both newer
-        than the last step), no sooner than 0.9 periods after the last step; without one,
-        on a watchdog 1.5 periods after it, then every period (the failsafe runs there)."""
-        loop = asyncio.get_running_loop()
         h = 1.0 / self.rate_hz
-        watcher = asyncio.ensure_future(stop.wait())
-        watcher.add_done_callback(lambda _: self._wake.set())
-        watchdog = self.clock.now()
-        try:
-            while not stop.is_set():
-                now = self.clock.now()
-                self._stepped_at, fresh, self._fresh = now, self._fresh, False
-                self._dispatch(self.session.tick(now))
-                if self.on_tick is not None:
-                    self.on_tick(self.session, now)
-                if fresh:
-                    watchdog = now + _WATCHDOG_PERIODS * h
-                else:
-                    watchdog += h
-                    if watchdog < now:  # fell behind by more than a period: skip
-                        watchdog = now + h
-                earliest = now + _MIN_SPACING * h
-                while not stop.is_set():
-                    t = self.clock.now()
-                    if t >= watchdog or (self._fresh and t >= earliest):
-                        break
-                    self._wake.clear()
-                    until = earliest if self._fresh else watchdog
-                    timer = loop.call_later(self.clock.wall_delay(until), self._wake.set)
-                    await self._wake.wait()
-                    timer.cancel()
-        finally:
-            watcher.cancel()
+        deadline = self.clock.now()
+        while not stop.is_set():
+            now = self.clock.now()
+            self._dispatch(self.session.tick(now))
+            if self.on_tick is not None:
+                self.on_tick(self.session, now)
+            deadline += h
+            if deadline < self.clock.now() - h:  # fell behind by more than a period: skip
+                deadline = h * math.ceil(self.clock.now() / h)
+            with contextlib.suppress(asyncio.TimeoutError):
+                await asyncio.wait_for(stop.wait(), self.clock.wall_delay(deadline))
 
     def _shutdown(self) -> None:
         s = self.session

@@ -445,11 +445,6 @@ class Session:
             events.append(Send(_statustext(severity, text)))
         return events
 
-    def state_since(self, t: float) -> bool:
-        """Whether both halves of the vehicle state (position and attitude) arrived after t."""
-        cur = self.decoder.current()
-        return cur is not None and cur.t > t
-
     def pilot_ready(self) -> bool:
         """Autopilot heard from, armed and in the engagement mode."""
         ap = self.ap
