@@ -76,11 +76,14 @@ def test_guard_row_is_the_second_order_barrier_of_the_model(s, tg, z) -> None:
 def _psi_and_rate(s: VesselState, tg: TargetState, tau: tuple[float, float]) -> tuple[float, float]:
     """psi = h'' + 2 lam h' + lam^2 h and its time derivative under a held input, from
     finite differences of the integrated distance."""
-    dt = 2e-2
-    hs = [distance_along(s, tg, tau, k * dt) - tg.r_min for k in (-2, -1, 0, 1, 2)]
+    def at(dt: float) -> list[float]:
+        return [distance_along(s, tg, tau, k * dt) - tg.r_min for k in (-2, -1, 0, 1, 2)]
+
+    dt, wide = 1e-3, 5e-3  # the third derivative needs the wider stencil
+    hs, hw = at(dt), at(wide)
     h1 = (hs[3] - hs[1]) / (2 * dt)
     h2 = (hs[3] - 2 * hs[2] + hs[1]) / dt**2
-    h3 = (hs[4] - 2 * hs[3] + 2 * hs[1] - hs[0]) / (2 * dt**3)
+    h3 = (hw[4] - 2 * hw[3] + 2 * hw[1] - hw[0]) / (2 * wide**3)
     return h2 + 2 * LAM * h1 + LAM**2 * hs[2], h3 + 2 * LAM * h2 + LAM**2 * h1
 
 
