@@ -188,7 +188,7 @@ class Controller:
         reach_weight = 1.0 - math.exp(-max(h, lag * _LAG_REACH) / lag) if lag > 0 else 1.0
         if robust:
             if cfg.predict_delay:
-                s, targets = predict(self.params, s, targets, self._thrust, age)
+                s, targets = predict(p, s, targets, self._thrust, age)
             guard_targets, targets = radii(cfg, s, targets)
         d = self.trajectory.sample(t)
         ex, ey, cmd_vx, cmd_vy = tracking_command(g, s.x, s.y, d)
@@ -219,17 +219,17 @@ class Controller:
         r_c = self._r_c
         if robust:
             self._r_c = self._v_hat.update(psi_d, h)  # r_d, the rate of the heading demand
-            accel = hydro_accel(self.params, s.u, s.v, s.r)  # shared with the guard
+            accel = hydro_accel(p, s.u, s.v, s.r)  # shared with the guard
             tau_x_cmd, tau_psi_cmd = heading_stage(
-                self.params, cfg, s, u_c, u_c_dot, psi_d, self._r_c, accel
+                p, cfg, s, u_c, u_c_dot, psi_d, self._r_c, accel
             )
         else:
             v_c_dot = self._v_hat.update(v_c, h)
             r_c_dot, tau_x_cmd, tau_psi_cmd = dynamic_stage(
-                self.params, g, s, u_c, v_c, r_c, u_c_dot, v_c_dot
+                p, g, s, u_c, v_c, r_c, u_c_dot, v_c_dot
             )
             self._r_c = r_c + h * r_c_dot
-        act = actuate(self.params, tau_x_cmd, tau_psi_cmd)
+        act = actuate(p, tau_x_cmd, tau_psi_cmd)
         guard_active, feasible, outpaced = False, True, False
         if robust:
             rows = guard_rows(
@@ -242,9 +242,9 @@ class Controller:
                 gr = enforce(p, self._halfplanes, act.tau_x, act.tau_psi, rows)
                 guard_active, feasible = gr.active, gr.feasible
                 if gr.active:
-                    act = actuate(self.params, gr.tau_x, gr.tau_psi)
+                    act = actuate(p, gr.tau_x, gr.tau_psi)
             outpaced = is_outpaced(s, targets, math.hypot(d.vx, d.vy))
-        self._thrust = (
+        self._thrust = (  # the exact first-order lag over one period, in (tau_x, tau_psi)
             act.tau_x + (self._thrust[0] - act.tau_x) * (1.0 - lag_weight),
             act.tau_psi + (self._thrust[1] - act.tau_psi) * (1.0 - lag_weight),
         )
