@@ -58,14 +58,22 @@ def actuator_halfplanes(p: VesselParams) -> tuple[tuple[float, float], ...]:
     )  # fmt: skip
 
 
+def _input_gains(p: VesselParams) -> tuple[float, float, float]:
+    """(k_x, k_y, k_r): u-dot per unit z_x, v-dot and r-dot per unit z_psi (eqs. 18-20)."""
+    return (
+        p.tau_x_max_n / p.m11,
+        p.a_y * p.tau_psi_max_nm / p.m33,
+        p.a_psi * p.tau_psi_max_nm / p.m33,
+    )
+
+
 def _hull_acceleration(
     p: VesselParams, s: VesselState, accel: tuple[float, float, float]
 ) -> list[tuple[float, float]]:
     """p-ddot (NED) under a held input, affine in the normalised input z: [free part,
     per z_x, per z_psi]. p-ddot = R(psi) [u-dot - v r, v-dot + u r] (eq. 15)."""
     f_x, f_y, _ = accel
-    kx = p.tau_x_max_n / p.m11
-    ky = p.a_y * p.tau_psi_max_nm / p.m33
+    kx, ky, _ = _input_gains(p)
     c, sn = math.cos(s.psi), math.sin(s.psi)
     body = ((f_x - s.v * s.r, f_y + s.u * s.r), (kx, 0.0), (0.0, ky))
     return [(bx * c - by * sn, bx * sn + by * c) for bx, by in body]
@@ -80,8 +88,7 @@ def _yaw_moment_jerk(p: VesselParams, s: VesselState) -> tuple[float, float]:
     gains r [-k_y, 0]. J f . w, the derivative of (18)-(19) along w, is taken by central
     differences of the one copy of the model.
     """
-    ky = p.a_y * p.tau_psi_max_nm / p.m33
-    kr = p.a_psi * p.tau_psi_max_nm / p.m33
+    _, ky, kr = _input_gains(p)
     eps = 1e-3
     hi = hydro_accel(p, s.u, s.v + eps * ky, s.r + eps * kr)
     lo = hydro_accel(p, s.u, s.v - eps * ky, s.r - eps * kr)

@@ -58,8 +58,8 @@ class SafetyConfig:
         unit="1/s", gt=0, le=10,
     )  # fmt: skip
     guard_lookahead_s: float = spec(
-        0.3, doc="robust: the guard's condition is met this far ahead, to first order (it "
-        "then sees what a yaw moment does through the yaw rate)", unit="s", ge=0, le=2,
+        0.3, doc="robust: astern and above 3 m/s ahead, the guard judges the yaw moment's "
+        "effect this far ahead, through the turn it starts", unit="s", ge=0, le=2,
     )  # fmt: skip
     boundary_speed_mps: float = spec(
         0.6, doc="robust: minimum speed along the boundary while the filter is active",
