@@ -16,8 +16,8 @@ import pstats
 import time
 from pathlib import Path
 
+from usv_companion.assemble import run_offline
 from usv_companion.mission import load_mission
-from usv_companion.runner import run_mission
 
 REPO = Path(__file__).resolve().parents[1]
 
@@ -31,13 +31,13 @@ def main() -> None:
     args = p.parse_args()
     m = load_mission(args.mission)
     m = dataclasses.replace(m, safety=dataclasses.replace(m.safety, mode=args.safety))
-    run_mission(m)
+    run_offline(m)
     t0 = time.perf_counter()
-    run_mission(m)
+    run_offline(m)
     wall = time.perf_counter() - t0
     print(f"{m.name}: {m.sim.duration_s:g} s in {wall:.3f} s = {m.sim.duration_s / wall:.0f}x")
     prof = cProfile.Profile()
-    prof.runcall(run_mission, m)
+    prof.runcall(run_offline, m)
     pstats.Stats(prof).sort_stats("tottime").print_stats(args.top)
 
 

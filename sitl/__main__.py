@@ -2,6 +2,6 @@
 
 import sys
 
-from usv_companion.cli import main
+from sitl.cli import run
 
-sys.exit(main(["sitl", *sys.argv[1:]]))
+sys.exit(run())

@@ -32,8 +32,8 @@ from typing import Any
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
 from usv_companion.control.allocation import ThrusterMap
+from usv_companion.mavlink.output import OutputConfig
 from usv_companion.mavlink.protocol import ROVER_MODE_NAMES, ROVER_MODES, skid_mix
-from usv_companion.mission import OutputConfig
 from usv_companion.sitl_config import SitlConfig
 
 SYSID = 1

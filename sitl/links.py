@@ -42,7 +42,7 @@ class Endpoint(NamedTuple):
     port: int
 
 
-def parse_endpoint(text: str) -> Endpoint:
+def parse_udp_endpoint(text: str) -> Endpoint:
     """`udpout:HOST:PORT` / `udpin:HOST:PORT` / `udp:HOST:PORT`; ValueError if malformed."""
     kind, host, port = protocol.parse_endpoint(text)
     if kind not in ("udpin", "udpout"):
@@ -67,7 +67,7 @@ class UdpLink:
         signing: Signing | None = None,
         shaper: Shaper | None = None,
     ) -> None:
-        self.endpoint = parse_endpoint(endpoint)
+        self.endpoint = parse_udp_endpoint(endpoint)
         self.name = endpoint
         self.drop = drop
         self.shaper = shaper

@@ -17,6 +17,7 @@ from typing import NamedTuple
 
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
+from usv_companion import assemble
 from usv_companion.control.allocation import combine
 from usv_companion.control.trajectory import Trajectory
 from usv_companion.mission import Mission, TargetConfig
@@ -63,10 +64,13 @@ class Simulation:
         self.t_booted = 0.0  # simulated time at which the autopilot (last) booted
         self.thrusters = mission.output.thrusters
         self.plant = self.realism.plant(mission.vehicle)
-        self.state: VesselState = mission.initial_state.resolve(mission.trajectory.build())
+        plan = assemble.plan(mission)
+        self.state: VesselState = plan.initial
         self.lag = ThrusterLag(self.realism.thruster_lag_s)
         self.origin = (mission.origin.lat_deg, mission.origin.lon_deg)
-        self.targets = [Target(tc, tc.motion()) for tc in mission.targets]
+        self.targets = [
+            Target(tc, pt.motion) for tc, pt in zip(mission.targets, plan.targets, strict=True)
+        ]
         self.columns = COLUMNS + target_columns(len(self.targets))
         self.delay: DelayLine[VesselState] | None = None
         if self.realism.sensor_delay_s > 0:

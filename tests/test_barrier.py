@@ -97,7 +97,7 @@ def paper_b(
     """Eq. (34) as printed, with the reciprocal term summed over the targets."""
     total = 0.5 * (ex * ex + ey * ey)
     for t in targets:
-        total += 0.5 / (math.hypot(x - t.x, y - t.y) ** (1 / k) - t.r_min ** (1 / k))
+        total += 0.5 / (math.hypot(x - t.x, y - t.y) ** (1 / k) - t.radius ** (1 / k))
     return total
 
 
@@ -123,7 +123,7 @@ def body_constraint(c: Case) -> tuple[np.ndarray, float, np.ndarray]:
     Built from (4), (7), (34), (35) and (38) as printed, not from the code under test.
     """
     grad_xt = np.array([c.ex, c.ey])  # (38)
-    grad_x0 = [paper_grad_x0(c.x - t.x, c.y - t.y, t.r_min, c.k) for t in c.targets]
+    grad_x0 = [paper_grad_x0(c.x - t.x, c.y - t.y, t.radius, c.k) for t in c.targets]
     a_world = grad_xt + sum(grad_x0)
     g = rotation(c.psi)
     a = g.T @ a_world  # L_g B, f = 0
@@ -164,7 +164,7 @@ def test_gradient_35_equals_central_difference_of_34(c: Case) -> None:
     analytic = np.zeros(2)
     for t in c.targets:
         dx, dy = c.x - t.x, c.y - t.y
-        _, factor = reciprocal_term(math.hypot(dx, dy), t.r_min, c.k)
+        _, factor = reciprocal_term(math.hypot(dx, dy), t.radius, c.k)
         analytic += factor * np.array([dx, dy])
     scale = max(1.0, float(np.max(np.abs(analytic))))
     np.testing.assert_allclose(fd, analytic, rtol=1e-5, atol=1e-6 * scale)

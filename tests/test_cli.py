@@ -36,8 +36,8 @@ CONTRACT = {
 
 
 def assert_paper_figures(summary: dict) -> None:
-    """Issue 2's acceptance: one filter interval on at 18-22 s and off at 27-33 s, min
-    distance 5.0-5.2 m, final tracking error below 0.2 m, finite."""
+    """The paper's Case A, as the paper reports it: one filter interval on at 18-22 s and off
+    at 27-33 s, min distance 5.0-5.2 m, final tracking error below 0.2 m, finite."""
     assert summary["finite"] is True
     (on, off), *rest = summary["filter_active_intervals_s"]
     assert not rest

@@ -12,7 +12,8 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from usv_companion.control.barrier import TargetState
-from usv_companion.control.controller import Controller, Gains, dynamic_stage
+from usv_companion.control.controller import Controller, dynamic_stage
+from usv_companion.control.gains import Gains
 from usv_companion.control.trajectory import LineTrajectory, PathBuilder, Trajectory
 from usv_companion.model import VesselParams, VesselState, derivative
 from usv_companion.simulate import SimResult, simulate

@@ -32,7 +32,7 @@ def min_distance(sitl_dir: Path) -> float:
 def neutral_within_timeout(r: Rig, text: str) -> None:
     """`text` was sent as STATUSTEXT, at most (state timeout + one period) worth of moving
     setpoints after the last plausible vehicle position, and only neutral ones after it."""
-    origin = (r.service.mission.origin.lat_deg, r.service.mission.origin.lon_deg)
+    origin = r.service.session.settings.origin
     last_ok, last_xy, i_text = None, None, None
     for i, (from_service, m) in enumerate(r.relay.order):
         if not from_service and m.get_type() == "GLOBAL_POSITION_INT":
@@ -49,7 +49,7 @@ def neutral_within_timeout(r: Rig, text: str) -> None:
     h = 1.0 / r.service.rate_hz
     # the relay's order is wall-clock arrival: on a loaded machine the service may see the
     # last state up to a period after the relay logged it, hence one period of slack more
-    assert len(moving) <= math.ceil((r.service.mission.failsafe.state_timeout_s + h) / h) + 2
+    assert len(moving) <= math.ceil((r.service.session.settings.state_timeout_s + h) / h) + 2
     after = [m for f, m in r.relay.order[i_text:] if f and m.get_type() == "RC_CHANNELS_OVERRIDE"]
     assert after and all((m.chan1_raw, m.chan3_raw) in ((1500, 1500), (0, 0)) for m in after)
 

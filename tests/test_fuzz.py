@@ -8,7 +8,7 @@ from typing import TYPE_CHECKING
 
 import pytest
 
-from usv_companion.mavlink.fuzz import Fuzzer
+from usv_companion.harness.fuzz import Fuzzer
 
 if TYPE_CHECKING:
     from conftest import CliResult

@@ -35,7 +35,7 @@ def _position(tg: TargetState, t: float) -> np.ndarray:
 def test_closest_gap_is_the_least_gap_over_the_horizon(a, b, horizon) -> None:
     """Against the gap sampled densely in time."""
     ts = np.linspace(0.0, horizon, 4001)
-    gaps = [np.linalg.norm(_position(b, t) - _position(a, t)) - a.r_min - b.r_min for t in ts]
+    gaps = [np.linalg.norm(_position(b, t) - _position(a, t)) - a.radius - b.radius for t in ts]
     assert closest_gap(a, b, horizon) == pytest.approx(min(gaps), abs=2e-3)
 
 
@@ -64,7 +64,7 @@ def test_capsule_point_is_the_nearest_point_of_the_moving_segment(a, b, x, y) ->
     e = (p - point) / dist
     assert -(e[0] * c.vx + e[1] * c.vy) == pytest.approx(slope, abs=2e-2)
     f = math.hypot(c.x - a.x, c.y - a.y) / math.hypot(b.x - a.x, b.y - a.y)
-    assert c.r_min == pytest.approx(a.r_min + f * (b.r_min - a.r_min), abs=1e-6)
+    assert c.radius == pytest.approx(a.radius + f * (b.radius - a.radius), abs=1e-6)
 
 
 def test_merged_pairs_only_the_targets_whose_gap_closes() -> None:

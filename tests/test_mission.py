@@ -14,8 +14,9 @@ from typing import TYPE_CHECKING
 
 import pytest
 
+from usv_companion import assemble
 from usv_companion.commands.check import END, START, reference_table
-from usv_companion.control.controller import Gains
+from usv_companion.control.gains import Gains
 from usv_companion.mission import Mission, MissionError, load_mission
 from usv_companion.schema import reference
 
@@ -282,9 +283,9 @@ def test_case_a_and_b_targets_and_plan(repo_root: Path) -> None:
         for t in (0.0, 25.0, 50.0):
             p = m.trajectory.build().sample(t)
             assert (p.x, p.y, p.vx, p.vy) == pytest.approx((t - 25, t - 25, 1.0, 1.0))
-    assert a.sim_targets()[0].state(30.0)[:4] == pytest.approx((0.5, -0.5, 0.0, 0.0))
+    assert assemble.plan(a).targets[0].state(30.0)[:4] == pytest.approx((0.5, -0.5, 0.0, 0.0))
     # Case B: x0 = 0, y0 = u0 t - 25 with u0 = 1 m/s
-    assert b.sim_targets()[0].state(30.0)[:4] == pytest.approx((0.0, 5.0, 0.0, 1.0))
+    assert assemble.plan(b).targets[0].state(30.0)[:4] == pytest.approx((0.0, 5.0, 0.0, 1.0))
 
 
 def test_case_c_is_the_table_i_inspection(repo_root: Path) -> None:
@@ -292,7 +293,7 @@ def test_case_c_is_the_table_i_inspection(repo_root: Path) -> None:
     assert m.trajectory.type == "inspection"
     assert (m.trajectory.arc_radius_m, m.trajectory.offset_m) == (5.0, 0.5)
     assert m.trajectory.speed_mps == pytest.approx(math.sqrt(2.0))
-    assert m.sim_targets()[0].state(0.0)[:4] == (0.0, 0.0, 0.0, 0.0)
+    assert assemble.plan(m).targets[0].state(0.0)[:4] == (0.0, 0.0, 0.0, 0.0)
     assert m.sim.duration_s >= m.trajectory.build().duration
 
 
@@ -302,7 +303,7 @@ def test_target_along_a_polyline(tmp_path: Path) -> None:
         "    waypoints_m: [[30.0, 0.0], [30.0, 40.0]]\n    speed_mps: 2.0"
     )
     m = load_mission(write(tmp_path, mission_text(targets=targets)))
-    ship = m.sim_targets()[0]
+    ship = assemble.plan(m).targets[0]
     assert ship.state(5.0)[:4] == pytest.approx((10.0, 0.0, 2.0, 0.0))
     assert ship.state(20.0)[:4] == pytest.approx((30.0, 10.0, 0.0, 2.0))
     assert ship.state(40.0)[:4] == pytest.approx((30.0, 50.0, 0.0, 2.0))  # keeps going

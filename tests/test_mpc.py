@@ -17,9 +17,10 @@ import pytest
 
 from usv_companion.control.barrier import TargetState
 from usv_companion.control.trajectory import LineTrajectory
-from usv_companion.mission import MissionError, load_mission
+from usv_companion.mission import Mission, MissionError, load_mission
 from usv_companion.model import VesselParams, VesselState, rk4_step
-from usv_companion.simulate import SimTarget, simulate
+from usv_companion.simulate import simulate
+from usv_companion.targets import PlannedTarget
 
 REPO = Path(__file__).resolve().parents[1]
 
@@ -49,7 +50,7 @@ def crossing_target(t: float) -> TargetState:
 
 def test_casadi_is_imported_only_when_an_mpc_is_built() -> None:
     code = (
-        "import sys, usv_companion.runner, usv_companion.control.mpc, usv_companion.bench;"
+        "import sys, usv_companion.assemble, usv_companion.control.mpc, usv_companion.bench;"
         "print('casadi' in sys.modules)"
     )
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
@@ -104,7 +105,7 @@ def test_input_is_held_between_solves(mpc: object) -> None:
 
 def test_closed_loop_tracking_improves_from_an_offset(mpc: object) -> None:
     start = on_plan(0.0, lateral_m=3.0)
-    far = SimTarget("far", LineTrajectory(80.0, -80.0, 0.0, 0.0), 5.0)
+    far = PlannedTarget("far", LineTrajectory(80.0, -80.0, 0.0, 0.0), 5.0)
     res = simulate(PARAMS, mpc, start, [far], duration_s=6.0, rate_hz=50.0, physics_hz=1000.0)
     err = res.series["tracking_error"]
     assert res.finite and mpc.failures == 0
@@ -118,7 +119,7 @@ def test_closed_loop_keeps_r_min_from_the_moving_target() -> None:
 
     t0 = 16.0  # Case B from t = 16 s: the approach and the run along the moving circle
     plan = LineTrajectory(-25.0 + t0, -25.0 + t0, 1.0, 1.0)
-    target = SimTarget("vessel", LineTrajectory(0.0, -25.0 + t0, 0.0, 1.0), 5.0)
+    target = PlannedTarget("vessel", LineTrajectory(0.0, -25.0 + t0, 0.0, 1.0), 5.0)
     c = MpcCbfController(PARAMS, plan, n_targets=1)
     start = VesselState(*plan.sample(0.0)[:2], math.pi / 4, math.sqrt(2), 0.0, 0.0)
     res = simulate(PARAMS, c, start, [target], duration_s=8.0, rate_hz=50.0)
@@ -128,7 +129,10 @@ def test_closed_loop_keeps_r_min_from_the_moving_target() -> None:
 
 
 def test_mission_key_selects_the_mpc() -> None:
-    from usv_companion.runner import build_controller
+    from usv_companion.assemble import controller, plan
+
+    def build_controller(m: Mission) -> object:
+        return controller(m, plan(m).trajectory)
 
     m = load_mission(REPO / "config" / "case_b.yaml")
     assert m.controller == "rcbf"

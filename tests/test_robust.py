@@ -12,7 +12,8 @@ from hypothesis import strategies as st
 
 from usv_companion.control.allocation import allocate, combine
 from usv_companion.control.barrier import FilterResult, TargetState, safety_filter
-from usv_companion.control.controller import Controller, Gains
+from usv_companion.control.controller import Controller
+from usv_companion.control.gains import Gains
 from usv_companion.control.guard import (
     _FAST_AHEAD_MPS,
     actuator_halfplanes,
@@ -69,7 +70,7 @@ def test_guard_row_is_the_second_order_barrier_of_the_model(s, tg, z) -> None:
     hp, hm = distance_along(s, tg, tau, dt), distance_along(s, tg, tau, -dt)
     h_dot = (hp - hm) / (2 * dt)
     h_ddot = (hp - 2 * d0 + hm) / dt**2
-    expected = h_ddot + 2 * LAM * h_dot + LAM**2 * (d0 - tg.r_min)
+    expected = h_ddot + 2 * LAM * h_dot + LAM**2 * (d0 - tg.radius)
     assert a * z[0] + b * z[1] - c == pytest.approx(expected, abs=2e-3, rel=1e-3)
 
 
@@ -77,7 +78,7 @@ def _psi_and_rate(s: VesselState, tg: TargetState, tau: tuple[float, float]) -> 
     """psi = h'' + 2 lam h' + lam^2 h and its time derivative under a held input, from
     finite differences of the integrated distance."""
     def at(dt: float) -> list[float]:
-        return [distance_along(s, tg, tau, k * dt) - tg.r_min for k in (-2, -1, 0, 1, 2)]
+        return [distance_along(s, tg, tau, k * dt) - tg.radius for k in (-2, -1, 0, 1, 2)]
 
     dt, wide = 1e-3, 5e-3  # the third derivative needs the wider stencil
     hs, hw = at(dt), at(wide)
@@ -281,8 +282,8 @@ def test_radii_widen_by_the_declared_uncertainty_and_drop_far_targets() -> None:
     guard, plan = radii(cfg, s, [near, far])
     assert len(guard) == len(plan) == 1
     rho = 5.0 + 3.0 * math.hypot(0.3, 0.4) + 0.05
-    assert guard[0].r_min == pytest.approx(rho)
-    assert plan[0].r_min == pytest.approx(rho + 0.1 + 2.0 * 0.5)
+    assert guard[0].radius == pytest.approx(rho)
+    assert plan[0].radius == pytest.approx(rho + 0.1 + 2.0 * 0.5)
 
 
 def test_predict_moves_the_state_by_the_model_and_targets_by_their_velocity() -> None:
@@ -301,11 +302,12 @@ def test_robust_controller_keeps_r_min_with_a_late_noisy_boat() -> None:
     """Case A geometry at 10 Hz with 100 ms delay and noise: the paper's law enters the
     circle; the robust mode does not (truth checked at every physics step)."""
     from usv_companion.realism import RealismConfig
-    from usv_companion.simulate import SimTarget, simulate
+    from usv_companion.simulate import simulate
+    from usv_companion.targets import PlannedTarget
 
     traj = LineTrajectory(-25, -25, 1, 1)
     s0 = VesselState(-25, -25, math.pi / 4, math.sqrt(2), 0, 0)
-    tgt = [SimTarget("buoy", LineTrajectory(0.5, -0.5, 0, 0), 5.0)]
+    tgt = [PlannedTarget("buoy", LineTrajectory(0.5, -0.5, 0, 0), 5.0)]
     real = RealismConfig(position_noise_m=0.05, heading_noise_deg=0.3, sensor_delay_s=0.1)
     out = {}
     for mode in ("paper", "robust"):
@@ -328,9 +330,11 @@ def _run(targets, duration: float, traj=None, rate: float = 20.0):
 def test_blocked_plan_holds_outside_without_spinning() -> None:
     """Two overlapping circles across the path: no way through. The boat stays outside,
     settles, and does not spin."""
-    from usv_companion.simulate import SimTarget
+    from usv_companion.targets import PlannedTarget
 
-    wall = [SimTarget(f"t{i}", LineTrajectory(0.0, y, 0, 0), 5.0) for i, y in enumerate((-4, 4))]
+    wall = [
+        PlannedTarget(f"t{i}", LineTrajectory(0.0, y, 0, 0), 5.0) for i, y in enumerate((-4, 4))
+    ]
     res = _run(wall, 70.0)
     s = res.series
     assert res.min_clearance >= 0.0
@@ -343,9 +347,9 @@ def test_blocked_plan_holds_outside_without_spinning() -> None:
 def test_a_target_parked_on_the_path_is_passed_and_the_plan_resumed() -> None:
     """A slow target sitting across the path: the boat goes round it and is back on the
     plan (below 0.2 m) once past."""
-    from usv_companion.simulate import SimTarget
+    from usv_companion.targets import PlannedTarget
 
-    res = _run([SimTarget("parked", LineTrajectory(0.0, 0.3, 0.0, 0.1), 5.0)], 70.0)
+    res = _run([PlannedTarget("parked", LineTrajectory(0.0, 0.3, 0.0, 0.1), 5.0)], 70.0)
     s = res.series
     assert res.min_clearance >= 0.0
     assert s["tracking_error"][-1] < 0.2
@@ -356,14 +360,14 @@ def test_a_faster_target_closing_in_is_reported_before_it_gets_in() -> None:
     """A 15 m/s boat crossing at right angles towards a boat planned at 1 m/s: outside the
     guarantee, so the step output says so (outpaced) before the closest approach (the
     robust boat brakes hard enough to stay out here, but nothing promises it)."""
-    from usv_companion.simulate import SimTarget
+    from usv_companion.targets import PlannedTarget
 
-    chaser = SimTarget("chaser", LineTrajectory(-15.0, -150.0, 0.0, 15.0), 5.0)
+    chaser = PlannedTarget("chaser", LineTrajectory(-15.0, -150.0, 0.0, 15.0), 5.0)
     res = _run([chaser], 20.0)
     s = res.series
     flagged = np.flatnonzero(s["outpaced"] > 0)
     assert len(flagged)
     closest = s["t"][np.argmin(s["nearest_distance"])]
     assert s["t"][flagged[0]] < min(closest, res.first_inside_s or math.inf)
-    slow = SimTarget("slow", LineTrajectory(-45.0, 0.0, 0.8, 0.0), 5.0)
+    slow = PlannedTarget("slow", LineTrajectory(-45.0, 0.0, 0.8, 0.0), 5.0)
     assert not np.any(_run([slow], 30.0).series["outpaced"] > 0)

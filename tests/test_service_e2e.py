@@ -22,8 +22,9 @@ from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
 from sitl.groundtruth import load_ground_truth
 from sitl.launch import start_sitl, stop_sitl
-from usv_companion.demo import Pilot, free_udp_port, until_bound
+from usv_companion import assemble
 from usv_companion.geo import ned_to_geodetic
+from usv_companion.harness.pilot import Pilot, free_udp_port, until_bound
 from usv_companion.mavlink.protocol import ROVER_MODES, ais_vessel_fields
 from usv_companion.mavlink.wire import Wire
 from usv_companion.mission import load_mission
@@ -135,7 +136,10 @@ async def rig(
     )
     sitl_dir = tmp_path / "sitl"
     stop = asyncio.Event()
-    service = Service(mission, f"udpin:127.0.0.1:{service_port}", tmp_path / "svc", SPEEDUP)
+    service = Service(
+        assemble.session(mission), f"udpin:127.0.0.1:{service_port}", tmp_path / "svc", SPEEDUP,
+        signing=mission.link.signing,
+    )  # fmt: skip
     pilot = await Pilot.listen(ROVER_MODES[mode or service.session.mode_name], pilot_port,
                                pilot_wire)  # fmt: skip
     pilot.want_armed = False
@@ -153,7 +157,7 @@ async def rig(
     try:
         r = Rig(relay, pilot, service, sitl_dir)
         await pilot.heard.wait()
-        await r.until(lambda: service.session.sysid is not None and service.session.ap.link_ok)
+        await r.until(lambda: service.session.sysid is not None and service.session.link.link_ok)
         yield r
     finally:
         stop.set()
@@ -221,7 +225,7 @@ async def test_state_loss_gives_neutral_thrust_and_a_warning(tmp_path: Path) -> 
         # setpoints after the last state: at most (state_timeout + one period) worth of them
         h = 1.0 / r.service.rate_hz
         moving = [m for m in r.relay.setpoints(mark) if (m.chan1_raw, m.chan3_raw) != (1500, 1500)]
-        timeout = r.service.mission.failsafe.state_timeout_s
+        timeout = r.service.session.settings.state_timeout_s
         assert len(moving) <= math.ceil((timeout + h) / h) + 1
         after = r.relay.setpoints(mark + fault)
         assert after and all((m.chan1_raw, m.chan3_raw) == (1500, 1500) for m in after)

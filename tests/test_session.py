@@ -10,12 +10,13 @@ import pytest
 import yaml
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
+from usv_companion import assemble
 from usv_companion.geo import ned_to_geodetic
+from usv_companion.mavlink.events import Notice, Sample, Send
 from usv_companion.mavlink.output import OutputEncoder
 from usv_companion.mavlink.protocol import ROVER_MODES, ais_vessel_fields, skid_mix
-from usv_companion.mavlink.session import Notice, Sample, Send, Session
+from usv_companion.mavlink.session import Session
 from usv_companion.mission import MissionError, parse_mission
-from usv_companion.runner import build_controller
 
 ORIGIN = (50.0, -4.0)
 MISSION = {
@@ -37,7 +38,7 @@ def make_session(**sections: Any) -> Session:
     for key, value in sections.items():
         data[key] = {**data.get(key, {}), **value} if isinstance(value, dict) else value
     m = parse_mission(data)
-    return Session(m, build_controller(m), 1.0 / H)
+    return assemble.session(m, 1.0 / H)
 
 
 def wire(msg: Any, system: int = 1, component: int = 1) -> Any:
@@ -266,19 +267,19 @@ def test_trajectory_clock_can_start_at_a_utc_time() -> None:
     s = make_session(engagement={"start_utc": start})
     d = Driver(s)
     d.run(1.0)
-    queued = [r.msg_id for r in s._requests]  # no ACKs in this test: all still pending
+    queued = s.link.pending()  # no ACKs in this test: all still pending
     assert mavlink.MAVLINK_MSG_ID_SYSTEM_TIME in queued
     plain = make_session()
     Driver(plain).run(1.0)
-    assert mavlink.MAVLINK_MSG_ID_SYSTEM_TIME not in [r.msg_id for r in plain._requests]
+    assert mavlink.MAVLINK_MSG_ID_SYSTEM_TIME not in plain.link.pending()
     d.armed = True
     d.run(1.0)
-    assert s.phase == "idle" and "no UTC time" in s._waiting
+    assert s.phase == "idle" and "no UTC time" in s.waiting
     utc_at_t0 = epoch - 3.0  # the autopilot's clock: 3 s before the start when d.t == 0
     s.receive(wire(mavlink.MAVLink_system_time_message(round((utc_at_t0 + d.t) * 1e6),
                                                        round(d.t * 1000))), d.t)  # fmt: skip
     d.run(0.5)
-    assert s.phase == "idle" and s._waiting.startswith("waiting for the start time")
+    assert s.phase == "idle" and s.waiting.startswith("waiting for the start time")
     events = d.run(1.0)
     assert s.phase == "engaged"
     samples = [e.row for e in events if isinstance(e, Sample)]
@@ -305,7 +306,7 @@ def test_waits_for_the_target_of_interest() -> None:
         s.receive(attitude(t), t)
         events = s.tick(t)
     assert s.phase == "idle"
-    assert s._waiting == "no report of target ship"
+    assert s.waiting == "no report of target ship"
     assert not sent(events, "RC_CHANNELS_OVERRIDE")
 
 

@@ -9,10 +9,11 @@ from pathlib import Path
 import pytest
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
-from usv_companion.mavlink.session import Send
+from usv_companion.mavlink.events import Send
 from usv_companion.mavlink.signing import (
     RESERVE,
     Signing,
+    SigningConfig,
     TimestampStore,
     frame,
     key_from_passphrase,
@@ -22,8 +23,7 @@ from usv_companion.mavlink.signing import (
     timestamp_of,
 )
 from usv_companion.mavlink.wire import Wire, for_log
-from usv_companion.mission import MissionError
-from usv_companion.service_config import SigningConfig
+from usv_companion.schema import SetupError
 
 KEY = hashlib.sha256(b"the key").digest()
 OTHER = hashlib.sha256(b"another key").digest()
@@ -138,10 +138,10 @@ def test_open_signing_reads_key_and_passphrase_files_and_never_shows_the_key(
     p = open_signing(SigningConfig(passphrase_file=str(phrase)), "sitl", clock)
     assert p is not None and p.check(signed(key_from_passphrase("correct horse"))) is None
     assert open_signing(SigningConfig(), "service") is None
-    with pytest.raises(MissionError, match="cannot read the signing key"):
+    with pytest.raises(SetupError, match="cannot read the signing key"):
         open_signing(SigningConfig(key_file=str(tmp_path / "missing")), "service")
     key_file.write_text("not hex")
-    with pytest.raises(MissionError, match="not a signing key") as err:
+    with pytest.raises(SetupError, match="not a signing key") as err:
         open_signing(SigningConfig(key_file=str(key_file)), "service")
     assert "not hex" not in str(err.value)
     assert all(KEY.hex() not in r.getMessage() for r in caplog.records)

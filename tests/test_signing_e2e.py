@@ -16,7 +16,7 @@ from test_service_e2e import mission_file, rig
 
 from sitl.groundtruth import load_ground_truth
 from usv_companion.commands.key import write_key
-from usv_companion.mavlink.session import COMPONENT_ID
+from usv_companion.mavlink.events import COMPONENT_ID
 from usv_companion.mavlink.signing import Signing, TimestampStore, reframe, timestamp_of
 from usv_companion.mavlink.wire import Wire
 

@@ -9,15 +9,17 @@ import numpy as np
 import pytest
 
 from usv_companion.control.barrier import TargetState
-from usv_companion.control.controller import Controller, Gains, StepResult
+from usv_companion.control.controller import Controller, StepResult
+from usv_companion.control.gains import Gains
 from usv_companion.control.trajectory import LineTrajectory
 from usv_companion.model import VesselParams, VesselState, rk4_step
-from usv_companion.simulate import COLUMNS, SimResult, SimTarget, simulate
+from usv_companion.simulate import COLUMNS, SimResult, simulate
+from usv_companion.targets import PlannedTarget
 
 PLAN = LineTrajectory(-25.0, -25.0, 1.0, 1.0)  # eq. (58)
 START = VesselState(-25.0, -25.0, math.pi / 4, math.sqrt(2.0), 0.0, 0.0)
-BUOY = SimTarget("buoy", LineTrajectory(0.5, -0.5, 0.0, 0.0), 5.0)
-CROSSING = SimTarget("vessel", LineTrajectory(0.0, -25.0, 0.0, 1.0), 5.0)
+BUOY = PlannedTarget("buoy", LineTrajectory(0.5, -0.5, 0.0, 0.0), 5.0)
+CROSSING = PlannedTarget("vessel", LineTrajectory(0.0, -25.0, 0.0, 1.0), 5.0)
 
 
 class RecordingController(Controller):

@@ -10,9 +10,10 @@ from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
 from sitl.autopilot import Autopilot
 from sitl.groundtruth import GroundTruthWriter, load_ground_truth
-from sitl.links import parse_endpoint
+from sitl.links import parse_udp_endpoint
 from sitl.simulation import Simulation
-from usv_companion.mission import OutputConfig, parse_mission
+from usv_companion.mavlink.output import OutputConfig
+from usv_companion.mission import parse_mission
 from usv_companion.model import VesselParams, steady_surge_speed
 from usv_companion.sitl_config import SitlConfig
 
@@ -241,4 +242,4 @@ def test_ground_truth_round_trip_and_torn_last_line(tmp_path) -> None:
 )
 def test_bad_endpoints_are_rejected(text: str) -> None:
     with pytest.raises(ValueError):
-        parse_endpoint(text)
+        parse_udp_endpoint(text)

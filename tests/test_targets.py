@@ -1,4 +1,4 @@
-"""The target table: prediction, ageing, the enlarged radius, staleness and other traffic."""
+"""The target table: prediction, ageing, sigma growth, staleness and other traffic."""
 
 from __future__ import annotations
 
@@ -16,26 +16,27 @@ def table(**rule: float) -> TargetTable:
     return TargetTable([SHIP, BUOY], TrackingRule(**rule))
 
 
-def test_constant_velocity_prediction_and_growing_radius() -> None:
-    tt = table(speed_sigma_mps=0.5, k_sigma=2.0)
+def test_constant_velocity_prediction_and_growing_sigma() -> None:
+    tt = table(speed_sigma_mps=0.5)
     tt.update(Report("ais", 1001, 10.0, 100.0, 50.0, 1.0, -2.0, 0.0))
     v = tt.interest_view(SHIP, 14.0)
     assert v is not None
     assert (v.state.x, v.state.y) == pytest.approx((104.0, 42.0))
     assert (v.state.vx, v.state.vy) == (1.0, -2.0)
     assert v.age_s == 4.0
-    # sigma(4 s) = sqrt(3^2 + (0.5 * 4)^2) = sqrt(13); kept radius r_min + 2 sigma
+    # sigma(4 s) = sqrt(3^2 + (0.5 * 4)^2) = sqrt(13); the radius stays r_min (the
+    # controller decides how far beyond it an uncertain target is kept)
     assert v.sigma_m == pytest.approx(math.sqrt(13.0))
-    assert v.state.r_min == pytest.approx(5.0 + 2.0 * math.sqrt(13.0))
+    assert (v.state.radius, v.state.sigma) == pytest.approx((5.0, math.sqrt(13.0)))
     fresh = tt.interest_view(SHIP, 10.0)
-    assert fresh is not None and fresh.state.r_min == pytest.approx(5.0 + 2.0 * 3.0)
+    assert fresh is not None and fresh.state.sigma == pytest.approx(3.0)
 
 
 def test_radar_sigma_is_used_when_larger_than_the_mission_accuracy() -> None:
-    tt = table(speed_sigma_mps=0.0, k_sigma=1.0)
+    tt = table(speed_sigma_mps=0.0)
     tt.update(Report("radar", 7, 0.0, 0.0, 0.0, 0.0, 0.0, 2.5))
     v = tt.interest_view(BUOY, 3.0)
-    assert v is not None and v.state.r_min == pytest.approx(6.5)
+    assert v is not None and (v.state.radius, v.state.sigma) == pytest.approx((4.0, 2.5))
 
 
 def test_older_reports_do_not_replace_newer_ones() -> None:
@@ -61,12 +62,12 @@ def test_other_vessels_only_with_r_avoid_and_forgotten_when_old() -> None:
     tt = table()
     assert not tt.update(Report("ais", 55, 0.0, 20.0, 0.0, 0.0, 0.0, 0.0))
     assert tt.others(0.0) == []
-    tt = table(r_avoid_m=15.0, other_max_age_s=30.0, other_accuracy_m=1.0, k_sigma=2.0,
+    tt = table(r_avoid_m=15.0, other_max_age_s=30.0, other_accuracy_m=1.0,
                speed_sigma_mps=0.0)  # fmt: skip
     assert tt.update(Report("ais", 55, 0.0, 20.0, 0.0, 0.0, 0.0, 0.0))
     assert not tt.update(Report("radar", 99, 0.0, 20.0, 0.0, 0.0, 0.0, 0.0))  # unknown track
     (v,) = tt.others(10.0)
     assert v.name == "mmsi 55" and not v.of_interest
-    assert v.state.r_min == pytest.approx(17.0)
+    assert (v.state.radius, v.state.sigma) == pytest.approx((15.0, 1.0))
     assert tt.others(31.0) == []
     assert tt.others(0.0) == []  # forgotten, not just hidden

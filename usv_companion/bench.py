@@ -35,11 +35,11 @@ from typing import Any
 import numpy as np
 import yaml
 
+from usv_companion import assemble
 from usv_companion.control.barrier import TargetState
 from usv_companion.control.mpc import MpcSettings
 from usv_companion.metrics import step_stats_us, summarise
 from usv_companion.mission import Mission, MissionError, parse_mission
-from usv_companion.runner import build_controller, run_mission
 
 #: The mission files of the paper's cases, in the repository.
 CONFIG_DIR = Path(__file__).resolve().parent.parent / "config"
@@ -84,7 +84,7 @@ def has_casadi() -> bool:
 
 def case_figures(m: Mission) -> dict[str, Any]:
     """Part 1 for one mission and controller."""
-    res = run_mission(m)
+    res = assemble.run_offline(m)
     summ = summarise(res, m.name)
     compute_s = float(res.step_ns.sum()) / 1e9
     return {
@@ -183,7 +183,7 @@ def step_scaling(
         if m is None or (is_mpc and not has_casadi()):
             out[label] = None
             continue
-        c = build_controller(m)
+        c = assemble.controller(m, assemble.plan(m).trajectory)
         row: dict[str, Any] = {}
         for n in counts:
             if is_mpc and n > 10:
@@ -207,7 +207,7 @@ def offline_speed(config_dir: Path = CONFIG_DIR, repeats: int = 3) -> dict[str, 
     walls = []
     for _ in range(repeats):
         t0 = time.perf_counter()
-        run_mission(m)
+        assemble.run_offline(m)
         walls.append(time.perf_counter() - t0)
     wall = statistics.median(walls)
     return {
@@ -232,8 +232,8 @@ def service_loop(config_dir: Path = CONFIG_DIR, seconds: float = 10.0) -> dict[s
         from pymavlink.dialects.v20 import ardupilotmega as mav
 
         from sitl.launch import start_sitl, stop_sitl
-        from usv_companion.demo import Pilot, free_udp_port, until_bound
-        from usv_companion.mavlink.session import Send
+        from usv_companion.harness.pilot import Pilot, free_udp_port, until_bound
+        from usv_companion.mavlink.events import Send
         from usv_companion.service import Service
     except ImportError:
         return {"measured": False, "note": "not measured (service not yet available)"}
@@ -243,7 +243,7 @@ def service_loop(config_dir: Path = CONFIG_DIR, seconds: float = 10.0) -> dict[s
     p_service, p_pilot = free_udp_port(), free_udp_port()
     outs = [f"udpout:127.0.0.1:{p_service}", f"udpout:127.0.0.1:{p_pilot}"]
     procs: list[Any] = []
-    svc = Service(m, f"udpin:127.0.0.1:{p_service}")
+    svc = Service(assemble.session(m), f"udpin:127.0.0.1:{p_service}")
     state_ids = {mav.MAVLINK_MSG_ID_GLOBAL_POSITION_INT, mav.MAVLINK_MSG_ID_ATTITUDE}
     override_id = mav.MAVLINK_MSG_ID_RC_CHANNELS_OVERRIDE
     clock = time.perf_counter_ns

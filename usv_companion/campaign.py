@@ -16,13 +16,15 @@ from typing import Any, NamedTuple
 
 import numpy as np
 
-from usv_companion.control.controller import Controller, Gains
+from usv_companion.control.controller import Controller
+from usv_companion.control.gains import Gains
 from usv_companion.control.robust import SafetyConfig
 from usv_companion.control.trajectory import LineTrajectory, Trajectory, waypoint_path
 from usv_companion.model import VesselParams, VesselState
 from usv_companion.realism import RealismConfig
 from usv_companion.schema import ConfigError, spec
-from usv_companion.simulate import SimResult, SimTarget, simulate
+from usv_companion.simulate import SimResult, simulate, substeps
+from usv_companion.targets import PlannedTarget
 
 Range = tuple[float, float]
 
@@ -83,9 +85,10 @@ class CampaignSpec:
         if not self.rates_hz:
             raise ConfigError("rates_hz", "give at least one rate")
         for i, r in enumerate(self.rates_hz):
-            ratio = self.physics_hz / r
-            if r <= 0 or abs(ratio - round(ratio)) > 1e-9:
-                raise ConfigError(f"rates_hz[{i}]", f"physics_hz must be a whole multiple of {r:g}")
+            try:
+                substeps(self.physics_hz, r)
+            except ValueError as e:
+                raise ConfigError(f"rates_hz[{i}]", str(e)) from None
 
 
 class Scenario(NamedTuple):
@@ -95,7 +98,7 @@ class Scenario(NamedTuple):
     rate_hz: float
     trajectory: Trajectory
     initial: VesselState
-    targets: list[SimTarget]
+    targets: list[PlannedTarget]
     realism: RealismConfig
     nav_sigma_m: float
     duration_s: float
@@ -149,7 +152,7 @@ def draw(spec_: CampaignSpec, seed: int, index: int) -> Scenario:
         sigma = u(*spec_.target_accuracy_m)
         bias = _bounded_bias(rng, sigma, spec_.safety.confidence_sigmas)
         motion = LineTrajectory(tx - vx * t_meet, ty - vy * t_meet, vx, vy)
-        targets.append(SimTarget(f"t{k}", motion, r_min, sigma, bias))
+        targets.append(PlannedTarget(f"t{k}", motion, r_min, sigma, bias))
         desc_targets.append({"speed_mps": round(v, 3), "course_deg": round(math.degrees(course), 1),
                              "offset_m": round(off, 2), "sigma_m": round(sigma, 2)})  # fmt: skip
     nav_sigma = u(0.0, spec_.position_noise_m)
@@ -189,7 +192,7 @@ def _bounded_bias(rng: random.Random, sigma: float, bound_sigmas: float) -> tupl
             return (bx, by)
 
 
-def _clear_of_start(tg: SimTarget, s0: VesselState) -> SimTarget:
+def _clear_of_start(tg: PlannedTarget, s0: VesselState) -> PlannedTarget:
     """The target, moved straight away from the boat if it would start within 2 r_min."""
     p = tg.motion.sample(0.0)
     if math.hypot(p.x - s0.x, p.y - s0.y) >= 2.0 * tg.r_min + 3.0 * tg.sigma:

@@ -11,19 +11,19 @@ import importlib
 import sys
 from collections.abc import Sequence
 
-from usv_companion.mission import MissionError
+from usv_companion.schema import SetupError
 
 #: (subcommand, module, one-line help)
 COMMANDS: tuple[tuple[str, str, str], ...] = (
     ("sim", "usv_companion.commands.sim", "offline simulation of a mission (no network)"),
     ("check", "usv_companion.commands.check", "validate a mission file"),
-    ("sitl", "usv_companion.commands.sitl", "built-in SITL: the vessel as a MAVLink autopilot"),
+    ("sitl", "sitl.cli", "built-in SITL: the vessel as a MAVLink autopilot"),
     ("run", "usv_companion.commands.run", "the companion service against an autopilot"),
     ("demo", "usv_companion.commands.demo", "SITL + service on loopback, flown as a pilot would"),
     ("campaign", "usv_companion.commands.campaign", "randomised scenario campaign (safety check)"),
-    ("bench", "usv_companion.commands.bench", "benchmarks: controllers, simulator, loop (issue 6)"),
-    ("fuzz", "usv_companion.commands.fuzz", "fuzz the MAVLink receive paths (issue 7)"),
-    ("soak", "usv_companion.commands.soak", "two simulated hours: memory and loop drift (issue 7)"),
+    ("bench", "usv_companion.commands.bench", "benchmarks: controllers, simulator, loop"),
+    ("fuzz", "usv_companion.commands.fuzz", "fuzz the MAVLink receive paths"),
+    ("soak", "usv_companion.commands.soak", "two simulated hours: memory and loop drift"),
     ("key", "usv_companion.commands.key", "create a MAVLink 2 signing key file"),
 )
 
@@ -46,7 +46,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     try:
         return int(args._main(args))
-    except MissionError as e:
+    except SetupError as e:
         print(f"error: {e}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:

@@ -13,7 +13,6 @@ from __future__ import annotations
 import asyncio
 import csv
 import math
-import socket
 import sys
 import time
 from collections.abc import Callable
@@ -25,71 +24,13 @@ from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
 from sitl.groundtruth import load_ground_truth
 from sitl.launch import start_sitl, stop_sitl
+from usv_companion.control.trajectory import Trajectory
+from usv_companion.harness.pilot import Pilot, free_udp_port, until_bound
 from usv_companion.mavlink.session import Session
-from usv_companion.mavlink.transport import Transport, open_transport
-from usv_companion.mavlink.wire import Wire
-from usv_companion.mission import Mission
-from usv_companion.model import VesselState, derivative
+from usv_companion.mavlink.signing import SigningConfig
+from usv_companion.model import VesselParams, VesselState, derivative
 from usv_companion.service import Service
 from usv_companion.simulate import COLUMNS, SimResult
-
-#: System and component id of the demo's pilot (a ground station).
-PILOT_SYSID, PILOT_COMPID = 255, mavlink.MAV_COMP_ID_MISSIONPLANNER
-
-
-def free_udp_port() -> int:
-    """A UDP port on 127.0.0.1 that nobody uses right now."""
-    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
-
-
-class Pilot:
-    """A ground station that arms, sets the mode and disarms, checking the heartbeat."""
-
-    def __init__(self, mode: int) -> None:
-        self.mode = mode
-        self.want_armed = True
-        self.armed = False
-        self.custom_mode = -1
-        self.heard = asyncio.Event()
-        self.texts: list[str] = []
-        self.transport: Transport | None = None
-
-    @classmethod
-    async def listen(cls, mode: int, port: int, wire: Wire | None = None) -> Pilot:
-        """A pilot (system PILOT_SYSID) listening on 127.0.0.1:`port`."""
-        pilot = cls(mode)
-        pilot.transport = await open_transport(
-            f"udpin:127.0.0.1:{port}", pilot.on_message, wire=wire
-        )
-        pilot.transport.set_identity(PILOT_SYSID, PILOT_COMPID)
-        return pilot
-
-    def on_message(self, msg: Any) -> None:
-        kind = msg.get_type()
-        if kind == "HEARTBEAT" and msg.get_srcComponent() == 1:
-            self.armed = bool(msg.base_mode & mavlink.MAV_MODE_FLAG_SAFETY_ARMED)
-            self.custom_mode = msg.custom_mode
-            self.heard.set()
-        elif kind == "STATUSTEXT":
-            self.texts.append(msg.text)
-
-    def command(self, cmd: int, *params: float) -> None:
-        assert self.transport is not None
-        p = [*params, *([0.0] * (7 - len(params)))]
-        self.transport.send(mavlink.MAVLink_command_long_message(1, 1, cmd, 0, *p))
-
-    async def fly(self, stop: asyncio.Event) -> None:
-        """Keep the vehicle armed in the mode (or disarmed once asked) until `stop`."""
-        await self.heard.wait()
-        while not stop.is_set():
-            if self.want_armed and self.custom_mode != self.mode:
-                self.command(mavlink.MAV_CMD_DO_SET_MODE,
-                             mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, self.mode)  # fmt: skip
-            if self.armed != self.want_armed:
-                self.command(mavlink.MAV_CMD_COMPONENT_ARM_DISARM, float(self.want_armed))
-            await asyncio.sleep(0.05)
 
 
 class StatusLine:
@@ -131,7 +72,12 @@ def read_controller_csv(path: Path) -> dict[str, np.ndarray]:
 
 
 def ground_truth_result(
-    mission: Mission, sitl_dir: Path, ctrl: dict[str, np.ndarray], rate_hz: float, wall_s: float
+    vehicle: VesselParams,
+    trajectory: Trajectory,
+    sitl_dir: Path,
+    ctrl: dict[str, np.ndarray],
+    rate_hz: float,
+    wall_s: float,
 ) -> SimResult:
     """A `SimResult` of the run: true state at the control instants, controller internals."""
     gt = load_ground_truth(sitl_dir)
@@ -139,7 +85,7 @@ def ground_truth_result(
     t = ctrl["t"]
     offset = float(np.median(ctrl["vehicle_time_s"] - t))  # SITL time of trajectory t = 0
     idx = np.clip(np.rint((t + offset) * gt.physics_hz).astype(int), 0, len(g["t"]) - 1)
-    traj = mission.trajectory.build()
+    traj = trajectory
     desired = np.array([[(p := traj.sample(float(tk))).x, p.y] for tk in t]).reshape(-1, 2)
     x, y = g["x"][idx], g["y"][idx]
     paths = {name: p[idx] for name, p in gt.target_paths.items()}
@@ -149,7 +95,7 @@ def ground_truth_result(
         else np.full(len(t), math.inf)
     )
     acc = np.array([
-        derivative(mission.vehicle, VesselState(*(g[c][i] for c in ("x", "y", "psi", "u", "v",
+        derivative(vehicle, VesselState(*(g[c][i] for c in ("x", "y", "psi", "u", "v",
                    "r"))), g["tau_x"][i], g["tau_psi"][i])[3:]
         for i in idx
     ]).reshape(-1, 3)  # fmt: skip
@@ -175,32 +121,27 @@ def ground_truth_result(
         min_clearance=min_c, rate_hz=rate_hz, physics_hz=gt.physics_hz,
         duration_s=float(t[-1] + 1.0 / rate_hz) if len(t) else 0.0, wall_time_s=wall_s,
         step_ns=ctrl["step_ns"] if "step_ns" in ctrl else np.empty(0), finite=finite,
-        limits={"tau_x": mission.vehicle.tau_x_max_n, "tau_psi": mission.vehicle.tau_psi_max_nm},
+        limits={"tau_x": vehicle.tau_x_max_n, "tau_psi": vehicle.tau_psi_max_nm},
     )  # fmt: skip
-
-
-async def until_bound(service: Service, running: asyncio.Task[int]) -> None:
-    """Wait until `service` (run by `running`) has bound its port: start the SITL only
-    after every local port is bound, or its ephemeral ports may take one of them."""
-    while service.transport is None and not running.done():
-        await asyncio.sleep(0.01)
 
 
 async def fly_demo(
     mission_path: Path,
-    mission: Mission,
+    session: Session,
+    duration: float,
     out: Path,
     speedup: float,
+    signing: SigningConfig | None = None,
     on_tick: Callable[[Session, float], None] | None = None,
     timeout_s: float = 60.0,
     before_stop: Callable[[], None] | None = None,
 ) -> tuple[Service, float]:
-    """Run SITL + service + pilot until the mission's duration is flown; (service, wall s).
+    """Run SITL (on `mission_path`) + service (`session`) + pilot until `duration` s of the
+    trajectory are flown; (service, wall s).
 
     `before_stop` runs before the SITL is stopped (and prints its last line)."""
     svc_port, pilot_port = free_udp_port(), free_udp_port()
     stop = asyncio.Event()
-    duration = mission.sim.duration_s
 
     def tick(session: Session, now: float) -> None:
         if on_tick is not None:
@@ -209,7 +150,9 @@ async def fly_demo(
         if row is not None and row["t"] >= duration - 0.5 / service.rate_hz:
             stop.set()
 
-    service = Service(mission, f"udpin:127.0.0.1:{svc_port}", out / "service", speedup, tick)
+    service = Service(
+        session, f"udpin:127.0.0.1:{svc_port}", out / "service", speedup, tick, signing=signing
+    )
     pilot = await Pilot.listen(service.session.mode, pilot_port)
     pilot_stop = asyncio.Event()
     flying = asyncio.create_task(pilot.fly(pilot_stop))

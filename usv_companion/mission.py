@@ -16,8 +16,7 @@ from typing import Literal
 
 import yaml
 
-from usv_companion.control.allocation import ThrusterMap
-from usv_companion.control.controller import Gains
+from usv_companion.control.gains import Gains
 from usv_companion.control.robust import SafetyConfig
 from usv_companion.control.trajectory import (
     Line,
@@ -28,22 +27,23 @@ from usv_companion.control.trajectory import (
     inspection_path,
     waypoint_path,
 )
+from usv_companion.mavlink.output import OutputConfig
 from usv_companion.model import VesselParams, VesselState
 from usv_companion.realism import RealismConfig
-from usv_companion.schema import ConfigError, dump, load, spec
+from usv_companion.schema import ConfigError, SetupError, dump, load, spec
 from usv_companion.service_config import (
     EngagementConfig,
     FailsafeConfig,
     LinkConfig,
     TrackingConfig,
 )
-from usv_companion.simulate import SimTarget
+from usv_companion.simulate import substeps
 from usv_companion.sitl_config import SitlConfig
 
 Pair = tuple[float, float]
 
 
-class MissionError(Exception):
+class MissionError(SetupError):
     """A mission file that cannot be used; the message is one line for the user."""
 
 
@@ -233,49 +233,10 @@ class SimConfig:
     def check(self) -> None:
         if self.rate_hz > self.physics_hz:
             raise ConfigError("rate_hz", f"controller rate {self.rate_hz:g} Hz is above physics_hz")
-        ratio = self.physics_hz / self.rate_hz
-        if abs(ratio - round(ratio)) > 1e-9:
-            raise ConfigError(
-                "rate_hz",
-                f"physics_hz {self.physics_hz:g} is not a whole multiple of the controller "
-                f"rate {self.rate_hz:g} Hz",
-            )
-
-
-@dataclass(frozen=True)
-class OutputConfig:
-    """How thrust reaches the autopilot (the service sends it, the SITL applies it)."""
-
-    mode: Literal["rc_skid", "rc_passthrough", "actuator"] = spec(
-        "rc_skid",
-        doc="`rc_skid`: RC_CHANNELS_OVERRIDE throttle/steering for the skid mixer; "
-        "`rc_passthrough`: one RC channel per thruster; `actuator`: MAV_CMD_DO_SET_ACTUATOR",
-    )
-    steering_channel: int = spec(1, doc="rc_skid: steering RC channel (RCMAP_ROLL)", ge=1, le=18)
-    throttle_channel: int = spec(
-        3, doc="rc_skid: throttle RC channel (RCMAP_THROTTLE)", ge=1, le=18
-    )
-    left_channel: int = spec(9, doc="rc_passthrough: RC channel of the port thruster", ge=1, le=18)
-    right_channel: int = spec(
-        10, doc="rc_passthrough: RC channel of the starboard thruster", ge=1, le=18
-    )
-    left_actuator: int = spec(
-        1, doc="actuator: DO_SET_ACTUATOR index of the port thruster", ge=1, le=6
-    )
-    right_actuator: int = spec(
-        2, doc="actuator: DO_SET_ACTUATOR index of the starboard thruster", ge=1, le=6
-    )
-    thrusters: ThrusterMap = spec(ThrusterMap(), doc="setpoint <-> thrust map of each thruster")
-
-    def check(self) -> None:
-        pairs = {
-            "rc_skid": ("steering_channel", "throttle_channel"),
-            "rc_passthrough": ("left_channel", "right_channel"),
-            "actuator": ("left_actuator", "right_actuator"),
-        }
-        a, b = pairs[self.mode]
-        if getattr(self, a) == getattr(self, b):
-            raise ConfigError(b, f"is the same as {a}")
+        try:
+            substeps(self.physics_hz, self.rate_hz)
+        except ValueError as e:
+            raise ConfigError("rate_hz", str(e)) from None
 
 
 @dataclass(frozen=True)
@@ -345,10 +306,6 @@ class Mission:
             return self
         return dataclasses.replace(self, safety=dataclasses.replace(self.safety, mode=mode))
 
-    def sim_targets(self) -> list[SimTarget]:
-        return [
-            SimTarget(t.name, t.motion(), t.r_min_m, t.position_accuracy_m) for t in self.targets
-        ]
 
 
 def parse_mission(data: object, source: str = "<mission>") -> Mission:

@@ -19,6 +19,10 @@ from typing import Any, Literal, NamedTuple, TypeVar, get_args, get_origin, get_
 T = TypeVar("T")
 
 
+class SetupError(Exception):
+    """A file or setting that cannot be used; the message is one line for the user."""
+
+
 class ConfigError(Exception):
     """A bad value in a configuration: `path` is the dotted key path, `reason` says why."""
 

@@ -31,21 +31,12 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import Any, TextIO
 
-from usv_companion.mavlink.session import (
-    COMPONENT_ID,
-    CRITICAL,
-    SAMPLE_COLUMNS,
-    WARNING,
-    Notice,
-    Sample,
-    Send,
-    Session,
-)
-from usv_companion.mavlink.signing import Signing, open_signing
+from usv_companion.mavlink.control_step import SAMPLE_COLUMNS
+from usv_companion.mavlink.events import COMPONENT_ID, CRITICAL, WARNING, Notice, Sample, Send
+from usv_companion.mavlink.session import Session
+from usv_companion.mavlink.signing import Signing, SigningConfig, open_signing
 from usv_companion.mavlink.transport import TlogWriter, Transport, open_transport
 from usv_companion.mavlink.wire import Wire
-from usv_companion.mission import Mission
-from usv_companion.runner import build_controller
 
 log = logging.getLogger("usv_companion.service")
 
@@ -67,26 +58,24 @@ class ScaledClock:
         return max(0.0, (until - self.now()) / self.scale)
 
 
-def control_rate(m: Mission) -> float:
-    """The service's control rate: `engagement.rate_hz`, else `sim.rate_hz`."""
-    return m.engagement.rate_hz or m.sim.rate_hz
-
-
 class Service:
     """One run of the companion against one autopilot link."""
 
     def __init__(
         self,
-        mission: Mission,
-        endpoint: str | None = None,
+        session: Session,
+        endpoint: str,
         out_dir: Path | None = None,
         time_scale: float = 1.0,
         on_tick: Callable[[Session, float], None] | None = None,
+        baud: int = 115200,
+        signing: SigningConfig | None = None,
     ) -> None:
-        self.mission = mission
-        self.endpoint = endpoint or mission.link.connect
-        self.rate_hz = control_rate(mission)
-        self.session = Session(mission, build_controller(mission), self.rate_hz)
+        self.endpoint = endpoint
+        self.session = session
+        self.rate_hz = 1.0 / session.h
+        self.baud = baud
+        self.signing_config = signing or SigningConfig()
         self.clock = ScaledClock(time_scale)
         self.out_dir = out_dir
         self.on_tick = on_tick
@@ -165,11 +154,11 @@ class Service:
                 installed.append(sig)
             except (NotImplementedError, RuntimeError):
                 pass
-        self.signing = open_signing(self.mission.link.signing, "service")
+        self.signing = open_signing(self.signing_config, "service")
         wire = Wire(0, 0, self.signing, self._on_reject)
         tlog = self._open_logs()
         self.transport = await open_transport(
-            self.endpoint, self._on_message, tlog, self.mission.link.baud, wire
+            self.endpoint, self._on_message, tlog, self.baud, wire
         )
         log.info(
             "listening on %s, control at %g Hz, engagement mode %s, signing %s",
@@ -185,7 +174,7 @@ class Service:
         return 0
 
     async def _control_loop(self, stop: asyncio.Event) -> None:
-        h = 1.0 / self.rate_hz
+        h = self.session.h
         deadline = self.clock.now()
         while not stop.is_set():
             now = self.clock.now()

@@ -10,9 +10,8 @@ from dataclasses import dataclass
 from datetime import datetime
 from typing import Literal
 
-from pymavlink.dialects.v20 import ardupilotmega as mavlink
-
 from usv_companion.mavlink.protocol import ROVER_MODES, parse_endpoint
+from usv_companion.mavlink.signing import SigningConfig
 from usv_companion.schema import ConfigError, spec
 
 #: Default engagement mode per output mode (see `EngagementConfig.mode`).
@@ -21,48 +20,6 @@ DEFAULT_MODES: dict[str, str] = {
     "rc_passthrough": "GUIDED",
     "actuator": "GUIDED",
 }
-
-
-_MESSAGE_NAMES = frozenset(m.msgname for m in mavlink.mavlink_map.values())
-
-
-@dataclass(frozen=True)
-class SigningConfig:
-    """MAVLink 2 signing of one end of the link (README, Security); off unless a key is named."""
-
-    key_file: str | None = spec(
-        None,
-        doc="file holding the 32-byte secret key as 64 hex digits (`usv-companion key` makes "
-        "one); signing is on when this or `passphrase_file` is set",
-    )
-    passphrase_file: str | None = spec(
-        None,
-        doc="file holding a passphrase (one line); the key is its SHA-256, as MAVProxy's "
-        "`signing setup PASSPHRASE` makes it",
-    )
-    timestamp_file: str | None = spec(
-        None,
-        doc="where the signing timestamp is kept across restarts (default: the key or "
-        "passphrase file's path + `.service-timestamp` or `.sitl-timestamp`)",
-    )
-    allow_unsigned: list[str] = spec(
-        ["RADIO_STATUS"], doc="messages accepted unsigned (MAVLink message names)"
-    )
-    link_id: int = spec(0, doc="link id put in our signatures", ge=0, le=255)
-
-    def check(self) -> None:
-        if self.key_file is not None and self.passphrase_file is not None:
-            raise ConfigError(
-                "passphrase_file", "give either key_file or passphrase_file, not both"
-            )
-        for i, name in enumerate(self.allow_unsigned):
-            if name not in _MESSAGE_NAMES:
-                raise ConfigError(f"allow_unsigned[{i}]", f"unknown MAVLink message {name!r}")
-
-    @property
-    def enabled(self) -> bool:
-        """Whether a key is configured."""
-        return self.key_file is not None or self.passphrase_file is not None
 
 
 @dataclass(frozen=True)
@@ -194,15 +151,18 @@ class FailsafeConfig:
         "the pilot takes over), `release` (stop commanding, hand back to the autopilot), "
         "`continue` (keep its prediction, with the radius growing with age)",
     )
-    max_speed_mps: float = spec(
-        15.0, doc="vehicle or target speeds above this are rejected", unit="m/s", gt=0
+    plausible_speed_mps: float = spec(
+        15.0,
+        doc="plausibility limit: vehicle or target speeds above this are rejected as bad data",
+        unit="m/s",
+        gt=0,
     )
-    max_yaw_rate_dps: float = spec(
-        180.0, doc="yaw rates above this are rejected", unit="deg/s", gt=0
+    plausible_yaw_rate_dps: float = spec(
+        180.0, doc="plausibility limit: yaw rates above this are rejected", unit="deg/s", gt=0
     )
     jump_margin_m: float = spec(
         5.0,
-        doc="a position further than max_speed_mps * dt + this from the last one is rejected",
+        doc="a position further than plausible_speed_mps * dt + this from the last one is rejected",
         unit="m",
         gt=0,
     )
@@ -217,11 +177,6 @@ class TrackingConfig:
         doc="1-sigma error of a target's reported velocity: sigma(age) = "
         "sqrt(sigma_0^2 + (speed_sigma_mps * age)^2)",
         unit="m/s",
-        ge=0,
-    )
-    k_sigma: float = spec(
-        2.0,
-        doc="the kept radius is r_min + k_sigma * sigma(age)",
         ge=0,
     )
     r_avoid_m: float | None = spec(

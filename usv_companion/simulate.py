@@ -18,9 +18,9 @@ import numpy as np
 from usv_companion.control.allocation import combine
 from usv_companion.control.barrier import TargetState
 from usv_companion.control.controller import Controller
-from usv_companion.control.trajectory import Trajectory
 from usv_companion.model import VesselParams, VesselState, derivative, rk4_step
 from usv_companion.realism import RealismConfig, ThrusterLag, noisy_state
+from usv_companion.targets import PlannedTarget
 
 #: Columns of the control-rate time series, in order.
 COLUMNS = (
@@ -36,33 +36,6 @@ COLUMNS = (
 _PHYSICAL = [COLUMNS.index(c) for c in (
     "x", "y", "psi", "u", "v", "r", "tracking_error", "tau_x", "tau_psi", "u_c", "v_c", "r_c",
 )]  # fmt: skip
-
-
-@dataclass(frozen=True)
-class SimTarget:
-    """A simulated target: its motion (NED), the radius to keep (m), and how it is reported.
-
-    `sigma` (m) is the declared 1-sigma accuracy of its reported position; `bias` (m, NED)
-    the actual error of the reports, constant over the run.
-    """
-
-    name: str
-    motion: Trajectory
-    r_min: float
-    sigma: float = 0.0
-    bias: tuple[float, float] = (0.0, 0.0)
-
-    def state(self, t: float) -> TargetState:
-        """The true state at time t."""
-        p = self.motion.sample(t)
-        return TargetState(p.x, p.y, p.vx, p.vy, self.r_min, self.sigma)
-
-    def reported(self, t: float) -> TargetState:
-        """What a report of the state at time t says."""
-        p = self.motion.sample(t)
-        return TargetState(
-            p.x + self.bias[0], p.y + self.bias[1], p.vx, p.vy, self.r_min, self.sigma
-        )
 
 
 @dataclass
@@ -84,11 +57,23 @@ class SimResult:
     first_inside_s: float | None = None
 
 
+def substeps(physics_hz: float, rate_hz: float) -> int:
+    """Physics steps per control period; ValueError unless physics_hz is a whole multiple
+    of (and not below) rate_hz."""
+    ratio = physics_hz / rate_hz if rate_hz > 0 else 0.0
+    sub = round(ratio)
+    if sub < 1 or abs(ratio - sub) > 1e-9:
+        raise ValueError(
+            f"physics_hz {physics_hz:g} is not a whole multiple of the controller rate {rate_hz:g} Hz"
+        )
+    return sub
+
+
 def simulate(
     plant: VesselParams,
     controller: Controller,
     initial: VesselState,
-    targets: Sequence[SimTarget],
+    targets: Sequence[PlannedTarget],
     duration_s: float,
     rate_hz: float,
     physics_hz: float = 1000.0,
@@ -102,10 +87,7 @@ def simulate(
     target reports `sensor_delay_s` late (told as the measurement age), with noise, and
     loses whole samples at the packet-loss rate (it then reuses the last one, older).
     """
-    ratio = physics_hz / rate_hz
-    sub = round(ratio)
-    if sub < 1 or abs(ratio - sub) > 1e-9:
-        raise ValueError(f"physics_hz {physics_hz} must be a whole multiple of rate_hz {rate_hz}")
+    sub = substeps(physics_hz, rate_hz)
     cfg = realism or RealismConfig()
     plant = cfg.plant(plant)
     rng = random.Random(seed)

@@ -10,9 +10,9 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+from usv_companion.mavlink.signing import SigningConfig
 from usv_companion.realism import RealismConfig
 from usv_companion.schema import spec
-from usv_companion.service_config import SigningConfig
 
 
 @dataclass(frozen=True)

@@ -4,8 +4,8 @@ Pure: every method takes the time explicitly (seconds on the service's clock); n
 
 Uncertainty rule. A report observed at time t_obs with 1-sigma position accuracy sigma_0
 is predicted at constant velocity; its 1-sigma position error at age a = t - t_obs is
-sigma(a) = sqrt(sigma_0^2 + (speed_sigma * a)^2), and the controller keeps the radius
-r_min + k_sigma * sigma(a) from it. A fresh, exact report keeps r_min; an old one keeps more.
+sigma(a) = sqrt(sigma_0^2 + (speed_sigma * a)^2). The table hands the controller r_min and
+sigma(a); how far beyond r_min an uncertain target is kept is the controller's rule.
 """
 
 from __future__ import annotations
@@ -16,6 +16,7 @@ from dataclasses import dataclass
 from typing import Literal, NamedTuple
 
 from usv_companion.control.barrier import TargetState
+from usv_companion.control.trajectory import Trajectory
 
 Source = Literal["ais", "radar"]
 
@@ -34,6 +35,34 @@ class Report(NamedTuple):
 
 
 @dataclass(frozen=True)
+class PlannedTarget:
+    """A target whose motion is known in advance: its path (NED), stand-off r_min (m), and how
+    it is reported.
+
+    `sigma` (m) is the declared 1-sigma accuracy of its reported position; `bias` (m, NED)
+    the actual error of the reports, constant over the run.
+    """
+
+    name: str
+    motion: Trajectory
+    r_min: float
+    sigma: float = 0.0
+    bias: tuple[float, float] = (0.0, 0.0)
+
+    def state(self, t: float) -> TargetState:
+        """The true state at time t."""
+        p = self.motion.sample(t)
+        return TargetState(p.x, p.y, p.vx, p.vy, self.r_min, self.sigma)
+
+    def reported(self, t: float) -> TargetState:
+        """What a report of the state at time t says."""
+        p = self.motion.sample(t)
+        return TargetState(
+            p.x + self.bias[0], p.y + self.bias[1], p.vx, p.vy, self.r_min, self.sigma
+        )
+
+
+@dataclass(frozen=True)
 class Interest:
     """A target the mission names: its key, stand-off radius and staleness limit."""
 
@@ -46,7 +75,7 @@ class Interest:
 
 
 class TrackView(NamedTuple):
-    """A tracked target at one instant: prediction, age and the radius the controller keeps."""
+    """A tracked target at one instant: prediction (radius r_min), age and sigma."""
 
     name: str
     state: TargetState
@@ -60,11 +89,10 @@ class TrackingRule:
     """Uncertainty growth and the treatment of other traffic (see the module docstring)."""
 
     speed_sigma_mps: float = 0.05
-    k_sigma: float = 2.0
     r_avoid_m: float | None = None
     other_max_age_s: float = 60.0
     other_accuracy_m: float = 10.0
-    max_speed_mps: float = 15.0
+    plausible_speed_mps: float = 15.0
     jump_margin_m: float = 5.0
 
 
@@ -98,7 +126,7 @@ class TargetTable:
 
     def implausible(self, report: Report) -> bool:
         """Whether a report is further from the last one of its target than the target can
-        have gone (max_speed_mps over the time between them, plus jump_margin_m and three
+        have gone (plausible_speed_mps over the time between them, plus jump_margin_m and three
         sigma of both positions)."""
         old = self._reports.get((report.source, report.ident))
         if old is None:
@@ -106,7 +134,7 @@ class TargetTable:
         interest = self._by_key.get((report.source, report.ident))
         accuracy = interest.accuracy_m if interest is not None else self.rule.other_accuracy_m
         sigma = max(accuracy, old.sigma_m) + max(accuracy, report.sigma_m)
-        reach = self.rule.max_speed_mps * abs(report.t_obs - old.t_obs)
+        reach = self.rule.plausible_speed_mps * abs(report.t_obs - old.t_obs)
         return math.hypot(report.x - old.x, report.y - old.y) > (
             reach + self.rule.jump_margin_m + 3.0 * sigma
         )
@@ -120,11 +148,7 @@ class TargetTable:
         age = t - rep.t_obs
         dt = max(0.0, age)
         sig = self.sigma(sigma_0, age)
-        k = self.rule.k_sigma  # 0: the controller widens the radius from sigma itself
-        state = TargetState(
-            rep.x + rep.vx * dt, rep.y + rep.vy * dt, rep.vx, rep.vy,
-            r_min + k * sig, 0.0 if k else sig,
-        )  # fmt: skip
+        state = TargetState(rep.x + rep.vx * dt, rep.y + rep.vy * dt, rep.vx, rep.vy, r_min, sig)
         return TrackView(name, state, age, sig, of_interest)
 
     def interest_view(self, interest: Interest, t: float) -> TrackView | None:

@@ -12,7 +12,7 @@ import argparse
 import json
 import time
 
-from usv_companion.mavlink.fuzz import Fuzzer
+from usv_companion.harness.fuzz import Fuzzer
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:

@@ -10,11 +10,11 @@ from __future__ import annotations
 
 import argparse
 import asyncio
-import dataclasses
 import logging
 import time
 from pathlib import Path
 
+from usv_companion import assemble
 from usv_companion.mission import load_mission
 from usv_companion.service import Service
 
@@ -41,15 +41,18 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 
 def main(args: argparse.Namespace) -> int:
     mission = load_mission(args.mission)
-    if args.baud:
-        mission = dataclasses.replace(
-            mission, link=dataclasses.replace(mission.link, baud=args.baud)
-        )
     logging.basicConfig(level=logging.INFO, format="%(asctime)s %(levelname)s %(message)s")
     out = (
         Path(args.out)
         if args.out
         else Path("runs") / (f"{mission.name}-service-{time.strftime('%Y%m%d-%H%M%S')}")
     )
-    service = Service(mission, args.connect, out, time_scale=args.time_scale)
+    service = Service(
+        assemble.session(mission),
+        args.connect or mission.link.connect,
+        out,
+        time_scale=args.time_scale,
+        baud=args.baud or mission.link.baud,
+        signing=mission.link.signing,
+    )
     return asyncio.run(service.run())

@@ -13,9 +13,9 @@ import sys
 import time
 from pathlib import Path
 
+from usv_companion.assemble import run_offline
 from usv_companion.mission import Mission, load_mission
 from usv_companion.run_output import print_summary, write_run
-from usv_companion.runner import run_mission
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
@@ -54,7 +54,7 @@ def main(args: argparse.Namespace) -> int:
     mission = mission.with_safety_mode(args.safety)
     if args.controller:
         mission = dataclasses.replace(mission, controller=args.controller)
-    result = run_mission(mission)
+    result = run_offline(mission)
     out = Path(args.out) if args.out else default_out_dir(mission.name)
     summary = write_run(out, mission, result, plots=not args.no_plots)
     if args.json:

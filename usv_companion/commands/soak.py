@@ -21,6 +21,7 @@ from typing import Any
 
 import yaml
 
+from usv_companion import assemble
 from usv_companion.demo import fly_demo
 from usv_companion.mavlink.session import Session
 from usv_companion.mission import load_mission
@@ -149,7 +150,10 @@ def main(args: argparse.Namespace) -> int:
 
     if args.tracemalloc:
         tracemalloc.start()
-    service, wall = asyncio.run(fly_demo(path, mission, out, args.speedup, tick))
+    session = assemble.session(mission)
+    service, wall = asyncio.run(
+        fly_demo(path, session, mission.sim.duration_s, out, args.speedup, on_tick=tick)
+    )
     result = {
         "sim_hours": args.hours,
         "speedup": args.speedup,

@@ -19,18 +19,28 @@ _D_FLOOR = 1e-9
 
 
 class TargetState(NamedTuple):
-    """A target at one instant: NED position (m), NED velocity (m/s), kept radius r_min (m).
+    """A target at one instant: NED position (m), NED velocity (m/s), the radius kept from
+    its centre (m).
 
-    `sigma` (m) is the 1-sigma uncertainty of the position; the robust safety mode widens
-    the kept distance by it, the paper's law ignores it.
+    As the world reports it, `radius` is the target's stand-off r_min and `sigma` (m) the
+    1-sigma uncertainty of the position. Only the controller widens the radius: the paper's
+    law by `safety.paper_k_sigma` sigma (`widened`), the robust mode by its own rule
+    (`robust.radii`).
     """
 
     x: float
     y: float
     vx: float
     vy: float
-    r_min: float
+    radius: float
     sigma: float = 0.0
+
+
+def widened(targets: Sequence[TargetState], k_sigma: float) -> list[TargetState]:
+    """The paper's law with uncertain targets: each radius grown by k_sigma sigma."""
+    if k_sigma == 0.0:
+        return list(targets)
+    return [tg._replace(radius=tg.radius + k_sigma * tg.sigma) for tg in targets]
 
 
 class FilterResult(NamedTuple):
@@ -68,7 +78,7 @@ def target_gradient(
 ) -> tuple[float, float, float, float]:
     """One target's term of (34), its gradient dB/dx0~ (35), and dB/dx0~ . xdot_0."""
     dx, dy = x - tg.x, y - tg.y
-    term, c = reciprocal_term(math.hypot(dx, dy), tg.r_min, k)
+    term, c = reciprocal_term(math.hypot(dx, dy), tg.radius, k)
     return term, c * dx, c * dy, c * (dx * tg.vx + dy * tg.vy)
 
 
@@ -78,7 +88,7 @@ def barrier(
     """B of eq. (34), reciprocal terms summed over the targets; (ex, ey) = x~ = x - x_d."""
     total = 0.5 * (ex * ex + ey * ey)
     for tg in targets:
-        total += reciprocal_term(math.hypot(x - tg.x, y - tg.y), tg.r_min, k)[0]
+        total += reciprocal_term(math.hypot(x - tg.x, y - tg.y), tg.radius, k)[0]
     return total
 
 

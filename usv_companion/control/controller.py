@@ -14,12 +14,12 @@ from __future__ import annotations
 
 import math
 from collections.abc import Sequence
-from dataclasses import dataclass
-from typing import Literal, NamedTuple
+from typing import NamedTuple
 
 from usv_companion.control.allocation import actuate
-from usv_companion.control.barrier import FilterResult, TargetState, safety_filter
+from usv_companion.control.barrier import FilterResult, TargetState, safety_filter, widened
 from usv_companion.control.dsc import DscFilter
+from usv_companion.control.gains import Gains
 from usv_companion.control.gaps import merged
 from usv_companion.control.guard import (
     actuator_halfplanes,
@@ -38,27 +38,6 @@ from usv_companion.control.robust import (
 )
 from usv_companion.control.trajectory import Trajectory, TrajectoryPoint
 from usv_companion.model import VesselParams, VesselState, hydro_accel, ned_to_body
-from usv_companion.schema import spec
-
-
-@dataclass(frozen=True)
-class Gains:
-    """Control parameters; defaults are Table II of the paper."""
-
-    alpha: float = spec(0.75, doc="barrier relaxation gain alpha of (3b)", unit="1/s", ge=0)
-    beta: float = spec(1.0, doc="barrier relaxation offset beta of (3b)", unit="1/s", ge=0)
-    k: float = spec(5.0, doc="barrier shape exponent k of (34)", gt=0)
-    kx: float = spec(0.5, doc="north position gain k_x of (23)", unit="1/s", gt=0)
-    ky: float = spec(0.5, doc="east position gain k_y of (24)", unit="1/s", gt=0)
-    ku: float = spec(0.075, doc="surge speed gain k_u of (56)", unit="1/s", gt=0)
-    kv: float = spec(0.075, doc="sway speed gain k_v of (56)", unit="1/s", gt=0)
-    kr: float = spec(0.075, doc="yaw rate gain k_r of (56)", unit="1/s", gt=0)
-    t_d: float = spec(0.01, doc="DSC filter time constant T_d of (57)", unit="s", gt=0, lt=1)
-    filter_start: Literal["zero", "command"] = spec(
-        "command",
-        doc="initial DSC estimates: `zero` as in the paper, or the first command (no kick)",
-    )
-
 
 #: Closing gaps are looked for among this many targets nearest the boat.
 _PAIRS_OF = 4
@@ -209,8 +188,9 @@ class Controller:
             u_c, v_c = ned_to_body(s.psi, vx, vy)  # u_c: the command's bow component
         else:
             filt = safety_filter(
-                s.x, s.y, ex, ey, cmd_vx, cmd_vy, d.vx, d.vy, targets, g.alpha, g.beta, g.k
-            )
+                s.x, s.y, ex, ey, cmd_vx, cmd_vy, d.vx, d.vy, widened(targets, cfg.paper_k_sigma),
+                g.alpha, g.beta, g.k,
+            )  # fmt: skip
             u_c, v_c = ned_to_body(s.psi, filt.vx, filt.vy)
         if self._u_hat is None or self._v_hat is None:
             self._start_filters(h, s, u_c, psi_d if robust else v_c)

@@ -30,7 +30,7 @@ def closest_gap(a: TargetState, b: TargetState, horizon_s: float) -> float:
     wx, wy = b.vx - a.vx, b.vy - a.vy
     w2 = wx * wx + wy * wy
     t = 0.0 if w2 < 1e-12 else min(max(-(dx * wx + dy * wy) / w2, 0.0), horizon_s)
-    return math.hypot(dx + wx * t, dy + wy * t) - a.r_min - b.r_min
+    return math.hypot(dx + wx * t, dy + wy * t) - a.radius - b.radius
 
 
 def capsule_point(x: float, y: float, a: TargetState, b: TargetState) -> TargetState:
@@ -44,7 +44,7 @@ def capsule_point(x: float, y: float, a: TargetState, b: TargetState) -> TargetS
         a.y + f * sy,
         a.vx + f * (b.vx - a.vx),
         a.vy + f * (b.vy - a.vy),
-        a.r_min + f * (b.r_min - a.r_min),
+        a.radius + f * (b.radius - a.radius),
         0.0,
     )
 
@@ -62,7 +62,7 @@ def merged(
     if len(targets) < 2:
         return []
     near = heapq.nsmallest(
-        max_pairs_of, targets, key=lambda tg: math.hypot(x - tg.x, y - tg.y) - tg.r_min
+        max_pairs_of, targets, key=lambda tg: math.hypot(x - tg.x, y - tg.y) - tg.radius
     )
     out = []
     for i, a in enumerate(near):

@@ -134,7 +134,7 @@ def guard_rows(
         d = math.hypot(dx, dy)
         if d < 1e-9:
             continue
-        h = d - tg.r_min
+        h = d - tg.radius
         ex, ey = dx / d, dy / d
         rvx, rvy = vn - tg.vx, ve - tg.vy
         hdot = ex * rvx + ey * rvy

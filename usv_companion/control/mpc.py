@@ -224,7 +224,7 @@ class MpcCbfController:
         ref = self._reference(t, s.psi)
         lbx, ubx = self._bounds(ref)
         x_init, lam_x, lam_g = self._initial_guess(ref, nlp.n_targets)
-        tg = [float(v) for tgt in targets for v in (tgt.x, tgt.y, tgt.vx, tgt.vy, tgt.r_min)]
+        tg = [float(v) for tgt in targets for v in (tgt.x, tgt.y, tgt.vx, tgt.vy, tgt.radius)]
         n_cbf = n * nlp.n_targets
         sol = nlp.solver(
             x0=x_init,
@@ -282,7 +282,7 @@ class MpcCbfController:
                 self.settings.gamma * b,
                 mult > _ACTIVE_MULTIPLIER,
                 max(mult, 0.0),
-                2.0 * math.sqrt(max(b + targets[j].r_min ** 2, 0.0)),
+                2.0 * math.sqrt(max(b + targets[j].radius ** 2, 0.0)),
             )
         else:
             safety = FilterResult(vx, vy, 0.0, 0.0, 0.0, False, 0.0, 0.0)

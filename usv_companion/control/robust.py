@@ -15,9 +15,10 @@ from __future__ import annotations
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass
-from typing import TYPE_CHECKING, Literal
+from typing import Literal
 
 from usv_companion.control.barrier import FilterResult, TargetState, target_gradient
+from usv_companion.control.gains import Gains
 from usv_companion.control.halfplanes import Plane, closest_point, least_relaxed
 from usv_companion.model import (
     VesselParams,
@@ -28,9 +29,6 @@ from usv_companion.model import (
 )
 from usv_companion.schema import spec
 
-if TYPE_CHECKING:
-    from usv_companion.control.controller import Gains
-
 
 @dataclass(frozen=True)
 class SafetyConfig:
@@ -40,6 +38,14 @@ class SafetyConfig:
         "robust",
         doc="`robust`: keeps r_min under sampling, delay, noise, saturation and mismatch "
         "(docs/SAFETY.md); `paper`: the law of the paper exactly as written",
+    )
+    paper_k_sigma: float = spec(
+        0.0,
+        doc="paper: the barrier keeps r_min + paper_k_sigma * sigma from each target, sigma "
+        "its 1-sigma position uncertainty (grown with the report's age in the service); 0 is "
+        "the paper as written",
+        ge=0,
+        le=6,
     )
     nav_accuracy_m: float = spec(
         0.0, doc="1-sigma horizontal accuracy of the vessel's own position", unit="m", ge=0
@@ -88,7 +94,8 @@ class SafetyConfig:
     )
     max_speed_mps: float = spec(
         5.0,
-        doc="robust: cap on the tracking command's speed and on the filter's north and east speeds",
+        doc="robust: command cap on the tracking command's speed and on the filter's north and "
+        "east speeds",
         unit="m/s",
         gt=0,
     )
@@ -142,14 +149,15 @@ def radii(
     guard, plan = [], []
     k, nav2 = cfg.confidence_sigmas, cfg.nav_accuracy_m**2
     for tg in targets:
-        rho = tg.r_min + k * math.sqrt(nav2 + tg.sigma * tg.sigma) + cfg.guard_margin_m
+        rho = tg.radius + k * math.sqrt(nav2 + tg.sigma * tg.sigma) + cfg.guard_margin_m
         dx, dy = s.x - tg.x, s.y - tg.y
         d = math.hypot(dx, dy) or 1.0
         if d - rho > cfg.relevance_m + 5.0 * math.hypot(tg.vx, tg.vy):
             continue
-        guard.append(tg._replace(r_min=rho))
+        guard.append(tg._replace(radius=rho))
         closing = (dx * tg.vx + dy * tg.vy) / d
-        plan.append(tg._replace(r_min=rho + cfg.plan_margin_m + cfg.reaction_s * max(0.0, closing)))
+        grow = cfg.plan_margin_m + cfg.reaction_s * max(0.0, closing)
+        plan.append(tg._replace(radius=rho + grow))
     return guard, plan
 
 
@@ -162,7 +170,7 @@ def is_outpaced(s: VesselState, plan_targets: Sequence[TargetState], plan_speed:
             continue
         dx, dy = s.x - tg.x, s.y - tg.y
         d = math.hypot(dx, dy)
-        if d < 2.0 * tg.r_min and dx * tg.vx + dy * tg.vy > 0:
+        if d < 2.0 * tg.radius and dx * tg.vx + dy * tg.vy > 0:
             return True
     return False
 

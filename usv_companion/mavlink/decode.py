@@ -26,7 +26,7 @@ FUTURE_TOLERANCE_S = 1.0
 class Limits:
     """Plausibility limits (see `FailsafeConfig`)."""
 
-    max_speed_mps: float = 15.0
+    plausible_speed_mps: float = 15.0
     max_yaw_rate_rps: float = math.pi
     jump_margin_m: float = 5.0
 
@@ -120,14 +120,14 @@ class StateDecoder:
         if not _valid_latlon(lat, lon):
             return Rejected("position out of range")
         lim = self.limits
-        if math.hypot(vn, ve) > lim.max_speed_mps:
+        if math.hypot(vn, ve) > lim.plausible_speed_mps:
             return Rejected("speed out of range")
         if (why := self._order(self._pos_boot_s, boot_s)) is not None:
             return Rejected(why)
         x, y = geodetic_to_ned(lat, lon, *self.origin)
         if self._pos is not None and self._pos_boot_s is not None:
             dt = abs(boot_s - self._pos_boot_s)
-            if math.hypot(x - self._pos[0], y - self._pos[1]) > lim.max_speed_mps * dt + (
+            if math.hypot(x - self._pos[0], y - self._pos[1]) > lim.plausible_speed_mps * dt + (
                 lim.jump_margin_m
             ):
                 return Rejected("position jump")
@@ -175,7 +175,7 @@ def ais_report(
     a = parse_ais_vessel(msg)
     if not _valid_latlon(a.lat_deg, a.lon_deg):
         return Rejected("AIS position out of range")
-    if not 0 <= msg.COG < 36000 or a.sog_mps > limits.max_speed_mps:
+    if not 0 <= msg.COG < 36000 or a.sog_mps > limits.plausible_speed_mps:
         return Rejected("AIS course or speed out of range")
     x, y = geodetic_to_ned(a.lat_deg, a.lon_deg, *origin)
     vx, vy = a.sog_mps * math.cos(a.cog_rad), a.sog_mps * math.sin(a.cog_rad)
@@ -192,7 +192,7 @@ def radar_report(
     if not _valid_latlon(r.lat_deg, r.lon_deg):
         return Rejected("radar position out of range")
     if not _finite(r.vn_mps, r.ve_mps, r.sigma_m) or math.hypot(r.vn_mps, r.ve_mps) > (
-        limits.max_speed_mps
+        limits.plausible_speed_mps
     ):
         return Rejected("radar velocity out of range")
     x, y = geodetic_to_ned(r.lat_deg, r.lon_deg, *origin)

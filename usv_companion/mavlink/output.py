@@ -13,14 +13,52 @@ and UINT16_MAX - 1 releases channels 9-18; UINT16_MAX (1-8) and 0 (9-18) leave a
 from __future__ import annotations
 
 import math
-from typing import Any
+from dataclasses import dataclass
+from typing import Any, Literal
 
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
+from usv_companion.control.allocation import ThrusterMap
 from usv_companion.mavlink.protocol import skid_unmix
-from usv_companion.mission import OutputConfig
+from usv_companion.schema import ConfigError, spec
 
 UINT16_MAX = 65535
+
+
+@dataclass(frozen=True)
+class OutputConfig:
+    """How thrust reaches the autopilot (the service sends it, the SITL applies it)."""
+
+    mode: Literal["rc_skid", "rc_passthrough", "actuator"] = spec(
+        "rc_skid",
+        doc="`rc_skid`: RC_CHANNELS_OVERRIDE throttle/steering for the skid mixer; "
+        "`rc_passthrough`: one RC channel per thruster; `actuator`: MAV_CMD_DO_SET_ACTUATOR",
+    )
+    steering_channel: int = spec(1, doc="rc_skid: steering RC channel (RCMAP_ROLL)", ge=1, le=18)
+    throttle_channel: int = spec(
+        3, doc="rc_skid: throttle RC channel (RCMAP_THROTTLE)", ge=1, le=18
+    )
+    left_channel: int = spec(9, doc="rc_passthrough: RC channel of the port thruster", ge=1, le=18)
+    right_channel: int = spec(
+        10, doc="rc_passthrough: RC channel of the starboard thruster", ge=1, le=18
+    )
+    left_actuator: int = spec(
+        1, doc="actuator: DO_SET_ACTUATOR index of the port thruster", ge=1, le=6
+    )
+    right_actuator: int = spec(
+        2, doc="actuator: DO_SET_ACTUATOR index of the starboard thruster", ge=1, le=6
+    )
+    thrusters: ThrusterMap = spec(ThrusterMap(), doc="setpoint <-> thrust map of each thruster")
+
+    def check(self) -> None:
+        pairs = {
+            "rc_skid": ("steering_channel", "throttle_channel"),
+            "rc_passthrough": ("left_channel", "right_channel"),
+            "actuator": ("left_actuator", "right_actuator"),
+        }
+        a, b = pairs[self.mode]
+        if getattr(self, a) == getattr(self, b):
+            raise ConfigError(b, f"is the same as {a}")
 
 
 def _ignore(ch: int) -> int:

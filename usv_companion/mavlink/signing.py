@@ -29,12 +29,12 @@ import os
 import struct
 import time
 from collections.abc import Callable, Collection
+from dataclasses import dataclass
 from pathlib import Path
 
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
-from usv_companion.mission import MissionError
-from usv_companion.service_config import SigningConfig
+from usv_companion.schema import ConfigError, SetupError, spec
 
 #: 2015-01-01T00:00:00Z as a UNIX time.
 EPOCH_2015_UNIX_S = 1420070400
@@ -49,6 +49,48 @@ STX_V1, STX_V2 = 0xFE, 0xFD
 HEADER_LEN = 10
 IFLAG_SIGNED = 0x01
 SIGNATURE_LEN = 13
+
+
+_MESSAGE_NAMES = frozenset(m.msgname for m in mavlink.mavlink_map.values())
+
+
+@dataclass(frozen=True)
+class SigningConfig:
+    """MAVLink 2 signing of one end of the link (README, Security); off unless a key is named."""
+
+    key_file: str | None = spec(
+        None,
+        doc="file holding the 32-byte secret key as 64 hex digits (`usv-companion key` makes "
+        "one); signing is on when this or `passphrase_file` is set",
+    )
+    passphrase_file: str | None = spec(
+        None,
+        doc="file holding a passphrase (one line); the key is its SHA-256, as MAVProxy's "
+        "`signing setup PASSPHRASE` makes it",
+    )
+    timestamp_file: str | None = spec(
+        None,
+        doc="where the signing timestamp is kept across restarts (default: the key or "
+        "passphrase file's path + `.service-timestamp` or `.sitl-timestamp`)",
+    )
+    allow_unsigned: list[str] = spec(
+        ["RADIO_STATUS"], doc="messages accepted unsigned (MAVLink message names)"
+    )
+    link_id: int = spec(0, doc="link id put in our signatures", ge=0, le=255)
+
+    def check(self) -> None:
+        if self.key_file is not None and self.passphrase_file is not None:
+            raise ConfigError(
+                "passphrase_file", "give either key_file or passphrase_file, not both"
+            )
+        for i, name in enumerate(self.allow_unsigned):
+            if name not in _MESSAGE_NAMES:
+                raise ConfigError(f"allow_unsigned[{i}]", f"unknown MAVLink message {name!r}")
+
+    @property
+    def enabled(self) -> bool:
+        """Whether a key is configured."""
+        return self.key_file is not None or self.passphrase_file is not None
 
 
 def key_from_passphrase(passphrase: str) -> bytes:
@@ -132,7 +174,7 @@ class TimestampStore:
         except FileNotFoundError:
             return 0
         except ValueError:
-            raise MissionError(f"{self.path}: not a signing timestamp") from None
+            raise SetupError(f"{self.path}: not a signing timestamp") from None
 
     def save(self, timestamp: int) -> None:
         """Write the timestamp (write a temporary file, fsync, rename over the old one)."""
@@ -213,23 +255,23 @@ def message_ids(names: Collection[str]) -> list[int]:
 
 
 def read_key(cfg: SigningConfig) -> bytes | None:
-    """The key a signing section names (None when signing is off); MissionError if unusable."""
+    """The key a signing section names (None when signing is off); SetupError if unusable."""
     path = cfg.key_file or cfg.passphrase_file
     if path is None:
         return None
     try:
         text = Path(path).read_text(encoding="utf-8")
     except OSError as e:
-        raise MissionError(f"{path}: cannot read the signing key ({e.strerror})") from None
+        raise SetupError(f"{path}: cannot read the signing key ({e.strerror})") from None
     if cfg.passphrase_file is not None:
         passphrase = text.rstrip("\r\n")
         if not passphrase:
-            raise MissionError(f"{path}: the passphrase file is empty")
+            raise SetupError(f"{path}: the passphrase file is empty")
         return key_from_passphrase(passphrase)
     try:
         return parse_hex_key(text)
     except ValueError as e:
-        raise MissionError(f"{path}: not a signing key: {e}") from None
+        raise SetupError(f"{path}: not a signing key: {e}") from None
 
 
 def open_signing(

@@ -11,8 +11,12 @@ from __future__ import annotations
 import argparse
 import signal
 import sys
+from collections.abc import Sequence
 
+from sitl.links import DEFAULT_OUT, parse_udp_endpoint
+from sitl.server import banner, serve
 from usv_companion.mission import load_mission
+from usv_companion.schema import SetupError
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
@@ -34,14 +38,11 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 
 
 def main(args: argparse.Namespace) -> int:
-    from sitl.links import DEFAULT_OUT, parse_endpoint
-    from sitl.server import banner, serve
-
     mission = load_mission(args.mission)
     endpoints = args.out or [DEFAULT_OUT]
     try:
         for e in endpoints:
-            parse_endpoint(e)
+            parse_udp_endpoint(e)
         if not args.speedup > 0:
             raise ValueError(f"--speedup must be positive, got {args.speedup:g}")
         if args.duration is not None and not args.duration > 0:
@@ -77,3 +78,14 @@ def main(args: argparse.Namespace) -> int:
         file=sys.stderr,
     )
     return 0
+
+
+def run(argv: Sequence[str] | None = None) -> int:
+    """`python -m sitl MISSION ...`: the same options as `usv-companion sitl`."""
+    parser = argparse.ArgumentParser(prog="python -m sitl", description=(__doc__ or "").strip())
+    add_arguments(parser)
+    try:
+        return main(parser.parse_args(argv))
+    except SetupError as e:
+        print(f"error: {e}", file=sys.stderr)
+        return 2

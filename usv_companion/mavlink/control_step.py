@@ -1,0 +1,97 @@
+"""One control period of the engaged service: the controller's step, its setpoint message,
+its CSV row and its NAMED_VALUE_FLOAT telemetry.
+
+Pure but for `time.perf_counter_ns`, which only times the step (the law reads no clock).
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from collections.abc import Sequence
+from typing import Any, NamedTuple
+
+from pymavlink.dialects.v20 import ardupilotmega as mavlink
+
+from usv_companion.control.barrier import TargetState
+from usv_companion.control.controller import Controller
+from usv_companion.mavlink.decode import TimedState
+from usv_companion.mavlink.output import OutputEncoder
+
+#: Columns of a control sample's row, in order.
+SAMPLE_COLUMNS = (
+    "t", "vehicle_time_s", "x", "y", "psi", "u", "v", "r", "x_d", "y_d", "tracking_error",
+    "tau_x", "tau_psi", "tau_x_cmd", "tau_psi_cmd", "t_left", "t_right", "n_left", "n_right",
+    "u_c", "v_c", "r_c", "filter_active", "B", "I", "J", "multiplier", "nearest_distance",
+    "guard_active", "guard_infeasible", "outpaced", "state_age_s", "step_ns",
+)  # fmt: skip
+
+
+class StepOutput(NamedTuple):
+    """What one step gives: the setpoint message, the row, and the outpaced flag."""
+
+    setpoint: Any
+    row: dict[str, float]
+    outpaced: bool
+
+
+class ControlStep:
+    """The controller and the output encoder of one engagement, stepped once a period."""
+
+    def __init__(self, controller: Controller, encoder: OutputEncoder, period_s: float) -> None:
+        self.controller = controller
+        self.encoder = encoder
+        self.h = period_s
+
+    def step(
+        self,
+        t: float,
+        now: float,
+        cur: TimedState,
+        position_boot_s: float,
+        targets: Sequence[TargetState],
+        age: float,
+        sysid: int,
+    ) -> StepOutput:
+        """The controller at trajectory time t on `cur` (measured `age` s ago).
+
+        Raises ArithmeticError or ValueError when the law cannot be evaluated (for example a
+        target reported on the boat)."""
+        s = cur.state
+        t0 = time.perf_counter_ns()
+        out = self.controller.step(t, s, targets, self.h, age)
+        step_ns = time.perf_counter_ns() - t0
+        left, right = self.encoder.normalised(out.t_left, out.t_right)
+        f = out.safety
+        nearest = min((math.hypot(s.x - g.x, s.y - g.y) for g in targets), default=math.inf)
+        row = {
+            "t": t, "vehicle_time_s": position_boot_s + (now - cur.t_position),
+            "x": s.x, "y": s.y, "psi": s.psi, "u": s.u, "v": s.v, "r": s.r,
+            "x_d": s.x - out.ex, "y_d": s.y - out.ey, "tracking_error": math.hypot(out.ex, out.ey),
+            "tau_x": out.tau_x, "tau_psi": out.tau_psi, "tau_x_cmd": out.tau_x_cmd,
+            "tau_psi_cmd": out.tau_psi_cmd, "t_left": out.t_left, "t_right": out.t_right,
+            "n_left": left, "n_right": right, "u_c": out.u_c, "v_c": out.v_c, "r_c": out.r_c,
+            "filter_active": float(f.active), "B": f.B, "I": f.I, "J": f.J,
+            "multiplier": f.multiplier, "nearest_distance": nearest,
+            "guard_active": float(out.guard_active),
+            "guard_infeasible": float(not out.guard_feasible), "outpaced": float(out.outpaced),
+            "state_age_s": now - cur.t, "step_ns": step_ns,
+        }  # fmt: skip
+        return StepOutput(self.encoder.setpoint(sysid, left, right), row, out.outpaced)
+
+
+def telemetry(row: dict[str, float], ms: int) -> Sequence[Any]:
+    """NAMED_VALUE_FLOAT messages of one sample: B, I-J, filter on, nearest, error, and the
+    robust mode's outpaced flag; `ms` is the time_boot_ms to stamp them with."""
+    values = {
+        "cbf_B": row["B"],
+        "cbf_I_J": row["I"] - row["J"],
+        "filter_on": row["filter_active"],
+        "near_m": row["nearest_distance"],
+        "track_err": row["tracking_error"],
+        "outpaced": row["outpaced"],
+    }
+    return [
+        mavlink.MAVLink_named_value_float_message(ms, name.encode(), float(v))
+        for name, v in values.items()
+    ]

@@ -1,0 +1,65 @@
+"""What the session core answers with: messages to send, notices, control samples.
+
+Each `Notice` is one log line, and also one STATUSTEXT once the autopilot is known.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Any, NamedTuple
+
+from pymavlink.dialects.v20 import ardupilotmega as mavlink
+
+#: Our component id: MAV_COMP_ID_ONBOARD_COMPUTER.
+COMPONENT_ID = mavlink.MAV_COMP_ID_ONBOARD_COMPUTER
+#: STATUSTEXT severities used.
+INFO, NOTICE, WARNING, CRITICAL = (
+    mavlink.MAV_SEVERITY_INFO,
+    mavlink.MAV_SEVERITY_NOTICE,
+    mavlink.MAV_SEVERITY_WARNING,
+    mavlink.MAV_SEVERITY_CRITICAL,
+)
+
+
+class Send(NamedTuple):
+    """A message for the autopilot (a pymavlink message object, not yet packed).
+
+    `system` is the source system id to send it from (None: the vehicle's own).
+    """
+
+    msg: Any
+    system: int | None = None
+
+
+class Notice(NamedTuple):
+    """A transition or warning: one log line; also sent as STATUSTEXT when possible."""
+
+    severity: int
+    text: str
+
+
+class Sample(NamedTuple):
+    """The controller internals of one control period (one CSV row)."""
+
+    row: dict[str, float]
+
+
+Event = Send | Notice | Sample
+
+
+def statustext(severity: int, text: str) -> Any:
+    """STATUSTEXT of one notice (cut to the field's 50 bytes)."""
+    return mavlink.MAVLink_statustext_message(severity, text.encode()[:50], 0, 0)
+
+
+@dataclass
+class Counters:
+    """Rejected and ignored messages, by reason."""
+
+    rejected: dict[str, int] = field(default_factory=dict)
+
+    def count(self, reason: str) -> bool:
+        """Count one rejection; True if it is the first of its kind."""
+        n = self.rejected.get(reason, 0)
+        self.rejected[reason] = n + 1
+        return n == 0
