@@ -34,7 +34,7 @@ from pymavlink.dialects.v20 import ardupilotmega as mavlink
 from usv_companion.control.allocation import ThrusterMap
 from usv_companion.mavlink.output import OutputConfig
 from usv_companion.mavlink.protocol import ROVER_MODE_NAMES, ROVER_MODES, skid_mix
-from usv_companion.sitl_config import SitlConfig
+from usv_companion.sitl_settings import SitlConfig
 
 SYSID = 1
 COMPID = 1

@@ -19,7 +19,7 @@ from usv_companion.control.barrier import TargetState
 from usv_companion.control.trajectory import LineTrajectory
 from usv_companion.mission import Mission, MissionError, load_mission
 from usv_companion.model import VesselParams, VesselState, rk4_step
-from usv_companion.simulate import simulate
+from usv_companion.offline import simulate
 from usv_companion.targets import PlannedTarget
 
 REPO = Path(__file__).resolve().parents[1]

@@ -301,8 +301,8 @@ def test_predict_moves_the_state_by_the_model_and_targets_by_their_velocity() ->
 def test_robust_controller_keeps_r_min_with_a_late_noisy_boat() -> None:
     """Case A geometry at 10 Hz with 100 ms delay and noise: the paper's law enters the
     circle; the robust mode does not (truth checked at every physics step)."""
+    from usv_companion.offline import simulate
     from usv_companion.realism import RealismConfig
-    from usv_companion.simulate import simulate
     from usv_companion.targets import PlannedTarget
 
     traj = LineTrajectory(-25, -25, 1, 1)
@@ -318,7 +318,7 @@ def test_robust_controller_keeps_r_min_with_a_late_noisy_boat() -> None:
 
 
 def _run(targets, duration: float, traj=None, rate: float = 20.0):
-    from usv_companion.simulate import simulate
+    from usv_companion.offline import simulate
 
     traj = traj or LineTrajectory(-25, 0, 1.0, 0.0)  # north along y = 0 at 1 m/s
     d0 = traj.sample(0.0)

@@ -13,7 +13,7 @@ from usv_companion.control.controller import Controller, StepResult
 from usv_companion.control.gains import Gains
 from usv_companion.control.trajectory import LineTrajectory
 from usv_companion.model import VesselParams, VesselState, rk4_step
-from usv_companion.simulate import COLUMNS, SimResult, simulate
+from usv_companion.offline import COLUMNS, SimResult, simulate
 from usv_companion.targets import PlannedTarget
 
 PLAN = LineTrajectory(-25.0, -25.0, 1.0, 1.0)  # eq. (58)

@@ -15,7 +15,7 @@ from sitl.simulation import Simulation
 from usv_companion.mavlink.output import OutputConfig
 from usv_companion.mission import parse_mission
 from usv_companion.model import VesselParams, steady_surge_speed
-from usv_companion.sitl_config import SitlConfig
+from usv_companion.sitl_settings import SitlConfig
 
 MAV = mavlink.MAVLink(None, srcSystem=255, srcComponent=190)
 MANUAL, HOLD, GUIDED = 0, 4, 15

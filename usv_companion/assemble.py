@@ -20,8 +20,8 @@ from usv_companion.mavlink.output import OutputEncoder
 from usv_companion.mavlink.session import Session, SessionSettings
 from usv_companion.mission import Mission, MissionError
 from usv_companion.model import VesselState
-from usv_companion.service_config import DEFAULT_MODES
-from usv_companion.simulate import SimResult, simulate, substeps
+from usv_companion.offline import SimResult, simulate, substeps
+from usv_companion.service_settings import DEFAULT_MODES
 from usv_companion.targets import Interest, PlannedTarget, TrackingRule
 
 

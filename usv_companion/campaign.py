@@ -21,9 +21,9 @@ from usv_companion.control.gains import Gains
 from usv_companion.control.robust import SafetyConfig
 from usv_companion.control.trajectory import LineTrajectory, Trajectory, waypoint_path
 from usv_companion.model import VesselParams, VesselState
+from usv_companion.offline import SimResult, simulate, substeps
 from usv_companion.realism import RealismConfig
 from usv_companion.schema import ConfigError, spec
-from usv_companion.simulate import SimResult, simulate, substeps
 from usv_companion.targets import PlannedTarget
 
 Range = tuple[float, float]

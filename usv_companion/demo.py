@@ -29,8 +29,8 @@ from usv_companion.harness.pilot import Pilot, free_udp_port, until_bound
 from usv_companion.mavlink.session import Session
 from usv_companion.mavlink.signing import SigningConfig
 from usv_companion.model import VesselParams, VesselState, derivative
+from usv_companion.offline import COLUMNS, SimResult
 from usv_companion.service import Service
-from usv_companion.simulate import COLUMNS, SimResult
 
 
 class StatusLine:

@@ -29,16 +29,16 @@ from usv_companion.control.trajectory import (
 )
 from usv_companion.mavlink.output import OutputConfig
 from usv_companion.model import VesselParams, VesselState
+from usv_companion.offline import substeps
 from usv_companion.realism import RealismConfig
 from usv_companion.schema import ConfigError, SetupError, dump, load, spec
-from usv_companion.service_config import (
+from usv_companion.service_settings import (
     EngagementConfig,
     FailsafeConfig,
     LinkConfig,
     TrackingConfig,
 )
-from usv_companion.simulate import substeps
-from usv_companion.sitl_config import SitlConfig
+from usv_companion.sitl_settings import SitlConfig
 
 Pair = tuple[float, float]
 

@@ -117,7 +117,7 @@ def write_rows(path: Path, rows: list[dict[str, Any]]) -> None:
 
 def rerun(spec: CampaignSpec, seed: int, index: int, out: Path, plots: bool) -> dict[str, Any]:
     """Run one scenario again with its full time series and figures in `out`."""
-    from usv_companion.run_output import write_csv
+    from usv_companion.run_report import write_csv
 
     sc = draw(spec, seed, index)
     res = run_scenario(spec, sc, seed)

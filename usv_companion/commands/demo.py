@@ -18,7 +18,7 @@ from pathlib import Path
 from usv_companion import assemble
 from usv_companion.demo import StatusLine, fly_demo, ground_truth_result, read_controller_csv
 from usv_companion.mission import load_mission
-from usv_companion.run_output import print_summary, write_run
+from usv_companion.run_report import print_summary, write_run
 
 DEFAULT_MISSION = Path(__file__).resolve().parents[2] / "config" / "case_b.yaml"
 

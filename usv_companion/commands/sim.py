@@ -15,7 +15,7 @@ from pathlib import Path
 
 from usv_companion.assemble import run_offline
 from usv_companion.mission import Mission, load_mission
-from usv_companion.run_output import print_summary, write_run
+from usv_companion.run_report import print_summary, write_run
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:

@@ -64,7 +64,8 @@ def substeps(physics_hz: float, rate_hz: float) -> int:
     sub = round(ratio)
     if sub < 1 or abs(ratio - sub) > 1e-9:
         raise ValueError(
-            f"physics_hz {physics_hz:g} is not a whole multiple of the controller rate {rate_hz:g} Hz"
+            f"physics_hz {physics_hz:g} is not a whole multiple of the controller rate "
+            f"{rate_hz:g} Hz"
         )
     return sub
 

@@ -11,7 +11,7 @@ import numpy as np
 
 from usv_companion.metrics import summarise
 from usv_companion.mission import Mission
-from usv_companion.simulate import SimResult
+from usv_companion.offline import SimResult
 
 
 def write_csv(path: Path, series: dict[str, np.ndarray]) -> None:
