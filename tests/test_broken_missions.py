@@ -30,3 +30,26 @@ def test_broken_mission_gives_its_one_line_error(
     assert r.code == 2 and r.out == ""
     assert r.err.count("\n") == 1 and "Traceback" not in r.err, r.err
     assert r.err.startswith(f"error: {path}: {expected}"), r.err
+
+
+@pytest.mark.parametrize(
+    ("content", "expected"),
+    [
+        (bytes(range(256)) * 4, "line 2: not UTF-8 text (byte 0x80)"),  # a binary file
+        ("name: Bojø\norigin: {lat_deg: 50, lon_deg: -4}\n".encode("latin-1"),
+         "line 1: not UTF-8 text (byte 0xf8)"),  # written in another encoding
+        (b"\x00\x01\x02", "not valid YAML"),  # UTF-8, but control characters
+    ],
+    ids=["binary", "latin-1", "control-characters"],
+)  # fmt: skip
+@pytest.mark.parametrize("command", ["check", "sim", "sitl"])
+def test_a_file_that_is_not_utf8_text_gives_the_one_line_error(
+    run_cli: Callable[..., CliResult], tmp_path: Path, content: bytes, expected: str,
+    command: str,
+) -> None:  # fmt: skip
+    path = tmp_path / "mission.yaml"
+    path.write_bytes(content)
+    r = run_cli(command, str(path))
+    assert r.code == 2 and r.out == ""
+    assert r.err.count("\n") == 1 and "Traceback" not in r.err, r.err
+    assert r.err.startswith(f"error: {path}: {expected}"), r.err

@@ -14,8 +14,6 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Literal
 
-import yaml
-
 from usv_companion.control.gains import Gains
 from usv_companion.control.robust import SafetyConfig
 from usv_companion.control.trajectory import (
@@ -31,7 +29,7 @@ from usv_companion.mavlink.output import OutputConfig
 from usv_companion.model import VesselParams, VesselState
 from usv_companion.offline import substeps
 from usv_companion.realism import RealismConfig
-from usv_companion.schema import ConfigError, SetupError, dump, load, spec
+from usv_companion.schema import ConfigError, SetupError, dump, load, read_yaml, spec
 from usv_companion.service_settings import (
     EngagementConfig,
     FailsafeConfig,
@@ -318,18 +316,8 @@ def parse_mission(data: object, source: str = "<mission>") -> Mission:
 
 def load_mission(path: str | Path) -> Mission:
     """Read and validate a mission file."""
-    p = Path(path)
     try:
-        text = p.read_text(encoding="utf-8")
-    except OSError as e:
-        raise MissionError(f"{p}: cannot read the file ({e.strerror})") from None
-    try:
-        data = yaml.safe_load(text)
-    except yaml.YAMLError as e:
-        mark = getattr(e, "problem_mark", None)
-        where = f"line {mark.line + 1}: " if mark is not None else ""
-        problem = getattr(e, "problem", None) or "invalid YAML"
-        raise MissionError(f"{p}: {where}not valid YAML ({problem})") from None
-    if data is None:
-        raise MissionError(f"{p}: the file is empty")
-    return parse_mission(data, str(p))
+        data = read_yaml(path)
+    except SetupError as e:
+        raise MissionError(str(e)) from None
+    return parse_mission(data, str(Path(path)))

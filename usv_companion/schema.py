@@ -14,7 +14,10 @@ import types
 import typing
 from collections.abc import Iterator
 from dataclasses import MISSING
+from pathlib import Path
 from typing import Any, Literal, NamedTuple, TypeVar, get_args, get_origin, get_type_hints
+
+import yaml
 
 T = TypeVar("T")
 
@@ -30,6 +33,34 @@ class ConfigError(Exception):
         super().__init__(f"{path}: {reason}" if path else reason)
         self.path = path
         self.reason = reason
+
+
+def read_yaml(path: str | Path) -> Any:
+    """Parse a YAML file; a file that cannot be read, is not UTF-8 text, is not YAML or is
+    empty raises SetupError("PATH: reason") on one line."""
+    p = Path(path)
+    try:
+        raw = p.read_bytes()
+    except OSError as e:
+        raise SetupError(f"{p}: cannot read the file ({e.strerror})") from None
+    try:
+        text = raw.decode("utf-8")
+    except UnicodeDecodeError as e:
+        line = raw.count(b"\n", 0, e.start) + 1
+        raise SetupError(
+            f"{p}: line {line}: not UTF-8 text (byte 0x{raw[e.start]:02x}); "
+            "save the file as UTF-8"
+        ) from None
+    try:
+        data = yaml.safe_load(text)
+    except yaml.YAMLError as e:
+        mark = getattr(e, "problem_mark", None)
+        where = f"line {mark.line + 1}: " if mark is not None else ""
+        problem = getattr(e, "problem", None) or "invalid YAML"
+        raise SetupError(f"{p}: {where}not valid YAML ({problem})") from None
+    if data is None:
+        raise SetupError(f"{p}: the file is empty")
+    return data
 
 
 def spec(

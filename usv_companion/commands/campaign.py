@@ -19,12 +19,10 @@ from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
 from typing import Any
 
-import yaml
-
 from usv_companion.campaign import CampaignSpec, aggregate, draw, run_scenario, scenario_row
 from usv_companion.metrics import summarise
 from usv_companion.mission import MissionError
-from usv_companion.schema import ConfigError, load
+from usv_companion.schema import ConfigError, load, read_yaml
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
@@ -44,12 +42,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 
 def load_spec(path: str, safety: str | None = None) -> CampaignSpec:
     """Read a campaign spec; errors name the file and key like mission errors."""
-    try:
-        data = yaml.safe_load(Path(path).read_text(encoding="utf-8"))
-    except OSError as e:
-        raise MissionError(f"{path}: cannot read the file ({e.strerror})") from None
-    except yaml.YAMLError as e:
-        raise MissionError(f"{path}: not valid YAML ({e})") from None
+    data = read_yaml(path)
     try:
         spec = load(CampaignSpec, data)
     except ConfigError as e:
