@@ -28,8 +28,6 @@ targets:
   - name: buoy
     r_min_m: 5.0
     position_m: [0.5, -0.5]
-output:
-  thrusters: {max_forward_n: 4500.0, max_reverse_n: 4500.0}   # matches thruster_max_n above
 sim:
   duration_s: 50.0
   rate_hz: 50.0

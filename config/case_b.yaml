@@ -30,8 +30,6 @@ targets:
     position_m: [0.0, -25.0]
     velocity_mps: [0.0, 1.0]
     mmsi: 235000001
-output:
-  thrusters: {max_forward_n: 4500.0, max_reverse_n: 4500.0}   # matches thruster_max_n above
 sim:
   duration_s: 50.0
   rate_hz: 50.0

@@ -63,6 +63,7 @@ class Simulation:
         self.faults = cfg.faults
         self.t_booted = 0.0  # simulated time at which the autopilot (last) booted
         self.thrusters = mission.output.thrusters
+        self.thruster_max_n = mission.vehicle.thruster_max_n
         self.plant = self.realism.plant(mission.vehicle)
         plan = assemble.plan(mission)
         self.state: VesselState = plan.initial
@@ -113,8 +114,8 @@ class Simulation:
         """Advance one physics step; the ground-truth row of the step (see `columns`)."""
         t, s = self.t, self.state
         n_left, n_right = self.autopilot.setpoints(self.t_boot)
-        cmd_left = self.thrusters.thrust_from_normalised(n_left)
-        cmd_right = self.thrusters.thrust_from_normalised(n_right)
+        cmd_left = self.thrusters.thrust_from_normalised(n_left, self.thruster_max_n)
+        cmd_right = self.thrusters.thrust_from_normalised(n_right, self.thruster_max_n)
         t_left, t_right = self.lag.update(cmd_left, cmd_right, self.h)
         tau_x, tau_psi = combine(self.plant, t_left, t_right)
         row = (

@@ -40,7 +40,6 @@ def mission_file(tmp: Path, **over: Any) -> Path:
         "name": "e2e",
         "origin": {"lat_deg": ORIGIN[0], "lon_deg": ORIGIN[1]},
         "vehicle": {"thruster_max_n": 4500.0},
-        "output": {"thrusters": {"max_forward_n": 4500.0, "max_reverse_n": 4500.0}},
         "trajectory": {"type": "line", "start_m": [-25.0, -25.0], "velocity_mps": [1.0, 1.0]},
         "targets": [{"name": "buoy", "r_min_m": 5.0, "position_m": [0.5, -0.5]}],
         "sim": {"rate_hz": 20.0, "duration_s": 50.0},

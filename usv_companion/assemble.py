@@ -145,7 +145,8 @@ def session(m: Mission, control_hz: float | None = None) -> Session:
     r = rates(m, control_hz)
     p = plan(m)
     ctrl = controller(m, p.trajectory)
-    return Session(session_settings(m, r, p), ctrl, OutputEncoder(m.output))  # type: ignore[arg-type]
+    encoder = OutputEncoder(m.output, m.vehicle.thruster_max_n)
+    return Session(session_settings(m, r, p), ctrl, encoder)  # type: ignore[arg-type]
 
 
 def run_offline(m: Mission) -> SimResult:

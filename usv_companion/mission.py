@@ -268,13 +268,6 @@ class Mission:
     )
 
     def check(self) -> None:
-        tm = self.output.thrusters
-        if min(tm.max_forward_n, tm.max_reverse_n) < self.vehicle.thruster_max_n:
-            raise ConfigError(
-                "output.thrusters",
-                f"thrust at full setpoint is below vehicle.thruster_max_n "
-                f"({self.vehicle.thruster_max_n:g} N): the controller would ask for more",
-            )
         names = [t.name for t in self.targets]
         for i, n in enumerate(names):
             if n in names[:i]:

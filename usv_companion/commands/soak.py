@@ -31,7 +31,6 @@ MISSION: dict[str, Any] = {
     "name": "soak",
     "origin": {"lat_deg": 50.36, "lon_deg": -4.14},
     "vehicle": {"thruster_max_n": 4500.0},
-    "output": {"thrusters": {"max_forward_n": 4500.0, "max_reverse_n": 4500.0}},
     "trajectory": {"type": "line", "start_m": [-25.0, -25.0], "velocity_mps": [1.0, 1.0]},
     "targets": [
         {"name": "buoy", "r_min_m": 5.0, "position_m": [0.5, -0.5]},

@@ -69,11 +69,11 @@ class ThrusterMap:
     """Thrust (N) <-> normalised setpoint in [-1, 1] <-> PWM (us), shared by SITL and service.
 
     The normalised command n maps linearly to thrust outside the deadband |n| <= deadband:
-    n = deadband + (1 - deadband) * T / max_forward_n for T > 0, likewise in reverse.
+    n = deadband + (1 - deadband) * T / max_n, with max_n the thrust at full setpoint ahead
+    and astern: `vehicle.thruster_max_n`, its one owner. (An asymmetric thruster is
+    ArduPilot's to compensate, with MOT_THST_ASYM.)
     """
 
-    max_forward_n: float = spec(2250.0, doc="thrust at setpoint +1", unit="N", gt=0)
-    max_reverse_n: float = spec(2250.0, doc="reverse thrust at setpoint -1", unit="N", gt=0)
     deadband: float = spec(0.0, doc="setpoints with |n| below this give no thrust", ge=0, lt=1)
     pwm_min: int = spec(1100, doc="PWM at setpoint -1", unit="us", ge=800, le=2200)
     pwm_trim: int = spec(1500, doc="PWM at setpoint 0", unit="us", ge=800, le=2200)
@@ -83,21 +83,23 @@ class ThrusterMap:
         if not self.pwm_min < self.pwm_trim < self.pwm_max:
             raise ConfigError("pwm_trim", "need pwm_min < pwm_trim < pwm_max")
 
-    def normalised_from_thrust(self, thrust_n: float) -> float:
+    def normalised_from_thrust(self, thrust_n: float, max_n: float) -> float:
+        """The setpoint that makes `thrust_n` (N) on a thruster of `max_n` at full setpoint."""
         if thrust_n > 0:
-            n = self.deadband + (1.0 - self.deadband) * thrust_n / self.max_forward_n
+            n = self.deadband + (1.0 - self.deadband) * thrust_n / max_n
         elif thrust_n < 0:
-            n = -self.deadband + (1.0 - self.deadband) * thrust_n / self.max_reverse_n
+            n = -self.deadband + (1.0 - self.deadband) * thrust_n / max_n
         else:
             n = 0.0
         return clip(n, 1.0)
 
-    def thrust_from_normalised(self, n: float) -> float:
+    def thrust_from_normalised(self, n: float, max_n: float) -> float:
+        """The thrust (N) setpoint n makes on a thruster of `max_n` at full setpoint."""
         n = clip(n, 1.0)
         if abs(n) <= self.deadband:
             return 0.0
         scale = (abs(n) - self.deadband) / (1.0 - self.deadband)
-        return scale * (self.max_forward_n if n > 0 else -self.max_reverse_n)
+        return scale * (max_n if n > 0 else -max_n)
 
     def pwm_from_normalised(self, n: float) -> int:
         n = clip(n, 1.0)

@@ -48,7 +48,9 @@ class OutputConfig:
     right_actuator: int = spec(
         2, doc="actuator: DO_SET_ACTUATOR index of the starboard thruster", ge=1, le=6
     )
-    thrusters: ThrusterMap = spec(ThrusterMap(), doc="setpoint <-> thrust map of each thruster")
+    thrusters: ThrusterMap = spec(
+        ThrusterMap(), doc="setpoint <-> PWM map and deadband of each thruster"
+    )
 
     def check(self) -> None:
         pairs = {
@@ -78,9 +80,10 @@ def rc_override(target_system: int, values: dict[int, int]) -> Any:
 class OutputEncoder:
     """Builds the setpoint, neutral and release messages of one output configuration."""
 
-    def __init__(self, cfg: OutputConfig) -> None:
+    def __init__(self, cfg: OutputConfig, thruster_max_n: float) -> None:
         self.cfg = cfg
         self.map = cfg.thrusters
+        self.thruster_max_n = thruster_max_n
 
     def channels(self) -> tuple[int, int]:
         """The two RC channels (or actuator indices) this mode drives."""
@@ -93,7 +96,8 @@ class OutputEncoder:
 
     def normalised(self, t_left_n: float, t_right_n: float) -> tuple[float, float]:
         """Per-thruster thrust (N) -> normalised setpoints in [-1, 1]."""
-        return self.map.normalised_from_thrust(t_left_n), self.map.normalised_from_thrust(t_right_n)
+        to_setpoint, t_max = self.map.normalised_from_thrust, self.thruster_max_n
+        return to_setpoint(t_left_n, t_max), to_setpoint(t_right_n, t_max)
 
     def setpoint(self, target_system: int, left: float, right: float) -> Any:
         """The message commanding normalised setpoints (left, right)."""
