@@ -94,7 +94,7 @@ def test_slow_loop_rates_finish_finite(
     assert s["final_tracking_error_m"] < 1.5
     assert s["max_tracking_error_m"] < 15.0
     assert s["filter_active_intervals_s"][-1][1] < 40.0
-    # the boat never gets near a collision (the issue reports, not requires, safety here)
+    # the boat never gets near a collision (the paper reports, not guarantees, safety here)
     assert s["min_distance_m"] > 3.5
 
 
