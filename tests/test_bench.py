@@ -11,7 +11,7 @@ from pathlib import Path
 
 import pytest
 
-from usv_companion import bench
+from usv_companion import benchmarks
 
 
 @pytest.mark.e2e  # part 4 runs the SITL and the service over UDP loopback
@@ -65,14 +65,39 @@ def test_report_marks_missed_targets_and_missing_rows() -> None:
             "wall_s": 1.0,
             "realtime_factor": 50.0,
         },
-        "service_loop": {"measured": False, "note": "not measured (service not yet available)"},
+        "service_loop": {
+            "measured": False,
+            "note": "not measured (the service did not engage within 20 s)",
+        },
         "campaign": {"measured": True, "scenarios": 4, "per_minute": {"1": 300.0, "2": 550.0}},
     }
-    text = bench.report(r)
+    text = benchmarks.report(r)
     assert "| A | MPC-CBF | n/a |" in text
     assert "1 target: 20.0 µs mean (target ≤ 10: **missed**)" in text
     assert "100 targets: 50.0 µs mean (target ≤ 100: met)" in text
     assert "50× real time** (target ≥ 100×: **missed**)" in text
     assert "second = n/a× (target ≥ 100×: n/a)" in text
-    assert "not measured (service not yet available)" in text
+    assert "not measured (the service did not engage within 20 s)" in text
     assert "first 4 scenarios: 1 worker(s): 300, 2 worker(s): 550 scenarios/min" in text
+
+
+def test_setpoint_timer_times_setpoints_from_state_and_tick_while_recording() -> None:
+    from usv_companion.benchmarks.service_loop import SETPOINT_ID, STATE_IDS, SetpointTimer
+
+    now = iter([100, 130, 150, 400, 420, 460])
+    timer = SetpointTimer(clock=lambda: next(now))
+    state, other = next(iter(STATE_IDS)), 0  # 0: HEARTBEAT, not a state message
+    timer.sent(SETPOINT_ID)  # no state yet, not recording: ignored, no clock read
+    timer.recording = True
+    timer.received(state)  # 100
+    timer.received(other)  # ignored
+    timer.tick()  # 130
+    timer.sent(SETPOINT_ID)  # 150
+    timer.sent(other)  # not a setpoint: ignored
+    timer.tick()  # 400
+    timer.sent(SETPOINT_ID)  # 420
+    timer.recording = False
+    timer.tick()  # 460
+    timer.sent(SETPOINT_ID)  # not recording: ignored
+    assert timer.latency_ns == [50, 320]
+    assert timer.processing_ns == [20, 20]

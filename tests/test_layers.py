@@ -32,8 +32,7 @@ LAYERS: tuple[tuple[str, ...], ...] = (
     ("usv_companion.mission",),
     ("usv_companion.assemble",),
     ("usv_companion.service", "usv_companion.run_report", "sitl"),
-    ("usv_companion.harness", "usv_companion.demo", "usv_companion.bench",
-     "usv_companion.benchmarks"),
+    ("usv_companion.harness", "usv_companion.demo", "usv_companion.benchmarks"),
     ("usv_companion.commands",),
     ("usv_companion.cli", "usv_companion.__main__"),
 )  # fmt: skip

@@ -50,7 +50,7 @@ def crossing_target(t: float) -> TargetState:
 
 def test_casadi_is_imported_only_when_an_mpc_is_built() -> None:
     code = (
-        "import sys, usv_companion.assemble, usv_companion.control.mpc, usv_companion.bench;"
+        "import sys, usv_companion.assemble, usv_companion.control.mpc, usv_companion.benchmarks;"
         "print('casadi' in sys.modules)"
     )
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)

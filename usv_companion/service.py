@@ -15,6 +15,13 @@ With `link.signing` set, every packet sent is signed and every packet received i
 
 `time_scale` runs the service's clock faster than real time, for a SITL run with
 `--speedup`: the controller's sample period h stays the simulated period 1 / rate_hz.
+
+`probe` (a `ServiceProbe`, for timing the service from outside, as the benchmarks do) is
+told of three moments, synchronously, on the event loop: `received(msg_id)` when a message
+arrives, before the session sees it; `tick()` at the start of each control tick, before the
+session steps; `sent(msg_id)` right after each message has been handed to the transport. It
+reads its own clock and must return quickly. Without a probe (the default) the service
+neither computes the ids nor makes a call.
 """
 
 from __future__ import annotations
@@ -29,7 +36,7 @@ import signal
 import time
 from collections.abc import Callable
 from pathlib import Path
-from typing import Any, TextIO
+from typing import Any, Protocol, TextIO
 
 from usv_companion.mavlink.control_step import SAMPLE_COLUMNS
 from usv_companion.mavlink.events import COMPONENT_ID, CRITICAL, WARNING, Notice, Sample, Send
@@ -58,6 +65,19 @@ class ScaledClock:
         return max(0.0, (until - self.now()) / self.scale)
 
 
+class ServiceProbe(Protocol):
+    """What a timing probe of the service implements (see the module docstring)."""
+
+    def received(self, msg_id: int) -> None:
+        """A message with this MAVLink id arrived; the session has not seen it yet."""
+
+    def tick(self) -> None:
+        """A control tick starts: the session steps next."""
+
+    def sent(self, msg_id: int) -> None:
+        """A message with this MAVLink id has just been handed to the transport."""
+
+
 class Service:
     """One run of the companion against one autopilot link."""
 
@@ -70,6 +90,8 @@ class Service:
         on_tick: Callable[[Session, float], None] | None = None,
         baud: int = 115200,
         signing: SigningConfig | None = None,
+        *,
+        probe: ServiceProbe | None = None,
     ) -> None:
         self.endpoint = endpoint
         self.session = session
@@ -79,6 +101,7 @@ class Service:
         self.clock = ScaledClock(time_scale)
         self.out_dir = out_dir
         self.on_tick = on_tick
+        self.probe = probe
         self.transport: Transport | None = None
         self.signing: Signing | None = None
         self._csv_file: TextIO | None = None
@@ -111,12 +134,14 @@ class Service:
             self._log_handler = None
 
     def _dispatch(self, events: list[Any]) -> None:
-        tr = self.transport
+        tr, probe = self.transport, self.probe
         for ev in events:
             if isinstance(ev, Send):
                 if tr is not None and self.session.sysid is not None:
                     tr.set_identity(ev.system or self.session.sysid, COMPONENT_ID)
                     tr.send(ev.msg)
+                    if probe is not None:
+                        probe.sent(ev.msg.get_msgId())
             elif isinstance(ev, Notice):
                 level = logging.WARNING if ev.severity <= WARNING else logging.INFO
                 if ev.severity <= CRITICAL:
@@ -126,6 +151,8 @@ class Service:
                 self._csv.writerow(f"{ev.row[c]:.6g}" for c in SAMPLE_COLUMNS)
 
     def _on_message(self, msg: Any) -> None:
+        if self.probe is not None:
+            self.probe.received(msg.get_msgId())
         self._dispatch(self.session.receive(msg, self.clock.now()))
 
     def _on_reject(self, reason: str) -> None:
@@ -178,6 +205,8 @@ class Service:
         deadline = self.clock.now()
         while not stop.is_set():
             now = self.clock.now()
+            if self.probe is not None:
+                self.probe.tick()
             self._dispatch(self.session.tick(now))
             if self.on_tick is not None:
                 self.on_tick(self.session, now)

@@ -1,4 +1,4 @@
-"""Benchmark the controllers, the offline simulator and the loop (issue 6).
+"""Benchmark the controllers, the offline simulator and the service loop, against their targets.
 
 Prints markdown tables (Cases A and B for the rCBF controller and the MPC-CBF baseline,
 one step against the number of targets, offline simulation speed, service loop and
@@ -10,7 +10,7 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from usv_companion import bench
+from usv_companion import benchmarks
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
@@ -27,5 +27,5 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 
 
 def main(args: argparse.Namespace) -> int:
-    bench.main(Path(args.json), Path(args.doc) if args.doc else None, quick=args.quick)
+    benchmarks.main(Path(args.json), Path(args.doc) if args.doc else None, quick=args.quick)
     return 0

@@ -1,0 +1,200 @@
+"""The report of a run: the Markdown tables with every target marked met or missed, and
+the benchmarks document (docs/BENCHMARKS.md) around them.
+
+The prose of the document is fixed here; only the figures and the machine come from the
+run.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+from usv_companion.benchmarks.missions import CONTROLLERS
+
+#: The targets the report marks (figures, not tests).
+TARGETS = {
+    "compute_ratio_min": 100.0,
+    "step_1_target_mean_us": 10.0,
+    "step_100_targets_mean_us": 100.0,
+    "offline_realtime_factor_min": 100.0,
+    "loop_latency_p99_ms": 1.0,
+    "service_cpu_percent_max": 3.0,
+}
+
+
+def _fmt(v: Any, digits: int = 2) -> str:
+    if v is None:
+        return "n/a"
+    if isinstance(v, float):
+        return f"{v:.{digits}f}"
+    return str(v)
+
+
+def _verdict(ok: bool | None) -> str:
+    return "n/a" if ok is None else ("met" if ok else "**missed**")
+
+
+def report(r: dict[str, Any]) -> str:
+    """The markdown tables of a `run()` result, with the targets marked."""
+    sim_s = {f["sim_s"] for c in r["cases"].values() for f in c["controllers"].values() if f}
+    span = "/".join(f"{s:g}" for s in sorted(sim_s))
+    lines = [f"### 1. Paper cases A and B (50 Hz control, 1 kHz physics, {span} s)", ""]
+    lines += [
+        "| case | controller | compute ms / sim s | step mean µs | step p99 µs "
+        "| max / final track. err. m | min distance m | sat. tau_x / tau_psi |",
+        "|---|---|---|---|---|---|---|---|",
+    ]
+    for case, c in r["cases"].items():
+        for label, _ in CONTROLLERS:
+            f = c["controllers"][label]
+            if f is None:
+                lines.append(f"| {case[-1].upper()} | {label} | n/a | | | | | |")
+                continue
+            sat = f["saturation_fraction"]
+            lines.append(
+                f"| {case[-1].upper()} | {label} | {_fmt(f['compute_ms_per_sim_s'], 3)} "
+                f"| {_fmt(f['step_us']['mean'], 1)} | {_fmt(f['step_us']['p99'], 1)} "
+                f"| {_fmt(f['max_tracking_error_m'])} / {_fmt(f['final_tracking_error_m'])} "
+                f"| {_fmt(f['min_distance_m'], 3)} | {_fmt(sat['tau_x'], 3)} / "
+                f"{_fmt(sat['tau_psi'], 3)} |"
+            )
+    ratio_lines = []
+    for case, c in r["cases"].items():
+        ratio = c["ratio_mpc_over_rcbf"]
+        ok = None if ratio is None else ratio >= TARGETS["compute_ratio_min"]
+        ratio_lines.append(
+            f"- Case {case[-1].upper()}: MPC-CBF / rCBF (paper law) compute per simulated "
+            f"second = {_fmt(ratio, 1)}× (target ≥ {TARGETS['compute_ratio_min']:g}×: "
+            f"{_verdict(ok)}); per control update (one solve every Ts against one step every "
+            f"control period) = {_fmt(c.get('ratio_per_update'), 1)}×"
+        )
+    lines += ["", *ratio_lines, ""]
+    lines += ["### 2. One controller step vs number of targets (µs, mean / p99)", ""]
+    counts = ["1", "10", "100"]
+    lines += ["| controller | " + " | ".join(f"{c} target(s)" for c in counts) + " |"]
+    lines += ["|---|" + "---|" * len(counts)]
+    for label, row in r["step_vs_targets"].items():
+        cells = [
+            "n/a" if row is None or row.get(c) is None else
+            f"{row[c]['mean']:.1f} / {row[c]['p99']:.1f}"
+            for c in counts
+        ]  # fmt: skip
+        lines.append(f"| {label} | " + " | ".join(cells) + " |")
+    paper = r["step_vs_targets"].get("rCBF (paper law)") or {}
+    one, hundred = paper.get("1"), paper.get("100")
+    lines += [
+        "",
+        "MPC-CBF: the step that solves (every Ts = 0.2 s); it holds the input in between.",
+        "",
+        f"- rCBF (paper law), 1 target: {_fmt(one and one['mean'], 1)} µs mean "
+        f"(target ≤ {TARGETS['step_1_target_mean_us']:g}: "
+        f"{_verdict(None if one is None else one['mean'] <= TARGETS['step_1_target_mean_us'])})",
+        f"- rCBF (paper law), 100 targets: {_fmt(hundred and hundred['mean'], 1)} µs mean "
+        f"(target ≤ {TARGETS['step_100_targets_mean_us']:g}: "
+        f"{_verdict(None if hundred is None else hundred['mean'] <= TARGETS['step_100_targets_mean_us'])})",  # noqa: E501
+        "",
+    ]
+    o = r["offline_speed"]
+    ok = o["realtime_factor"] >= TARGETS["offline_realtime_factor_min"]
+    lines += [
+        "### 3. Offline simulation speed",
+        "",
+        f"Case A, rCBF (paper law), {o['control_hz']:g} Hz control, {o['physics_hz']:g} Hz RK4: "
+        f"{o['sim_s']:g} s simulated in {o['wall_s']:.3f} s wall = **{o['realtime_factor']:g}× "
+        f"real time** (target ≥ {TARGETS['offline_realtime_factor_min']:g}×: {_verdict(ok)})",
+        "",
+        "### 4. Service loop over loopback (SITL at 50 Hz)",
+        "",
+        *_service_lines(r["service_loop"]),
+        "",
+        "### 5. Campaign throughput",
+        "",
+        *_campaign_lines(r["campaign"]),
+        "",
+    ]
+    return "\n".join(lines)
+
+
+def _campaign_lines(c: dict[str, Any]) -> list[str]:
+    if not c["measured"]:
+        return [c["note"]]
+    cells = ", ".join(f"{w} worker(s): {v:g}" for w, v in c["per_minute"].items())
+    return [f"`config/campaign.yaml`, first {c['scenarios']} scenarios: {cells} scenarios/min"]
+
+
+def _service_lines(s: dict[str, Any]) -> list[str]:
+    if not s["measured"]:
+        return [s["note"]]
+    lat, cpu = s["latency_ms"], s["cpu_percent"]
+    ok_lat = lat["p99"] <= TARGETS["loop_latency_p99_ms"]
+    ok_cpu = cpu <= TARGETS["service_cpu_percent_max"]
+    return [
+        f"Case B, rCBF (robust), {s['setpoints']} setpoints in {s['seconds']:g} s "
+        f"({s['rate_hz']:g} Hz), engaged.",
+        "",
+        "| figure | p50 | p99 | target |",
+        "|---|---|---|---|",
+        f"| state arrival → setpoint sent, ms | {lat['p50']:.3f} | {lat['p99']:.3f} "
+        f"| p99 ≤ {TARGETS['loop_latency_p99_ms']:g}: {_verdict(ok_lat)} |",
+        f"| control tick → setpoint sent, ms | {s['processing_ms']['p50']:.3f} "
+        f"| {s['processing_ms']['p99']:.3f} | |",
+        f"| service CPU, % of one core | {cpu:.2f} | | ≤ "
+        f"{TARGETS['service_cpu_percent_max']:g}: {_verdict(ok_cpu)} |",
+    ]
+
+
+def machine_lines(info: dict[str, Any]) -> str:
+    """The machine block of the report."""
+    return "\n".join(f"- {k}: {v}" for k, v in info.items())
+
+
+def document(r: dict[str, Any], table: str) -> str:
+    """docs/BENCHMARKS.md: how to regenerate, the machine, the tables."""
+    return f"""# Benchmarks
+
+Every figure below comes from one run of one command, on the machine listed:
+
+```sh
+pip install -e ".[dev,mpc]"
+usv-companion bench --json runs/bench.json --doc docs/BENCHMARKS.md
+```
+
+It takes about {max(1, round(r["bench_wall_s"] / 60))} minute(s) on the machine below
+(the run-time target is under 10 minutes on 2 cores). Without the `mpc` extra the MPC-CBF rows
+read n/a. Controller compute is the sum of the wall time of `controller.step` calls in the
+offline simulator, divided by the simulated time; the min distance is checked at every
+1 kHz physics step. The targets are marked met or missed; they are figures, not tests.
+
+## Machine
+
+{machine_lines(r["machine"])}
+
+## Results
+
+{table}
+## Why the missed targets are missed
+
+- Compute ratio: the baseline is a good MPC-CBF, not the paper's MATLAB `nlmpc`
+  (163 s for 30 s, about 5 s per simulated second): CasADi builds the NLP once with exact
+  derivatives and IPOPT, warm-started, solves it in about 3 ms. It solves at 5 Hz while
+  the rCBF controller steps at 50 Hz, so per simulated second the gap is ten times smaller
+  than per control update (one solve against one step): the figures of section 1.
+- Loop latency: the service runs its control step on its own 50 Hz timer, not on the
+  arrival of the state. State arrival → setpoint is then the phase between the SITL's
+  stream and that timer (anything from 0 to 20 ms, fixed within a run); the processing
+  itself (control tick → setpoint on the socket) is well under 1 ms at p99.
+- Service CPU (section 4): at 50 Hz it goes to asyncio's per-period `wait_for` (a task
+  each period) and pymavlink decoding of the streams, more than to the controller (the
+  robust step of section 2, tens of µs).
+- The machine is shared (see the load average): p99 figures and the 2-worker campaign
+  suffer most from other work on the two cores.
+
+## Notes
+
+- The MPC-CBF is the re-implementation of Sec. VI in `usv_companion/control/mpc.py`
+  (CasADi + IPOPT, warm-started, RK4 prediction, N = 10, Ts = 0.2 s). The paper's Case B
+  max tracking error is 7.62 m and its MATLAB run took 163 s for 30 s simulated.
+- Per-step times of the MPC-CBF mix solving steps (every 10th at 50 Hz) with holding
+  steps; the compute per simulated second is the fair comparison.
+- `bench/profile_sim.py` profiles the offline simulation (cProfile, top functions).
+"""

@@ -1,0 +1,133 @@
+"""The service loop over loopback: the service (in this process, rCBF robust) against the
+SITL (a child process, wall clock) over UDP at 50 Hz, Case B, once engaged.
+
+Latency: from the arrival of the newest state message (GLOBAL_POSITION_INT or ATTITUDE,
+before the session sees it) to the RC override handed to the transport; processing: from
+the start of the control tick to that send. Both are timed through the service's public
+`probe` hook (`usv_companion.service.ServiceProbe`). CPU: this process's CPU time over wall
+time while engaged (the service is all it runs then).
+"""
+
+from __future__ import annotations
+
+import asyncio
+import subprocess
+import time
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from pymavlink.dialects.v20 import ardupilotmega as mav
+
+from sitl.launch import start_sitl, stop_sitl
+from usv_companion import assemble
+from usv_companion.benchmarks.missions import CONFIG_DIR, mission_variant
+from usv_companion.harness.pilot import Pilot, free_udp_port, until_bound
+from usv_companion.service import Service
+
+#: The state messages whose arrival starts the latency.
+STATE_IDS = frozenset({mav.MAVLINK_MSG_ID_GLOBAL_POSITION_INT, mav.MAVLINK_MSG_ID_ATTITUDE})
+#: The setpoint whose send ends it.
+SETPOINT_ID = mav.MAVLINK_MSG_ID_RC_CHANNELS_OVERRIDE
+
+
+class SetpointTimer:
+    """A `ServiceProbe` that times each setpoint sent while `recording`: from the newest
+    state arrival (latency) and from the start of its control tick (processing), in ns."""
+
+    def __init__(self, clock: Callable[[], int] = time.perf_counter_ns) -> None:
+        self.clock = clock
+        self.recording = False
+        self.state_ns = 0
+        self.tick_ns = 0
+        self.latency_ns: list[int] = []
+        self.processing_ns: list[int] = []
+
+    def received(self, msg_id: int) -> None:
+        if msg_id in STATE_IDS:
+            self.state_ns = self.clock()
+
+    def tick(self) -> None:
+        self.tick_ns = self.clock()
+
+    def sent(self, msg_id: int) -> None:
+        if msg_id == SETPOINT_ID and self.recording and self.state_ns:
+            t = self.clock()
+            self.latency_ns.append(t - self.state_ns)
+            self.processing_ns.append(t - self.tick_ns)
+
+
+async def engage(svc: Service, pilot: Pilot) -> None:
+    """The demo's pilot arms and sets the mode, then leaves: only the service runs."""
+    pilot_stop = asyncio.Event()
+    flying = asyncio.create_task(pilot.fly(pilot_stop))
+    try:
+        for _ in range(400):
+            if svc.session.phase == "engaged":
+                break
+            await asyncio.sleep(0.05)
+        else:
+            raise RuntimeError("the service did not engage within 20 s")
+    finally:
+        pilot_stop.set()
+        await flying
+        if pilot.transport is not None:
+            pilot.transport.close()
+
+
+def service_loop(config_dir: Path = CONFIG_DIR, seconds: float = 10.0) -> dict[str, Any]:
+    """Latency, processing (ms, p50 / p99) and CPU of the service over `seconds` engaged;
+    `measured` is False, with a note, where the run could not be made."""
+    path = config_dir / "case_b.yaml"
+    m = mission_variant(path, {})
+    assert m is not None
+    p_service, p_pilot = free_udp_port(), free_udp_port()
+    outs = [f"udpout:127.0.0.1:{p_service}", f"udpout:127.0.0.1:{p_pilot}"]
+    procs: list[Any] = []
+    timer = SetpointTimer()
+    svc = Service(assemble.session(m), f"udpin:127.0.0.1:{p_service}", probe=timer)
+
+    async def serve() -> tuple[float, float, bool]:
+        stop = asyncio.Event()
+        task = asyncio.create_task(svc.run(stop))
+        pilot = await Pilot.listen(svc.session.mode, p_pilot)
+        await until_bound(svc, task)
+        procs.append(start_sitl(path, outs, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL))
+        try:
+            await engage(svc, pilot)
+            await asyncio.sleep(0.5)  # settle the streams
+            timer.recording = True
+            w0, c0 = time.perf_counter(), time.process_time()
+            await asyncio.sleep(seconds)
+            w1, c1 = time.perf_counter(), time.process_time()
+            timer.recording = False
+            engaged = svc.session.phase == "engaged"
+        finally:
+            stop.set()
+            await task
+        return w1 - w0, c1 - c0, engaged
+
+    try:
+        wall, cpu, engaged = asyncio.run(serve())
+    except (RuntimeError, OSError) as e:
+        return {"measured": False, "note": f"not measured ({e})"}
+    finally:
+        for proc in procs:
+            stop_sitl(proc)
+    lat_ms, proc_ms = np.array(timer.latency_ns) / 1e6, np.array(timer.processing_ns) / 1e6
+    return {
+        "measured": bool(engaged and len(lat_ms)),
+        "engaged": engaged,
+        "seconds": round(wall, 2),
+        "setpoints": len(lat_ms),
+        "rate_hz": round(len(lat_ms) / wall, 1),
+        "latency_ms": {"p50": _pct(lat_ms, 50), "p99": _pct(lat_ms, 99)},
+        "processing_ms": {"p50": _pct(proc_ms, 50), "p99": _pct(proc_ms, 99)},
+        "cpu_percent": round(100.0 * cpu / wall, 2),
+        "note": "",
+    }
+
+
+def _pct(a: np.ndarray, q: float) -> float | None:
+    return round(float(np.percentile(a, q)), 3) if len(a) else None
