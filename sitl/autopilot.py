@@ -1,142 +1,132 @@
-"""The autopilot's protocol state machine, without I/O: ArduPilot Rover as the wire sees it.
+"""The autopilot's protocol state machine, without I/O: a stock ArduPilot Rover boat.
 
-`Autopilot` is fed decoded MAVLink messages and the simulated time and answers with the
-messages to send back; it keeps the mode, the arming state, RC overrides, actuator values,
-the parameter table and the stream schedule, and turns them into the normalised setpoints
-of the two thruster outputs. Nothing here reads a clock or touches a socket.
+`Autopilot` is fed decoded MAVLink messages and the simulated time since boot and answers
+with the messages to send back. It keeps Rover's parameter table (`sitl.rover.params`: the
+defaults of a factory-fresh boat, then a parameter file, then PARAM_SET), the mode, the
+arming state, the RC overrides (`sitl.rover.overrides`), the stream schedule
+(`sitl.rover.streams`) and the failsafes, and runs Rover's 50 Hz loop (`update`): radio and
+GCS failsafes, then MANUAL's pilot input (`sitl.rover.rc_input`) through the skid mixer
+(`sitl.rover.motors`) to the SERVOn PWMs. Nothing here reads a clock or touches a socket.
 
-Outputs follow ArduPilot's boat wiring: SERVO1 drives the port thruster, SERVO3 the
-starboard one, and each output's SERVOn_FUNCTION says where its value comes from:
+What each output does follows its SERVOn_FUNCTION, as `SRV_Channel` and `AP_MotorsUGV` do:
 
 | function | source | modes |
 |---|---|---|
-| 73 / 74 ThrottleLeft / Right | skid mixer of RC throttle and steering | MANUAL only |
-| 51-66 RCIN1-RCIN16 | that RC channel passed through | any |
-| 184-189 Actuator1-6 | the last MAV_CMD_DO_SET_ACTUATOR value, no timeout | any |
+| 73 / 74 ThrottleLeft / Right | skid mixer of MANUAL's steering, throttle | MANUAL (1) |
+| 26 GroundSteering, 70 Throttle | a non-skid rover's steering, throttle (2) | MANUAL (1) |
+| 51-66 RCIN1-RCIN16 | that RC channel's PWM passed through | any, armed or not (3) |
+| anything else, Actuator1-6 | SERVOn_TRIM: Rover drives no actuator outputs | - |
 
-The mixer reads RCMAP_THROTTLE and RCMAP_ROLL; in every mode but MANUAL it holds the boat
-(zero thrust), since the SITL has no navigation controllers.
+(1) Every other mode holds the boat (the SITL has no navigation controllers); disarmed,
+SERVOn_TRIM (or no pulses with MOT_SAFE_DISARM 1). (2) A factory-fresh boat's wiring.
+(3) Untouched by failsafes; without a receiver the last override's PWM stays.
 
-Disarmed, every output is at trim (zero thrust). An RC override lasts RC_OVERRIDE_TIME
-seconds after the last RC_CHANNELS_OVERRIDE that set it, and is accepted only from system
-SYSID_MYGCS, as in ArduPilot.
+The boat's wiring is fixed: SERVO1 drives the port thruster, SERVO3 the starboard one.
 """
 
 from __future__ import annotations
 
 import math
-from collections.abc import Callable
-from dataclasses import dataclass
+from collections.abc import Callable, Mapping
 from typing import Any
 
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
-from usv_companion.control.allocation import ThrusterMap
-from usv_companion.mavlink.output import OutputConfig
-from usv_companion.mavlink.protocol import ROVER_MODE_NAMES, ROVER_MODES, skid_mix
-from usv_companion.sitl_settings import SitlConfig
+from sitl.rover import motors, rc_input
+from sitl.rover.overrides import OverrideConfig, Overrides
+from sitl.rover.params import cast_to_type, param_specs, param_value_fields, rover_defaults
+from sitl.rover.streams import StreamSchedule
+from usv_companion.mavlink.protocol import ROVER_MODE_NAMES, ROVER_MODES
 
 SYSID = 1
 COMPID = 1
 UINT16_MAX = 65535
-
-#: SERVOn_FUNCTION values (ArduPilot SRV_Channel::Function).
-FUNC_THROTTLE_LEFT = 73
-FUNC_THROTTLE_RIGHT = 74
-FUNC_RCIN1 = 51
-FUNC_ACTUATOR1 = 184
 #: The outputs wired to the port and starboard thrusters.
 LEFT_SERVO = 1
 RIGHT_SERVO = 3
-
-#: Streamed messages, grouped as ArduPilot's SRx_ stream groups (REQUEST_DATA_STREAM).
-STREAM_GROUPS: dict[int, tuple[int, ...]] = {
-    mavlink.MAV_DATA_STREAM_EXTENDED_STATUS: (
+#: SERVOn_FUNCTION values (SRV_Channel::Function).
+FUNC_GROUND_STEERING = 26
+FUNC_THROTTLE = 70
+FUNC_THROTTLE_LEFT = 73
+FUNC_THROTTLE_RIGHT = 74
+FUNC_RCIN1 = 51
+#: Rover's main loop rate (SCHED_LOOP_RATE default), Hz.
+LOOP_HZ = 50
+#: `Rover::radio_failsafe_check`: no valid RC input for this long is a radio failsafe (s).
+RADIO_FAILSAFE_S = 0.5
+#: FS_ACTION values (Rover/defines.h, FailsafeAction) and the modes they switch to.
+FS_ACTION_MODES = {1: "RTL", 2: "HOLD", 3: "RTL", 4: "HOLD", 5: "HOLD"}
+#: Modes whose HEARTBEAT carries MAV_MODE_FLAG_MANUAL_INPUT_ENABLED (`has_manual_input`) or
+#: MAV_MODE_FLAG_GUIDED_ENABLED (`is_autopilot_mode`), Rover/mode*.h.
+MANUAL_INPUT_MODES = frozenset(("MANUAL", "ACRO", "STEERING"))
+AUTOPILOT_MODES = frozenset(
+    ("AUTO", "GUIDED", "RTL", "SMART_RTL", "LOITER", "FOLLOW", "CIRCLE", "DOCK")
+)
+#: Messages that can be asked for once with MAV_CMD_REQUEST_MESSAGE.
+ON_REQUEST = frozenset(
+    (
+        mavlink.MAVLINK_MSG_ID_HEARTBEAT,
+        mavlink.MAVLINK_MSG_ID_AUTOPILOT_VERSION,
         mavlink.MAVLINK_MSG_ID_SYS_STATUS,
         mavlink.MAVLINK_MSG_ID_GPS_RAW_INT,
-    ),
-    mavlink.MAV_DATA_STREAM_RC_CHANNELS: (
-        mavlink.MAVLINK_MSG_ID_SERVO_OUTPUT_RAW,
-        mavlink.MAVLINK_MSG_ID_RC_CHANNELS,
-    ),
-    mavlink.MAV_DATA_STREAM_POSITION: (
         mavlink.MAVLINK_MSG_ID_GLOBAL_POSITION_INT,
         mavlink.MAVLINK_MSG_ID_LOCAL_POSITION_NED,
-    ),
-    mavlink.MAV_DATA_STREAM_EXTRA1: (mavlink.MAVLINK_MSG_ID_ATTITUDE,),
-    mavlink.MAV_DATA_STREAM_EXTRA2: (mavlink.MAVLINK_MSG_ID_VFR_HUD,),
-    mavlink.MAV_DATA_STREAM_EXTRA3: (mavlink.MAVLINK_MSG_ID_SYSTEM_TIME,),
-}
-GROUPED: tuple[int, ...] = tuple(i for ids in STREAM_GROUPS.values() for i in ids)
-#: Messages that can also be asked for once with MAV_CMD_REQUEST_MESSAGE.
-ON_REQUEST: tuple[int, ...] = (
-    mavlink.MAVLINK_MSG_ID_HEARTBEAT,
-    mavlink.MAVLINK_MSG_ID_AUTOPILOT_VERSION,
-    mavlink.MAVLINK_MSG_ID_AIS_VESSEL,
-    mavlink.MAVLINK_MSG_ID_FOLLOW_TARGET,
-    *GROUPED,
-)
-
-Message = Any  # a pymavlink MAVLink_message
-#: Commands whose first two parameters are whole numbers (mode, message id, interval).
-_INDEX_COMMANDS = frozenset(
-    (
-        mavlink.MAV_CMD_DO_SET_MODE,
-        mavlink.MAV_CMD_SET_MESSAGE_INTERVAL,
-        mavlink.MAV_CMD_GET_MESSAGE_INTERVAL,
-        mavlink.MAV_CMD_REQUEST_MESSAGE,
+        mavlink.MAVLINK_MSG_ID_ATTITUDE,
+        mavlink.MAVLINK_MSG_ID_VFR_HUD,
+        mavlink.MAVLINK_MSG_ID_SYSTEM_TIME,
+        mavlink.MAVLINK_MSG_ID_SERVO_OUTPUT_RAW,
+        mavlink.MAVLINK_MSG_ID_RC_CHANNELS,
     )
 )
+#: The messages the SITL can build; others in a stream group are not sent.
+SENT = ON_REQUEST | {mavlink.MAVLINK_MSG_ID_AIS_VESSEL}
+
+Message = Any  # a pymavlink MAVLink_message
 
 
-@dataclass
-class Param:
-    """One parameter: its value and whether PARAM_SET may change it."""
+class ParamTable:
+    """Rover's parameters: name -> value, typed as AP_Param stores them, in serving order."""
 
-    value: float
-    writable: bool = True
+    def __init__(self, firmware: str, values: Mapping[str, float] | None = None) -> None:
+        self.firmware = firmware
+        self.types = {p.name: p.mav_type for p in param_specs(firmware)}
+        self.values = rover_defaults(firmware)
+        unknown = sorted(set(values or {}) - set(self.values))
+        if unknown:
+            raise ValueError(f"not a parameter of Rover {firmware} in this SITL: {unknown[0]}")
+        for name, value in (values or {}).items():
+            self.set(name, value)
 
+    def __getitem__(self, name: str) -> float:
+        return self.values[name]
 
-def default_params(output: OutputConfig, cfg: SitlConfig) -> dict[str, Param]:
-    """The parameter table the SITL boots with, wired for the mission's output mode."""
-    if output.mode == "rc_skid":
-        left, right = FUNC_THROTTLE_LEFT, FUNC_THROTTLE_RIGHT
-    elif output.mode == "rc_passthrough":
-        left = FUNC_RCIN1 + output.left_channel - 1
-        right = FUNC_RCIN1 + output.right_channel - 1
-    else:
-        left = FUNC_ACTUATOR1 + output.left_actuator - 1
-        right = FUNC_ACTUATOR1 + output.right_actuator - 1
-    tm = output.thrusters
-    params = {
-        "SYSID_THISMAV": Param(SYSID, writable=False),
-        "SYSID_MYGCS": Param(cfg.gcs_sysid),
-        "FRAME_CLASS": Param(2, writable=False),  # boat
-        "INITIAL_MODE": Param(ROVER_MODES["MANUAL"], writable=False),
-        "RC_OVERRIDE_TIME": Param(cfg.rc_override_time_s),
-        "RCMAP_ROLL": Param(output.steering_channel),
-        "RCMAP_THROTTLE": Param(output.throttle_channel),
-    }
-    for servo, function in ((LEFT_SERVO, left), (RIGHT_SERVO, right)):
-        params[f"SERVO{servo}_FUNCTION"] = Param(function)
-        params[f"SERVO{servo}_MIN"] = Param(tm.pwm_min, writable=False)
-        params[f"SERVO{servo}_TRIM"] = Param(tm.pwm_trim, writable=False)
-        params[f"SERVO{servo}_MAX"] = Param(tm.pwm_max, writable=False)
-    return params
+    def __contains__(self, name: object) -> bool:
+        return name in self.values
 
+    def set(self, name: str, value: float) -> None:
+        """`AP_Param::set_float`: the value cast to the parameter's type."""
+        self.values[name] = cast_to_type(value, self.types[name])
 
-def _base_mode(mode: int, armed: bool) -> int:
-    flags = mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED
-    if armed:
-        flags |= mavlink.MAV_MODE_FLAG_SAFETY_ARMED
-    name = ROVER_MODE_NAMES.get(mode, "")
-    if name == "MANUAL":
-        flags |= mavlink.MAV_MODE_FLAG_MANUAL_INPUT_ENABLED
-    else:
-        flags |= mavlink.MAV_MODE_FLAG_STABILIZE_ENABLED
-    if name in ("AUTO", "GUIDED", "RTL", "SMART_RTL", "LOITER", "FOLLOW", "DOCK", "CIRCLE"):
-        flags |= mavlink.MAV_MODE_FLAG_GUIDED_ENABLED
-    return flags
+    def value_message(self, name: str, index: int = -1) -> Message:
+        """PARAM_VALUE of one parameter (index -1: a read by name or a PARAM_SET reply)."""
+        fields = param_value_fields(
+            name, self.values[name], self.types[name], count=len(self.values), index=index
+        )
+        fields["param_id"] = str(fields["param_id"]).encode()
+        return mavlink.MAVLink_param_value_message(**fields)
+
+    def gcs_sysid(self) -> tuple[int, int]:
+        """(SYSID_MYGCS, 0) in 4.5, (MAV_GCS_SYSID, MAV_GCS_SYSID_HI) in 4.7."""
+        if self.firmware == "4.5":
+            return int(self.values["SYSID_MYGCS"]), 0
+        return int(self.values["MAV_GCS_SYSID"]), int(self.values["MAV_GCS_SYSID_HI"])
+
+    def stream_rates(self) -> dict[str, int]:
+        """The first link's stream group rates (SR0_* in 4.5, MAV1_* in 4.7), Hz."""
+        prefix = "SR0_" if self.firmware == "4.5" else "MAV1_"
+        return {
+            k.removeprefix(prefix): int(v) for k, v in self.values.items() if k.startswith(prefix)
+        }
 
 
 def _ack(command: int, result: int, msg: Message) -> Message:
@@ -145,28 +135,48 @@ def _ack(command: int, result: int, msg: Message) -> Message:
     )
 
 
-class Autopilot:
-    """Modes, arming, RC overrides, actuators, parameters and stream schedule of the SITL.
+def _statustext(severity: int, text: str) -> Message:
+    return mavlink.MAVLink_statustext_message(severity, text.encode()[:50], 0, 0)
 
-    `handle(msg, t)` answers one message; `setpoints(t)` gives the normalised port and
-    starboard outputs; `due(t)` lists the message ids whose stream interval has elapsed.
+
+def _ms(t: float) -> int:
+    """A time in whole milliseconds, as AP_HAL::millis() counts."""
+    return round(t * 1000.0)
+
+
+def _param_name(raw: bytes | str) -> str:
+    if isinstance(raw, bytes):
+        raw = raw.decode(errors="replace")
+    return raw.split("\x00", 1)[0]
+
+
+class Autopilot:
+    """Parameters, modes, arming, RC overrides, failsafes, streams and outputs of the SITL.
+
+    `handle(msg, t)` answers one message; `update(t)` runs Rover's loop up to t; `pwm(servo)`
+    is an output's PWM (0: no pulses); `due(t)` lists the message ids to send at t.
     """
 
-    def __init__(self, output: OutputConfig, cfg: SitlConfig) -> None:
-        self.thrusters: ThrusterMap = output.thrusters
-        self.params = default_params(output, cfg)
-        self.mode = int(self.params["INITIAL_MODE"].value)
+    def __init__(self, params: ParamTable) -> None:
+        self.params = params
+        self.firmware = params.firmware
+        self.mode = int(params["INITIAL_MODE"])
         self.armed = False
-        self.rc: dict[int, tuple[int, float]] = {}  # channel -> (PWM, time it was set)
-        self.actuators = [0.0] * 6
-        default = 1.0 / cfg.stream_rate_hz if cfg.stream_rate_hz > 0 else 0.0
-        self.default_interval: dict[int, float] = dict.fromkeys(GROUPED, default)
-        self.default_interval[mavlink.MAVLINK_MSG_ID_HEARTBEAT] = 1.0
-        self.default_interval[mavlink.MAVLINK_MSG_ID_AIS_VESSEL] = cfg.ais_interval_s
-        self.default_interval[mavlink.MAVLINK_MSG_ID_FOLLOW_TARGET] = cfg.radar_interval_s
-        self.interval = dict(self.default_interval)  # s; 0 = not streamed
-        self.next_due = dict.fromkeys(self.interval, 0.0)
+        self.overrides = Overrides(self._override_config())
+        self.radio_in: dict[int, int] = {}  # channel -> PWM; held when an override ends
+        self.motors = motors.SkidMotors.from_params(params.values)
+        self.schedule = StreamSchedule(self.firmware, params.stream_rates())
+        self.last_sent: dict[int, float] = {}
         self.requested: list[int] = []
+        self.failsafe: set[str] = set()  # "Radio", "GCS": Rover's failsafe.bits
+        self.triggered: set[str] = set()  # failsafe.triggered
+        self.failsafe_since = 0.0
+        self.gcs_seen: float | None = None
+        self.last_valid_rc: float | None = None
+        self.texts: list[Message] = []  # STATUSTEXT the loop produced, sent with the streams
+        self._new_overrides = False
+        self._loops = 0  # Rover's loops run since boot: loop k ends at k / LOOP_HZ s
+        self._outputs: dict[int, int] = {}
         self.handlers: dict[int, Callable[[Message, float], list[Message]]] = {
             mavlink.MAVLINK_MSG_ID_COMMAND_LONG: self._command,
             mavlink.MAVLINK_MSG_ID_COMMAND_INT: self._command,
@@ -176,12 +186,26 @@ class Autopilot:
             mavlink.MAVLINK_MSG_ID_PARAM_REQUEST_READ: self._param_read,
             mavlink.MAVLINK_MSG_ID_PARAM_SET: self._param_set,
             mavlink.MAVLINK_MSG_ID_REQUEST_DATA_STREAM: self._data_stream,
+            mavlink.MAVLINK_MSG_ID_HEARTBEAT: self._gcs_heartbeat,
         }
+        self._compute_outputs(0.0, 0.0)
+
+    @property
+    def mode_name(self) -> str:
+        return ROVER_MODE_NAMES.get(self.mode, str(self.mode))
+
+    def _override_config(self) -> OverrideConfig:
+        p = self.params
+        gcs, gcs_hi = p.gcs_sysid()
+        return OverrideConfig(
+            self.firmware, gcs_sysid=gcs, gcs_sysid_hi=gcs_hi,
+            override_time_s=p["RC_OVERRIDE_TIME"], rc_options=int(p["RC_OPTIONS"]),
+        )  # fmt: skip
 
     # -- input -------------------------------------------------------------------------
 
     def handle(self, msg: Message, t: float) -> list[Message]:
-        """Process one received message at simulated time t; return the replies."""
+        """Process one received message at time t since boot; return the replies."""
         handler = self.handlers.get(msg.get_msgId())
         if handler is None or not self._for_us(msg):
             return []
@@ -200,31 +224,53 @@ class Autopilot:
         else:
             p = [msg.param1, msg.param2, msg.param3, msg.param4, msg.param5, msg.param6, msg.param7]
         extra: list[Message] = []
-        if cmd in _INDEX_COMMANDS and not all(math.isfinite(v) for v in p[:2]):
-            result = mavlink.MAV_RESULT_DENIED  # a NaN or infinite mode or message id
+        if cmd in (
+            mavlink.MAV_CMD_DO_SET_MODE,
+            mavlink.MAV_CMD_SET_MESSAGE_INTERVAL,
+            mavlink.MAV_CMD_GET_MESSAGE_INTERVAL,
+            mavlink.MAV_CMD_REQUEST_MESSAGE,
+        ) and not all(math.isfinite(v) for v in p[:3]):
+            result = mavlink.MAV_RESULT_DENIED
         elif cmd == mavlink.MAV_CMD_COMPONENT_ARM_DISARM:
-            result = self._arm(p[0])
+            result, extra = self._arm(p[0])
         elif cmd == mavlink.MAV_CMD_DO_SET_MODE:
             result = self._set_mode(int(p[0]), int(p[1]))
         elif cmd == mavlink.MAV_CMD_SET_MESSAGE_INTERVAL:
-            result = self._set_interval(int(p[0]), p[1])
+            result = self.schedule.set_message_interval(p[0], p[1], p[2])
+            if result == mavlink.MAV_RESULT_ACCEPTED:
+                self.last_sent.pop(int(p[0]), None)
         elif cmd == mavlink.MAV_CMD_GET_MESSAGE_INTERVAL:
-            result, extra = self._get_interval(int(p[0]))
+            result, interval_us = self.schedule.get_message_interval(p[0])
+            if result == mavlink.MAV_RESULT_ACCEPTED:
+                extra = [mavlink.MAVLink_message_interval_message(int(p[0]), interval_us)]
         elif cmd == mavlink.MAV_CMD_REQUEST_MESSAGE:
             result = self._request(int(p[0]))
         elif cmd == mavlink.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES:
             result = self._request(mavlink.MAVLINK_MSG_ID_AUTOPILOT_VERSION)
-        elif cmd == mavlink.MAV_CMD_DO_SET_ACTUATOR:
-            result = self._set_actuators(p)
-        else:
+        else:  # DO_SET_ACTUATOR among them: Rover has no handler
             result = mavlink.MAV_RESULT_UNSUPPORTED
         return [_ack(cmd, result, msg), *extra]
 
-    def _arm(self, value: float) -> int:
+    def _arm(self, value: float) -> tuple[int, list[Message]]:
+        """MAV_CMD_COMPONENT_ARM_DISARM with Rover's motors pre-arm check
+        (`AP_MotorsUGV::pre_arm_check`, from `AP_Arming_Rover::pre_arm_checks`)."""
         if value not in (0.0, 1.0):
-            return mavlink.MAV_RESULT_DENIED
+            return mavlink.MAV_RESULT_DENIED, []
+        if value == 1.0 and not self.armed and self._checks_enabled():
+            functions = [int(self.params[f"SERVO{n}_FUNCTION"]) for n in range(1, 5)]
+            failure = motors.pre_arm_check(functions)
+            if failure is not None:
+                return mavlink.MAV_RESULT_FAILED, [
+                    _statustext(mavlink.MAV_SEVERITY_CRITICAL, failure)
+                ]
         self.armed = value == 1.0
-        return mavlink.MAV_RESULT_ACCEPTED
+        return mavlink.MAV_RESULT_ACCEPTED, []
+
+    def _checks_enabled(self) -> bool:
+        """ARMING_CHECK != 0 (4.5); in 4.7 ARMING_SKIPCHK is a mask of checks to skip, -1 all."""
+        if self.firmware == "4.5":
+            return self.params["ARMING_CHECK"] != 0
+        return self.params["ARMING_SKIPCHK"] != -1
 
     def _set_mode(self, base_mode: int, custom_mode: int) -> int:
         if not base_mode & mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED:
@@ -238,160 +284,212 @@ class Autopilot:
         result = self._set_mode(msg.base_mode, msg.custom_mode)
         return [_ack(mavlink.MAVLINK_MSG_ID_SET_MODE, result, msg)]
 
-    def _set_interval(self, msg_id: int, interval_us: float) -> int:
-        if msg_id not in self.interval:
-            return mavlink.MAV_RESULT_UNSUPPORTED
-        if interval_us == -1:
-            self.interval[msg_id] = 0.0
-        elif interval_us == 0:
-            self.interval[msg_id] = self.default_interval[msg_id]
-        elif interval_us > 0:
-            self.interval[msg_id] = interval_us * 1e-6
-        else:
-            return mavlink.MAV_RESULT_DENIED
-        self.next_due[msg_id] = 0.0
-        return mavlink.MAV_RESULT_ACCEPTED
-
-    def _get_interval(self, msg_id: int) -> tuple[int, list[Message]]:
-        if msg_id not in self.interval:
-            return mavlink.MAV_RESULT_UNSUPPORTED, []
-        iv = self.interval[msg_id]
-        us = round(iv * 1e6) if iv > 0 else -1
-        return mavlink.MAV_RESULT_ACCEPTED, [mavlink.MAVLink_message_interval_message(msg_id, us)]
-
     def _request(self, msg_id: int) -> int:
         if msg_id not in ON_REQUEST:
             return mavlink.MAV_RESULT_UNSUPPORTED
         self.requested.append(msg_id)
         return mavlink.MAV_RESULT_ACCEPTED
 
-    def _set_actuators(self, p: list[float]) -> int:
-        if p[6] != 0:
-            return mavlink.MAV_RESULT_UNSUPPORTED  # only actuators 1-6 exist
-        for i, value in enumerate(p[:6]):
-            if not math.isnan(value):
-                self.actuators[i] = max(-1.0, min(1.0, value))
-        return mavlink.MAV_RESULT_ACCEPTED
-
     def _rc_override(self, msg: Message, t: float) -> list[Message]:
-        if msg.get_srcSystem() != int(self.params["SYSID_MYGCS"].value):
-            return []
-        for ch in range(1, 19):
-            raw = getattr(msg, f"chan{ch}_raw")
-            if ch <= 8:
-                release, ignore = raw == 0, raw == UINT16_MAX
-            else:
-                release, ignore = raw == UINT16_MAX - 1, raw in (0, UINT16_MAX)
-            if release:
-                self.rc.pop(ch, None)
-            elif not ignore:
-                self.rc[ch] = (raw, t)
+        """`GCS_MAVLINK::handle_rc_channels_override`; the loop reads them (`read_radio`)."""
+        result = self.overrides.apply(msg, msg.get_srcSystem(), t)
+        if result.gcs_contact:
+            self.gcs_seen = t
+        self._new_overrides = self._new_overrides or result.accepted
+        return []
+
+    def _gcs_heartbeat(self, msg: Message, t: float) -> list[Message]:
+        """GCS contact (`GCS_MAVLINK::handle_heartbeat`, `sysid_myggcs_seen`)."""
+        gcs, gcs_hi = self.params.gcs_sysid()
+        src = msg.get_srcSystem()
+        if src == gcs or (gcs_hi > gcs and gcs <= src <= gcs_hi):
+            self.gcs_seen = t
         return []
 
     def _data_stream(self, msg: Message, t: float) -> list[Message]:
-        ids = GROUPED if msg.req_stream_id == mavlink.MAV_DATA_STREAM_ALL else ()
-        ids = STREAM_GROUPS.get(msg.req_stream_id, ids)
-        rate = msg.req_message_rate if msg.start_stop else 0
-        for msg_id in ids:
-            self.interval[msg_id] = 1.0 / rate if rate > 0 else 0.0
-            self.next_due[msg_id] = 0.0
+        self.schedule.request_data_stream(
+            msg.req_stream_id, msg.req_message_rate, msg.start_stop
+        )
+        self.last_sent.clear()
         return []
 
     # -- parameters --------------------------------------------------------------------
 
-    def param_value(self, name: str) -> Message:
-        """PARAM_VALUE of one parameter."""
-        names = list(self.params)
-        return mavlink.MAVLink_param_value_message(
-            name.encode(),
-            float(self.params[name].value),
-            mavlink.MAV_PARAM_TYPE_REAL32,
-            len(names),
-            names.index(name),
-        )
-
     def _param_list(self, msg: Message, t: float) -> list[Message]:
-        return [self.param_value(n) for n in self.params]
+        return [self.params.value_message(n, i) for i, n in enumerate(self.params.values)]
 
     def _param_read(self, msg: Message, t: float) -> list[Message]:
-        names = list(self.params)
+        names = list(self.params.values)
         if 0 <= msg.param_index < len(names):
-            return [self.param_value(names[msg.param_index])]
+            return [self.params.value_message(names[msg.param_index], msg.param_index)]
         name = _param_name(msg.param_id)
-        return [self.param_value(name)] if name in self.params else []
+        return [self.params.value_message(name)] if name in self.params else []
 
     def _param_set(self, msg: Message, t: float) -> list[Message]:
+        """PARAM_SET (`GCS_MAVLINK::handle_param_set`): unknown names get no answer."""
         name = _param_name(msg.param_id)
-        if name not in self.params:
+        if name not in self.params or not math.isfinite(msg.param_value):
             return []
-        param = self.params[name]
-        if param.writable and math.isfinite(msg.param_value):
-            param.value = float(msg.param_value)
-        return [self.param_value(name)]
+        self.params.set(name, msg.param_value)
+        self.overrides.config = self._override_config()
+        self.motors = motors.SkidMotors(
+            **{**vars(motors.SkidMotors.from_params(self.params.values)),
+               "throttle_prev": self.motors.throttle_prev}
+        )  # fmt: skip
+        return [self.params.value_message(name)]
 
-    # -- outputs -----------------------------------------------------------------------
+    # -- the loop ----------------------------------------------------------------------
 
-    def rc_value(self, ch: int, t: float) -> int | None:
-        """The overridden PWM of RC channel ch, or None once released or timed out."""
-        entry = self.rc.get(ch)
-        timeout = self.params["RC_OVERRIDE_TIME"].value
-        if entry is None or timeout == 0:
-            return None
-        pwm, since = entry
-        if timeout > 0 and t - since > timeout:
-            return None
-        return pwm
+    def update(self, t: float) -> None:
+        """Run Rover's 50 Hz loop up to time t since boot (failsafes, then the outputs)."""
+        while (self._loops + 1) / LOOP_HZ <= t + 1e-9:
+            self._loops += 1
+            now = self._loops / LOOP_HZ
+            self._read_radio(now)
+            self._failsafes(now)
+            self._compute_outputs(now, 1.0 / LOOP_HZ)
 
-    def _rc_normalised(self, ch: int, t: float) -> float:
-        pwm = self.rc_value(ch, t)
-        return 0.0 if pwm is None else self.thrusters.normalised_from_pwm(pwm)
+    def _read_radio(self, t: float) -> None:
+        """`Rover::read_radio`: after a new override, `RC_Channels::read_input` updates
+        radio_in from every active override (without a receiver a channel keeps its last
+        PWM) and, if one was active, the valid-input time."""
+        if not self._new_overrides:
+            return
+        self._new_overrides = False
+        for ch in range(1, 17):
+            value = self.overrides.value(ch, t)
+            if value is not None:
+                self.radio_in[ch] = value
+        if self.overrides.rc_input_valid(t):
+            self.last_valid_rc = t
 
-    def _output(self, servo: int, t: float) -> float:
-        function = int(self.params[f"SERVO{servo}_FUNCTION"].value)
-        if function in (FUNC_THROTTLE_LEFT, FUNC_THROTTLE_RIGHT):
-            if ROVER_MODE_NAMES.get(self.mode) != "MANUAL":
-                return 0.0
-            throttle = self._rc_normalised(int(self.params["RCMAP_THROTTLE"].value), t)
-            steering = self._rc_normalised(int(self.params["RCMAP_ROLL"].value), t)
-            left, right = skid_mix(throttle, steering)
-            return left if function == FUNC_THROTTLE_LEFT else right
-        if FUNC_RCIN1 <= function < FUNC_RCIN1 + 16:
-            return self._rc_normalised(function - FUNC_RCIN1 + 1, t)
-        if FUNC_ACTUATOR1 <= function < FUNC_ACTUATOR1 + 6:
-            return self.actuators[function - FUNC_ACTUATOR1]
-        return 0.0
+    def _failsafes(self, t: float) -> None:
+        """`Rover::radio_failsafe_check` (Rover/radio.cpp), `gcs_failsafe_check`
+        (Rover/Rover.cpp) and `failsafe_trigger` (Rover/failsafe.cpp)."""
+        p = self.params
+        events = set()
+        if p["FS_THR_ENABLE"] != 0:
+            pwm = self.radio_in.get(int(p["RCMAP_THROTTLE"]), 0)
+            stale = self.last_valid_rc is None or _ms(t) - _ms(self.last_valid_rc) > _ms(
+                RADIO_FAILSAFE_S
+            )
+            if pwm < p["FS_THR_VALUE"] or stale:
+                events.add("Radio")
+        if (
+            p["FS_GCS_ENABLE"] != 0
+            and self.gcs_seen is not None
+            and _ms(t) - _ms(self.gcs_seen) > _ms(p["FS_GCS_TIMEOUT"])
+        ):
+            events.add("GCS")
+        if events and not self.failsafe:
+            self.failsafe_since = t
+        if self.triggered and not events:
+            for name in sorted(self.triggered):
+                text = f"{name} Failsafe Cleared"
+                self.texts.append(_statustext(mavlink.MAV_SEVERITY_INFO, text))
+        self.failsafe = events
+        self.triggered &= events
+        if (
+            self.triggered
+            or not events
+            or _ms(t) - _ms(self.failsafe_since) <= _ms(p["FS_TIMEOUT"])
+            or self.mode_name in ("RTL", "HOLD")
+        ):
+            return
+        self.triggered = set(events)
+        for name in sorted(events):
+            self.texts.append(_statustext(mavlink.MAV_SEVERITY_WARNING, f"{name} Failsafe"))
+        self.overrides.clear()
+        action = int(p["FS_ACTION"])
+        if action == 5:  # Terminate
+            self.armed = False
+        elif action in FS_ACTION_MODES:
+            self.mode = ROVER_MODES[FS_ACTION_MODES[action]]
 
-    def setpoints(self, t: float) -> tuple[float, float]:
-        """Normalised port and starboard thruster outputs in [-1, 1] at time t."""
-        if not self.armed:
-            return 0.0, 0.0
-        return self._output(LEFT_SERVO, t), self._output(RIGHT_SERVO, t)
+    def _compute_outputs(self, t: float, dt: float) -> None:
+        p = self.params.values
+        steering = throttle = 0.0
+        if self.mode_name == "MANUAL":
+            steer_ch, thr_ch = int(p["RCMAP_ROLL"]), int(p["RCMAP_THROTTLE"])
+            s_pwm, t_pwm = self._radio(steer_ch), self._radio(thr_ch)
+            steer_type = int(p["PILOT_STEER_TYPE"])
+            steering, throttle = rc_input.pilot_input(
+                s_pwm, t_pwm, steer_type, self._rc_channel(steer_ch), self._rc_channel(thr_ch),
+                throttle_failsafe="Radio" in self.failsafe,
+            )  # fmt: skip
+            steering, throttle = motors.manual_update(
+                self.motors, steering, throttle, dt, steer_type=steer_type,
+                steering_expo=p["MANUAL_STR_EXPO"],
+            )  # fmt: skip
+        servo = {n: motors.ServoChannel.from_params(p, n) for n in range(1, 5)}
+        functions = {n: int(p[f"SERVO{n}_FUNCTION"]) for n in range(1, 5)}
+        by_function = {f: n for n, f in functions.items()}
+        left = servo[by_function.get(FUNC_THROTTLE_LEFT, 1)]
+        right = servo[by_function.get(FUNC_THROTTLE_RIGHT, 3)]
+        skid = self.motors.output_pwm(steering, throttle, dt, self.armed, left, right)
+        out: dict[int, int] = {}
+        for n, function in functions.items():
+            ch = servo[n]
+            if function == FUNC_THROTTLE_LEFT:
+                out[n] = skid[0]
+            elif function == FUNC_THROTTLE_RIGHT:
+                out[n] = skid[1]
+            elif function == FUNC_GROUND_STEERING:
+                out[n] = ch.pwm_from_angle(steering if self.armed else 0.0, 4500)
+            elif function == FUNC_THROTTLE:
+                out[n] = ch.pwm_from_angle(10.0 * throttle if self.armed else 0.0)
+            elif FUNC_RCIN1 <= function < FUNC_RCIN1 + 16:
+                out[n] = self.radio_in.get(function - FUNC_RCIN1 + 1, 0)
+            else:
+                out[n] = ch.trim
+        self._outputs = out
+
+    def _radio(self, ch: int) -> int:
+        """radio_in of a channel; trim before any input (control_in starts at 0)."""
+        return self.radio_in.get(ch, int(self.params[f"RC{ch}_TRIM"]) if ch <= 4 else 1500)
+
+    def _rc_channel(self, ch: int) -> rc_input.RcChannel:
+        p = self.params
+        if ch > 4:
+            return rc_input.RcChannel()
+        return rc_input.RcChannel(
+            int(p[f"RC{ch}_MIN"]), int(p[f"RC{ch}_TRIM"]), int(p[f"RC{ch}_MAX"]),
+            int(p[f"RC{ch}_DZ"]), bool(p[f"RC{ch}_REVERSED"]),
+        )  # fmt: skip
+
+    def pwm(self, servo: int) -> int:
+        """The PWM (us) of output SERVOn after the last loop; 0 means no pulses."""
+        return self._outputs.get(servo, 0)
 
     # -- streams -----------------------------------------------------------------------
 
     def due(self, t: float) -> list[int]:
-        """Ids of the messages to send at time t: the requested ones and the streams due."""
+        """Ids of the messages to send at time t: the requested ones and the streams due
+        (the loop's STATUSTEXTs are in `texts`)."""
         out, self.requested = self.requested, []
-        for msg_id, iv in self.interval.items():
-            if iv > 0 and t >= self.next_due[msg_id] - 1e-9:
+        for msg_id in SENT:
+            if self.schedule.due(msg_id, self.last_sent.get(msg_id), t):
+                self.last_sent[msg_id] = t
                 out.append(msg_id)
-                # the next slot on the interval's grid after t: no drift, no bursts
-                self.next_due[msg_id] = (math.floor(t / iv + 1e-9) + 1) * iv
         return out
 
     def heartbeat(self) -> Message:
-        """HEARTBEAT of a Rover in boat frame."""
+        """HEARTBEAT as `GCS_MAVLINK_Rover::base_mode` and `vehicle_system_status` fill it."""
+        name = self.mode_name
+        base = mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED
+        if name in MANUAL_INPUT_MODES:
+            base |= mavlink.MAV_MODE_FLAG_MANUAL_INPUT_ENABLED
+        if name in AUTOPILOT_MODES:
+            base |= mavlink.MAV_MODE_FLAG_GUIDED_ENABLED
+        if self.armed:
+            base |= mavlink.MAV_MODE_FLAG_SAFETY_ARMED
+        if self.triggered:
+            status = mavlink.MAV_STATE_CRITICAL
+        elif name == "HOLD":
+            status = mavlink.MAV_STATE_STANDBY
+        else:
+            status = mavlink.MAV_STATE_ACTIVE
         return mavlink.MAVLink_heartbeat_message(
-            mavlink.MAV_TYPE_SURFACE_BOAT,
-            mavlink.MAV_AUTOPILOT_ARDUPILOTMEGA,
-            _base_mode(self.mode, self.armed),
-            self.mode,
-            mavlink.MAV_STATE_ACTIVE if self.armed else mavlink.MAV_STATE_STANDBY,
-            3,
-        )
-
-
-def _param_name(raw: bytes | str) -> str:
-    if isinstance(raw, bytes):
-        raw = raw.decode(errors="replace")
-    return raw.split("\x00", 1)[0]
+            mavlink.MAV_TYPE_SURFACE_BOAT, mavlink.MAV_AUTOPILOT_ARDUPILOTMEGA, base, self.mode,
+            status, 3,
+        )  # fmt: skip

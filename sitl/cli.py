@@ -14,6 +14,7 @@ import sys
 from collections.abc import Sequence
 
 from sitl.links import DEFAULT_OUT, parse_udp_endpoint
+from sitl.rover.params import read_param_file
 from sitl.server import banner, serve
 from usv_companion.mission import load_mission
 from usv_companion.schema import SetupError
@@ -35,10 +36,20 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument(
         "--duration", type=float, metavar="S", help="stop after S simulated seconds (default: run)"
     )
+    p.add_argument(
+        "--params",
+        action="append",
+        metavar="FILE",
+        help="load a parameter file at boot (MAVProxy, Mission Planner or QGroundControl "
+        "format), as onto the boat; repeatable, later files win; sitl.params win over them",
+    )
 
 
 def main(args: argparse.Namespace) -> int:
     mission = load_mission(args.mission)
+    params: dict[str, float] = {}
+    for path in args.params or []:
+        params.update(read_param_file(path))
     endpoints = args.out or [DEFAULT_OUT]
     try:
         for e in endpoints:
@@ -67,10 +78,14 @@ def main(args: argparse.Namespace) -> int:
             log_dir=args.log,
             duration_s=args.duration,
             stopping=lambda: bool(stop),
+            params=params,
         )
     except OSError as e:
         print(f"error: {e}", file=sys.stderr)
         return 1
+    except ValueError as e:  # a parameter the firmware does not have
+        print(f"error: {e}", file=sys.stderr)
+        return 2
     print(
         f"sitl: stopped at t = {stats.sim_time_s:.3f} s after {stats.wall_time_s:.2f} s wall "
         f"(largest lag {stats.max_lag_s:.3f} s); rejected "

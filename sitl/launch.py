@@ -16,6 +16,7 @@ def sitl_argv(
     seed: int | None = None,
     log_dir: str | Path | None = None,
     duration_s: float | None = None,
+    params_files: Sequence[str | Path] = (),
 ) -> list[str]:
     """The command line of `python -m sitl` with these options."""
     argv = [sys.executable, "-m", "sitl", str(mission), "--speedup", repr(float(speedup))]
@@ -27,6 +28,8 @@ def sitl_argv(
         argv += ["--log", str(log_dir)]
     if duration_s is not None:
         argv += ["--duration", repr(float(duration_s))]
+    for path in params_files:
+        argv += ["--params", str(path)]
     return argv
 
 
@@ -37,10 +40,11 @@ def start_sitl(
     seed: int | None = None,
     log_dir: str | Path | None = None,
     duration_s: float | None = None,
+    params_files: Sequence[str | Path] = (),
     **popen: object,
 ) -> subprocess.Popen:
     """Start `python -m sitl` in the background; stop it with `stop_sitl`."""
-    argv = sitl_argv(mission, outs, speedup, seed, log_dir, duration_s)
+    argv = sitl_argv(mission, outs, speedup, seed, log_dir, duration_s, params_files)
     return subprocess.Popen(argv, **popen)  # type: ignore[call-overload]
 
 

@@ -112,8 +112,10 @@ class UdpLink:
             except OSError:
                 pass  # nobody listening, or a full buffer: UDP is lossy, keep going
 
-    def send(self, msgs: Iterable[Message], t: float = 0.0) -> None:
-        """Encode and send messages at simulated time t (through the shaper, if any)."""
+    def send(self, msgs: Iterable[Message], t: float = 0.0, component: int = COMPID) -> None:
+        """Encode and send messages at simulated time t (through the shaper, if any), from
+        `component` of the vehicle's system."""
+        self.wire.set_identity(SYSID, component)
         for msg in msgs:
             buf = self.wire.encode(msg)
             for out in [buf] if self.shaper is None else self.shaper.push(t, buf):

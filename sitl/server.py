@@ -25,10 +25,11 @@ from pathlib import Path
 from usv_companion.mavlink.signing import open_signing
 from usv_companion.mission import Mission
 
+from .autopilot import COMPID
 from .faults import Shaper
 from .groundtruth import GroundTruthWriter
 from .links import UdpLink
-from .simulation import Simulation
+from .simulation import RADAR_COMPID, Simulation
 
 #: Shortest wait between two loop iterations (wall clock).
 MIN_WAIT_S = 0.001
@@ -77,11 +78,13 @@ def serve(
     log_dir: str | Path | None = None,
     duration_s: float | None = None,
     stopping: Callable[[], bool] = lambda: False,
+    params: dict[str, float] | None = None,
 ) -> RunStats:
-    """Run the SITL until `stopping()` is true or `duration_s` of simulated time has passed."""
+    """Run the SITL until `stopping()` is true or `duration_s` of simulated time has passed;
+    `params`: a parameter file's values (see `Simulation`)."""
     if not speedup > 0:
         raise ValueError(f"speedup must be positive, got {speedup}")
-    sim = Simulation(mission, seed, boot_unix_s=time.time())
+    sim = Simulation(mission, seed, boot_unix_s=time.time(), params=params)
     signing = open_signing(mission.sitl.signing, "sitl")
     faults = mission.sitl.faults
     shaping = faults.duplicate > 0 or faults.reorder > 0 or faults.delay_s > 0
@@ -119,6 +122,9 @@ def serve(
                 out = sim.outgoing()
                 if out:
                     _broadcast(links, out, sim.t)
+                tracks = sim.radar_tracks()
+                if tracks:
+                    _broadcast(links, tracks, sim.t, RADAR_COMPID)
             max_lag_steps = max(max_lag_steps, due - sim.k)
             wait = wall0 + (sim.k + 1) * h_wall - time.monotonic()
             if wait > 0:
@@ -141,9 +147,11 @@ def serve(
     return stats
 
 
-def _broadcast(links: Sequence[UdpLink], msgs: list, t: float = 0.0) -> None:
+def _broadcast(
+    links: Sequence[UdpLink], msgs: list, t: float = 0.0, component: int = COMPID
+) -> None:
     for link in links:
-        link.send(msgs, t)
+        link.send(msgs, t, component)
 
 
 def banner(mission: Mission, endpoints: Sequence[str], speedup: float) -> None:

@@ -2,9 +2,17 @@
 
 `Simulation.step()` advances exactly one physics step of 1/physics_hz and returns the
 ground-truth row of that step; `receive(msg)` applies one decoded message at the current
-simulated time; `outgoing()` lists the telemetry due now. Deterministic for a given seed.
+simulated time; `outgoing()` lists the autopilot's telemetry due now and `radar_tracks()`
+the radar driver's (another component). Deterministic for a given seed.
 
-The plant: setpoint n -> thrust through the mission's thruster map (`output.thrusters`),
+The autopilot is a stock Rover (`sitl.autopilot`) booted with Rover's defaults, then the
+parameters given (a parameter file, `sitl.params`). Its AIS receiver hears each target with
+an mmsi every `sitl.ais_interval_s` and keeps AP_AIS's vessel list (`sitl.rover.ais`);
+AIS_VESSEL goes out only when asked for. Until `sitl.ekf_startup_s` after each boot,
+GLOBAL_POSITION_INT says lat = lon = 0, as Rover's does before its EKF has an origin.
+
+The plant: SERVO1 / SERVO3 PWM -> setpoint n through the mission's thruster map
+(`output.thrusters`, the ESCs), thrust up to `vehicle.thruster_max_n`,
 a first-order lag if `sitl.realism.thruster_lag_s` > 0, `combine` -> (tau_x, tau_psi), and
 `rk4_step` of the mission's `vehicle` perturbed by `sitl.realism.mass_scale/drag_scale`.
 The thrust is held over each step; the row logs the thrust that was applied.
@@ -12,20 +20,23 @@ The thrust is held over each step; the row logs the thrust that was applied.
 
 from __future__ import annotations
 
+import math
 import random
 from typing import NamedTuple
 
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
+from sitl.rover.ais import AisSender, AisVessel, ais_position
 from usv_companion import assemble
 from usv_companion.control.allocation import combine
 from usv_companion.control.trajectory import Trajectory
+from usv_companion.geo import ned_to_geodetic
 from usv_companion.mission import Mission, TargetConfig
 from usv_companion.model import VesselState, rk4_step
 from usv_companion.realism import DelayLine, ThrusterLag, lost, noisy_state
 
 from . import telemetry as tm
-from .autopilot import Autopilot, Message
+from .autopilot import LEFT_SERVO, RIGHT_SERVO, Autopilot, Message, ParamTable
 from .faults import within
 
 #: Columns of the ground-truth log, in order; then `tgt<i>_x`, `tgt<i>_y` per target.
@@ -50,7 +61,15 @@ class Target(NamedTuple):
 class Simulation:
     """Plant + targets + autopilot, advanced one physics step at a time."""
 
-    def __init__(self, mission: Mission, seed: int | None = None, boot_unix_s: float = 0.0) -> None:
+    def __init__(
+        self,
+        mission: Mission,
+        seed: int | None = None,
+        boot_unix_s: float = 0.0,
+        params: dict[str, float] | None = None,
+    ) -> None:
+        """`params`: a parameter file's values, applied before `sitl.params`; ValueError if
+        one is not a parameter of the firmware."""
         cfg = mission.sitl
         self.mission = mission
         self.realism = cfg.realism
@@ -59,7 +78,11 @@ class Simulation:
         self.k = 0
         self.boot_unix_s = boot_unix_s
         self.rng = random.Random(cfg.seed if seed is None else seed)
-        self.autopilot = Autopilot(mission.output, cfg)
+        self.boot_params = {**(params or {}), **cfg.params}
+        self.autopilot = self._boot()
+        self.ais = AisSender(cfg.firmware)
+        self.next_ais: dict[str, float] = {}
+        self.next_radar = 0.0
         self.faults = cfg.faults
         self.t_booted = 0.0  # simulated time at which the autopilot (last) booted
         self.thrusters = mission.output.thrusters
@@ -104,16 +127,25 @@ class Simulation:
             return []
         return self.autopilot.handle(msg, self.t_boot)
 
+    def _boot(self) -> Autopilot:
+        return Autopilot(ParamTable(self.mission.sitl.firmware, self.boot_params))
+
     def _reboot(self) -> None:
         f = self.faults
         assert f.reboot_at_s is not None
-        self.autopilot = Autopilot(self.mission.output, self.mission.sitl)
+        self.autopilot = self._boot()
+        self.ais = AisSender(self.mission.sitl.firmware)
         self.t_booted = f.reboot_at_s + f.reboot_s
 
     def step(self) -> tuple[float, ...]:
         """Advance one physics step; the ground-truth row of the step (see `columns`)."""
         t, s = self.t, self.state
-        n_left, n_right = self.autopilot.setpoints(self.t_boot)
+        ap = self.autopilot
+        if not self.down():
+            ap.update(self.t_boot)
+            self._ais_receiver()
+        n_left = self._esc(ap.pwm(LEFT_SERVO))
+        n_right = self._esc(ap.pwm(RIGHT_SERVO))
         cmd_left = self.thrusters.thrust_from_normalised(n_left, self.thruster_max_n)
         cmd_right = self.thrusters.thrust_from_normalised(n_right, self.thruster_max_n)
         t_left, t_right = self.lag.update(cmd_left, cmd_right, self.h)
@@ -134,6 +166,33 @@ class Simulation:
             self.delay.push(self.t, self.state)
         return row
 
+    def _esc(self, pwm: int) -> float:
+        """The setpoint an ESC makes of a PWM: no pulses (0) is no thrust."""
+        return 0.0 if pwm <= 0 else self.thrusters.normalised_from_pwm(pwm)
+
+    def _ais_receiver(self) -> None:
+        """Each target with an mmsi transmits a position report every `sitl.ais_interval_s`;
+        the autopilot's AIS receiver decodes it into AP_AIS's list (`AP_AIS::update`)."""
+        f = self.faults
+        jump = f.ais_jump_m if within(f.ais_jump_at_s, f.ais_jump_s, self.t) else 0.0
+        t_boot = self.t_boot
+        for r in self.target_reports(mmsi_due=True):
+            assert r.mmsi is not None
+            lat, lon = ned_to_geodetic(r.x + jump, r.y, *self.origin)
+            sog = math.hypot(r.vn, r.ve)
+            cog = math.degrees(math.atan2(r.ve, r.vn)) % 360.0 if sog > 0 else None
+            self.ais.update(
+                AisVessel(
+                    r.mmsi, t_boot, ais_position(lat), ais_position(lon),
+                    min(1022, round(sog / KNOT_MPS * 10.0)),
+                    3600 if cog is None else round(cog * 10.0) % 3600,
+                    511 if cog is None else round(cog) % 360,
+                    nav_status=0 if sog > 0 else 5,
+                    position_accuracy=r.sigma_m < 10.0,
+                    bow=5, stern=5, port=2, starboard=2, name=r.name.upper(),
+                )
+            )  # fmt: skip
+
     def measured(self) -> VesselState:
         """The state as the autopilot's estimator reports it now: delayed, then noisy."""
         s = self.state
@@ -144,11 +203,17 @@ class Simulation:
             s = s._replace(x=s.x + f.gps_glitch_m)
         return noisy_state(self.realism, s, self.rng)
 
-    def target_reports(self) -> list[tm.TargetReport]:
-        """Every target as its sensor sees it now (position noise = position_accuracy_m)."""
+    def target_reports(self, mmsi_due: bool = False) -> list[tm.TargetReport]:
+        """Every target as its sensor sees it now (position noise = position_accuracy_m);
+        with `mmsi_due`, only the AIS targets whose next transmission is due (and each is
+        then scheduled `sitl.ais_interval_s` later)."""
         out = []
         for target in self.targets:
             c = target.config
+            if mmsi_due:
+                if c.mmsi is None or self.t < self.next_ais.get(c.name, 0.0) - 1e-9:
+                    continue
+                self.next_ais[c.name] = self.t + self.mission.sitl.ais_interval_s
             p = target.motion.sample(self.t)
             sigma = c.position_accuracy_m
             x = p.x + self.rng.gauss(0.0, sigma) if sigma else p.x
@@ -156,13 +221,22 @@ class Simulation:
             out.append(tm.TargetReport(c.name, c.mmsi, c.track_id, x, y, p.vx, p.vy, sigma))
         return out
 
+    def radar_tracks(self) -> list[Message]:
+        """FOLLOW_TARGET of every target with a track_id, once a sweep: the radar driver's
+        messages (component `RADAR_COMPID` of the vehicle's system, not the autopilot)."""
+        if self.t < self.next_radar - 1e-9:
+            return []
+        self.next_radar = self.t + self.mission.sitl.radar_interval_s
+        reports = [r for r in self.target_reports() if r.track_id is not None]
+        return [tm.radar_track(r, self.t, self.origin) for r in reports]
+
     def outgoing(self) -> list[Message]:
         """The messages due at the current time (streams and one-off requests)."""
         if self.down():
             return []
         t, ap = self.t_boot, self.autopilot
         ids = ap.due(t)
-        if not ids:
+        if not ids and not ap.texts:
             return []
         est: tm.Estimate | None = None
         out: list[Message] = []
@@ -172,7 +246,7 @@ class Simulation:
             if msg_id == mavlink.MAVLINK_MSG_ID_HEARTBEAT:
                 out.append(ap.heartbeat())
             elif msg_id == mavlink.MAVLINK_MSG_ID_GLOBAL_POSITION_INT:
-                out.append(tm.global_position_int(est))
+                out.append(tm.global_position_int(est, t >= self.mission.sitl.ekf_startup_s))
             elif msg_id == mavlink.MAVLINK_MSG_ID_LOCAL_POSITION_NED:
                 out.append(tm.local_position_ned(est))
             elif msg_id == mavlink.MAVLINK_MSG_ID_ATTITUDE:
@@ -190,23 +264,21 @@ class Simulation:
             elif msg_id == mavlink.MAVLINK_MSG_ID_RC_CHANNELS:
                 out.append(tm.rc_channels(t, ap))
             elif msg_id == mavlink.MAVLINK_MSG_ID_AUTOPILOT_VERSION:
-                out.append(tm.autopilot_version())
+                out.append(tm.autopilot_version(self.mission.sitl.firmware))
             elif msg_id == mavlink.MAVLINK_MSG_ID_AIS_VESSEL:
-                reports = self.target_reports()
-                f = self.faults
-                jump = f.ais_jump_m if within(f.ais_jump_at_s, f.ais_jump_s, self.t) else 0.0
-                out += [
-                    tm.ais_vessel(r._replace(x=r.x + jump), self.origin)
-                    for r in reports
-                    if r.mmsi is not None
-                ]
-            elif msg_id == mavlink.MAVLINK_MSG_ID_FOLLOW_TARGET:
-                reports = self.target_reports()
-                out += [
-                    tm.radar_track(r, t, self.origin) for r in reports if r.track_id is not None
-                ]
+                fields = self.ais.send(t)
+                if fields is not None:
+                    text = {k: str(fields[k]).encode() for k in ("callsign", "name")}
+                    out.append(mavlink.MAVLink_ais_vessel_message(**{**fields, **text}))
+        out += ap.texts
+        ap.texts = []
         return out
 
+
+#: The radar driver's component id (MAV_COMP_ID_PERIPHERAL).
+RADAR_COMPID = mavlink.MAV_COMP_ID_PERIPHERAL
+#: One knot in m/s (AIS speeds are in 0.1 knot).
+KNOT_MPS = 1852.0 / 3600.0
 
 _NEEDS_ESTIMATE = frozenset(
     (

@@ -22,7 +22,7 @@ from usv_companion.mavlink.protocol import (
 from usv_companion.model import VesselState, body_to_ned
 from usv_companion.realism import RealismConfig
 
-from .autopilot import LEFT_SERVO, RIGHT_SERVO, UINT16_MAX, Autopilot, Message
+from .autopilot import UINT16_MAX, Autopilot, Message
 
 #: Sensors reported present, enabled and healthy in SYS_STATUS.
 SENSORS = (
@@ -39,8 +39,11 @@ CAPABILITIES = (
     | mavlink.MAV_PROTOCOL_CAPABILITY_PARAM_FLOAT
     | mavlink.MAV_PROTOCOL_CAPABILITY_COMMAND_INT
 )
-#: flight_sw_version 4.5.0, type "dev": the Rover release whose wire behaviour this follows.
-FLIGHT_SW_VERSION = (4 << 24) | (5 << 16) | (0 << 8) | mavlink.FIRMWARE_VERSION_TYPE_DEV
+#: flight_sw_version per imitated firmware (major << 24 | minor << 16 | patch << 8 | type).
+FLIGHT_SW_VERSION = {
+    "4.5": (4 << 24) | (5 << 16) | (7 << 8) | mavlink.FIRMWARE_VERSION_TYPE_OFFICIAL,
+    "4.7": (4 << 24) | (7 << 16) | (0 << 8) | mavlink.FIRMWARE_VERSION_TYPE_DEV,
+}
 
 
 class Estimate(NamedTuple):
@@ -65,11 +68,13 @@ def _ms(t: float) -> int:
     return round(t * 1000.0) & 0xFFFFFFFF
 
 
-def global_position_int(e: Estimate) -> Message:
+def global_position_int(e: Estimate, origin_known: bool = True) -> Message:
+    """GLOBAL_POSITION_INT; lat = lon = 0 before the EKF has an origin, as
+    `GCS_MAVLINK::send_global_position_int` sends it (the result of get_location ignored)."""
     return mavlink.MAVLink_global_position_int_message(
         _ms(e.t),
-        deg_e7(e.lat_deg),
-        deg_e7(e.lon_deg),
+        deg_e7(e.lat_deg) if origin_known else 0,
+        deg_e7(e.lon_deg) if origin_known else 0,
         0,
         0,
         round(e.vn * 100.0),
@@ -112,9 +117,9 @@ def gps_raw_int(e: Estimate, realism: RealismConfig) -> Message:
 
 
 def vfr_hud(e: Estimate, ap: Autopilot) -> Message:
-    """VFR_HUD; throttle is the magnitude in percent (uint16), as ArduPilot sends it."""
-    left, right = ap.setpoints(e.t)
-    throttle = min(100, abs(round(50.0 * (left + right))))
+    """VFR_HUD; throttle is the motors' throttle magnitude in percent
+    (`GCS_MAVLINK_Rover::vfr_hud_throttle`)."""
+    throttle = min(100, abs(round(ap.motors.throttle_prev)))
     heading = round(math.degrees(e.state.psi)) % 360
     return mavlink.MAVLink_vfr_hud_message(0.0, math.hypot(e.vn, e.ve), heading, throttle, 0.0, 0.0)
 
@@ -142,26 +147,21 @@ def system_time(t: float, boot_unix_s: float) -> Message:
 
 
 def servo_output_raw(t: float, ap: Autopilot) -> Message:
-    """Thruster PWM on SERVO1 (port) and SERVO3 (starboard); trim while disarmed."""
-    left, right = ap.setpoints(t)
-    pwm = [0] * 16
-    pwm[LEFT_SERVO - 1] = ap.thrusters.pwm_from_normalised(left)
-    pwm[RIGHT_SERVO - 1] = ap.thrusters.pwm_from_normalised(right)
+    """The PWM of SERVO1-SERVO16 (SERVO1 port thruster, SERVO3 starboard)."""
+    pwm = [ap.pwm(n) for n in range(1, 17)]
     return mavlink.MAVLink_servo_output_raw_message(round(t * 1e6) & 0xFFFFFFFF, 0, *pwm)
 
 
 def rc_channels(t: float, ap: Autopilot) -> Message:
-    """The RC channels as the autopilot uses them: overrides, UINT16_MAX where none."""
-    raw = []
-    for ch in range(1, 19):
-        value = ap.rc_value(ch, t)
-        raw.append(UINT16_MAX if value is None else value)
-    return mavlink.MAVLink_rc_channels_message(_ms(t), 18, *raw, 255)
+    """RC_CHANNELS: each channel's radio_in (0 where nothing was ever received), 16 channels,
+    RSSI 255 (unknown), as `GCS_MAVLINK::send_rc_channels` fills it."""
+    raw = [ap.radio_in.get(ch, 0) for ch in range(1, 17)] + [0, 0]
+    return mavlink.MAVLink_rc_channels_message(_ms(t), 16, *raw, 255)
 
 
-def autopilot_version() -> Message:
+def autopilot_version(firmware: str) -> Message:
     return mavlink.MAVLink_autopilot_version_message(
-        CAPABILITIES, FLIGHT_SW_VERSION, 0, 0, 0, [0] * 8, [0] * 8, [0] * 8, 0, 0, 0
+        CAPABILITIES, FLIGHT_SW_VERSION[firmware], 0, 0, 0, [0] * 8, [0] * 8, [0] * 8, 0, 0, 0
     )
 
 

@@ -4,18 +4,18 @@ from __future__ import annotations
 
 import dataclasses
 import math
+from pathlib import Path
 
 import pytest
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
-from sitl.autopilot import Autopilot
+from sitl.autopilot import Autopilot, ParamTable
 from sitl.groundtruth import GroundTruthWriter, load_ground_truth
 from sitl.links import parse_udp_endpoint
+from sitl.rover.params import read_param_file, rover_defaults
 from sitl.simulation import Simulation
-from usv_companion.mavlink.output import OutputConfig
 from usv_companion.mission import parse_mission
 from usv_companion.model import VesselParams, steady_surge_speed
-from usv_companion.sitl_settings import SitlConfig
 
 MAV = mavlink.MAVLink(None, srcSystem=255, srcComponent=190)
 MANUAL, HOLD, GUIDED = 0, 4, 15
@@ -42,29 +42,54 @@ def ack_result(replies: list) -> int:
     return ack.result
 
 
-def test_arm_and_mode_are_acknowledged_and_change_the_heartbeat() -> None:
-    ap = Autopilot(OutputConfig(), SitlConfig())
+PARAM_FILE = Path(__file__).resolve().parents[1] / "config" / "ardupilot" / "rc_skid.param"
+SHIPPED = read_param_file(PARAM_FILE)
+
+
+def rover(params: dict[str, float] | None = None, firmware: str = "4.5") -> Autopilot:
+    """A stock Rover boat with these parameters on top of its defaults."""
+    return Autopilot(ParamTable(firmware, params))
+
+
+def fly(ap: Autopilot, t0: float, t1: float, values: dict[int, int] | None = None) -> None:
+    """Rover's loop from t0 to t1; with `values`, an override before every loop (50 Hz)."""
+    t = t0
+    while t < t1 - 1e-9:
+        t = round(t + 0.02, 6)
+        if values is not None:
+            ap.handle(override(values), t)
+        ap.update(t)
+
+
+def servos(ap: Autopilot) -> tuple[int, int]:
+    return ap.pwm(1), ap.pwm(3)
+
+
+def test_heartbeat_is_filled_as_rover_fills_it() -> None:
+    """GCS_MAVLINK_Rover::base_mode / vehicle_system_status: MANUAL has MANUAL_INPUT,
+    nothing has STABILIZE, ACTIVE even disarmed, HOLD is STANDBY."""
+    ap = rover()
     hb = ap.heartbeat()
-    assert (hb.type, hb.autopilot) == (mavlink.MAV_TYPE_SURFACE_BOAT, 3)
-    assert hb.custom_mode == MANUAL and not hb.base_mode & 128
-    arm = ap.handle(command(mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 1), 0.0)
-    assert ack_result(arm) == mavlink.MAV_RESULT_ACCEPTED and arm[0].target_system == 255
-    mode = ap.handle(command(mavlink.MAV_CMD_DO_SET_MODE, 1, HOLD), 0.0)
-    assert ack_result(mode) == mavlink.MAV_RESULT_ACCEPTED
+    assert (hb.type, hb.autopilot, hb.custom_mode) == (mavlink.MAV_TYPE_SURFACE_BOAT, 3, MANUAL)
+    assert hb.base_mode == 1 | 64 and hb.system_status == mavlink.MAV_STATE_ACTIVE
+    ap.handle(command(mavlink.MAV_CMD_DO_SET_MODE, 1, HOLD), 0.0)
     hb = ap.heartbeat()
-    assert hb.base_mode & mavlink.MAV_MODE_FLAG_SAFETY_ARMED and hb.custom_mode == HOLD
-    set_mode = ap.handle(decoded(mavlink.MAVLink_set_mode_message(1, 1, GUIDED)), 0.0)
-    assert set_mode[0].command == mavlink.MAVLINK_MSG_ID_SET_MODE and ap.mode == GUIDED
+    assert hb.base_mode == 1 and hb.system_status == mavlink.MAV_STATE_STANDBY
+    ap.handle(command(mavlink.MAV_CMD_DO_SET_MODE, 1, GUIDED), 0.0)
+    assert ap.heartbeat().base_mode == 1 | 8  # GUIDED_ENABLED
+    assert ack_result(ap.handle(command(mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 1), 0.0)) == 0
+    assert ap.heartbeat().base_mode == 1 | 8 | 128
+    set_mode = ap.handle(decoded(mavlink.MAVLink_set_mode_message(1, 1, MANUAL)), 0.0)
+    assert set_mode[0].command == mavlink.MAVLINK_MSG_ID_SET_MODE and ap.mode == MANUAL
     assert ack_result(ap.handle(command(mavlink.MAV_CMD_DO_SET_MODE, 1, 99), 0.0)) == (
         mavlink.MAV_RESULT_DENIED
     )
-    assert ap.mode == GUIDED
 
 
-def test_every_command_gets_an_ack_and_others_vehicles_commands_are_ignored() -> None:
-    ap = Autopilot(OutputConfig(), SitlConfig())
-    replies = ap.handle(command(mavlink.MAV_CMD_DO_FLIGHTTERMINATION, 1), 0.0)
-    assert ack_result(replies) == mavlink.MAV_RESULT_UNSUPPORTED
+def test_commands_rover_lacks_are_unsupported_and_other_vehicles_are_ignored() -> None:
+    ap = rover()
+    for cmd in (mavlink.MAV_CMD_DO_SET_ACTUATOR, mavlink.MAV_CMD_DO_FLIGHTTERMINATION):
+        assert ack_result(ap.handle(command(cmd, 0.5, 0.5), 0.0)) == mavlink.MAV_RESULT_UNSUPPORTED
     assert ack_result(ap.handle(command(mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 0.5), 0.0)) == (
         mavlink.MAV_RESULT_DENIED
     )
@@ -80,91 +105,121 @@ def test_every_command_gets_an_ack_and_others_vehicles_commands_are_ignored() ->
     assert ack_result(ap.handle(as_int, 0.0)) == mavlink.MAV_RESULT_ACCEPTED and ap.armed
 
 
-def test_skid_override_in_manual_only_from_the_gcs_and_until_the_timeout() -> None:
-    ap = Autopilot(OutputConfig(), SitlConfig())  # rc_skid: steering ch1, throttle ch3
-    ap.armed = True
-    ap.handle(override({1: 1600, 3: 1700}, src=1), 0.0)  # not SYSID_MYGCS: ignored
-    assert ap.setpoints(0.0) == (0.0, 0.0)
-    ap.handle(override({1: 1600, 3: 1700}), 10.0)
-    left, right = ap.setpoints(10.0)
-    assert left == pytest.approx(0.5 + 0.25) and right == pytest.approx(0.5 - 0.25)
-    assert ap.setpoints(13.0) == (left, right)  # RC_OVERRIDE_TIME = 3 s
-    assert ap.setpoints(13.001) == (0.0, 0.0)
-    ap.handle(override({1: 1600, 3: 1700}), 20.0)
-    ap.handle(command(mavlink.MAV_CMD_DO_SET_MODE, 1, HOLD), 20.0)
-    assert ap.setpoints(20.0) == (0.0, 0.0)  # only MANUAL mixes RC into the thrusters
-    ap.handle(command(mavlink.MAV_CMD_DO_SET_MODE, 1, MANUAL), 20.0)
-    ap.handle(override({1: 0, 3: 0}), 20.5)  # 0 releases channels 1-8
-    assert ap.setpoints(20.5) == (0.0, 0.0)
-    ap.handle(override({1: 1600, 3: 1700}), 21.0)
-    ap.armed = False
-    assert ap.setpoints(21.0) == (0.0, 0.0)
+@pytest.mark.parametrize(
+    ("steer_type", "steering", "throttle", "expected"),
+    [
+        # RC control_in: steering (pwm - 1500) * 4500 / 400, throttle (pwm - 1500) * 100 / 400;
+        # mixer: left = t + s, right = t - s (of 4500 and 100); PWM = 1500 + 400 * motor
+        (3, 1500, 1700, (1700, 1700)),
+        (3, 1600, 1700, (1800, 1600)),  # s = 0.25, t = 0.5
+        (3, 1600, 1300, (1400, 1200)),  # astern: steering keeps its sense
+        (0, 1600, 1300, (1200, 1400)),  # Rover's default reverses steering astern
+        (3, 1900, 1900, (1900, 1500)),  # |s| + |t| = 2: MANUAL scales both by 1/2
+    ],
+)
+def test_manual_skid_outputs_with_the_shipped_parameters(
+    steer_type: int, steering: int, throttle: int, expected: tuple[int, int]
+) -> None:
+    ap = rover({**SHIPPED, "PILOT_STEER_TYPE": steer_type})
+    ap.handle(command(mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 1), 0.0)
+    fly(ap, 0.0, 0.2, {1: steering, 3: throttle})
+    assert servos(ap) == expected
 
 
-def test_passthrough_channels_and_actuators_drive_each_thruster() -> None:
-    ap = Autopilot(OutputConfig(mode="rc_passthrough"), SitlConfig())
-    ap.armed = True
-    ap.handle(command(mavlink.MAV_CMD_DO_SET_MODE, 1, HOLD), 0.0)  # any mode
-    ap.handle(override({9: 1900, 10: 1300}), 0.0)
-    assert ap.setpoints(1.0) == pytest.approx((1.0, -0.5))
-    ap.handle(override({9: 65534}), 1.0)  # UINT16_MAX - 1 releases channels 9-18
-    assert ap.setpoints(1.0) == pytest.approx((0.0, -0.5))
-
-    ap = Autopilot(OutputConfig(mode="actuator"), SitlConfig())
-    ap.armed = True
-    ack = ap.handle(command(mavlink.MAV_CMD_DO_SET_ACTUATOR, 0.25, -0.75), 0.0)
-    assert ack_result(ack) == mavlink.MAV_RESULT_ACCEPTED
-    ap.handle(command(mavlink.MAV_CMD_DO_SET_ACTUATOR, math.nan, 0.5), 0.0)  # NaN: unchanged
-    assert ap.setpoints(100.0) == (0.25, 0.5)  # no timeout on actuator values
-    assert ack_result(ap.handle(command(mavlink.MAV_CMD_DO_SET_ACTUATOR, 1, 1, 0, 0, 0, 0, 1),
-                                0.0)) == mavlink.MAV_RESULT_UNSUPPORTED  # fmt: skip
+def test_rover_defaults_shape_the_command_dead_zone_and_slew() -> None:
+    """A factory-fresh boat: RC3_DZ 30 and MOT_SLEWRATE 100 %/s on the throttle, SERVO1
+    steering (26) and SERVO3 throttle (70): the port thruster gets the steering."""
+    ap = rover()
+    ap.handle(command(mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 1), 0.0)
+    fly(ap, 0.0, 0.1, {1: 1500, 3: 1529})  # inside the dead zone
+    assert servos(ap) == (1500, 1500)
+    fly(ap, 0.1, 0.2, {1: 1500, 3: 1900})  # full throttle, slewed at 2 % per 20 ms loop
+    assert ap.pwm(1) == 1500 and 1500 < ap.pwm(3) < 1500 + 400 * 0.12
+    fly(ap, 0.2, 1.5, {1: 1500, 3: 1900})
+    assert servos(ap) == (1500, 1900)
 
 
-def test_params_read_list_and_set_rewire_the_outputs() -> None:
-    ap = Autopilot(OutputConfig(), SitlConfig(rc_override_time_s=1.5))
+def test_overrides_from_the_gcs_id_only_then_the_radio_failsafe_and_hold() -> None:
+    ap = rover(SHIPPED)
+    ap.handle(command(mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 1), 0.0)
+    ap.handle(override({1: 1500, 3: 1700}, src=1), 0.02)  # not SYSID_MYGCS: dropped
+    ap.update(0.02)
+    assert servos(ap) == (1500, 1500)
+    fly(ap, 0.02, 1.0, {1: 1500, 3: 1700})
+    assert servos(ap) == (1700, 1700)
+    fly(ap, 1.0, 1.5)  # the companion stops: control_in holds...
+    assert servos(ap) == (1700, 1700) and ap.mode == MANUAL
+    fly(ap, 1.5, 1.52)  # ... until 500 ms after the last valid input: the radio failsafe
+    assert servos(ap) == (1500, 1500) and ap.failsafe == {"Radio"}
+    fly(ap, 1.52, 3.0)  # FS_TIMEOUT 1.5 s later: FS_ACTION 2, HOLD
+    assert ap.mode == MANUAL
+    fly(ap, 3.0, 3.1)
+    assert ap.mode == HOLD and [m.text for m in ap.texts] == ["Radio Failsafe"]
+    ap.handle(command(mavlink.MAV_CMD_DO_SET_MODE, 1, MANUAL), 3.1)
+    fly(ap, 3.1, 3.2, {1: 1500, 3: 1600})
+    assert servos(ap) == (1600, 1600) and ap.failsafe == set()
+    assert ap.texts[-1].text == "Radio Failsafe Cleared"
+
+
+def test_rc_passthrough_fails_the_motors_pre_arm_check_and_ignores_disarming() -> None:
+    ap = rover({"SERVO1_FUNCTION": 59, "SERVO3_FUNCTION": 60})  # RCIN9, RCIN10
+    replies = ap.handle(command(mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 1), 0.0)
+    assert ack_result(replies) == mavlink.MAV_RESULT_FAILED and not ap.armed
+    texts = [r.text for r in replies if r.get_type() == "STATUSTEXT"]
+    # STATUSTEXT holds 50 characters of "PreArm: no motor, sail or scripting outputs defined"
+    assert texts == ["PreArm: no motor, sail or scripting outputs define"]
+    fly(ap, 0.0, 0.1, {9: 1900, 10: 1300})
+    assert servos(ap) == (1900, 1300)  # disarmed, and yet the thrusters run
+    fly(ap, 0.1, 5.0)  # overrides expire, the failsafe triggers: the PWMs stay
+    assert servos(ap) == (1900, 1300)
+
+
+def test_params_list_read_set_typed_and_the_gcs_id_moves() -> None:
+    ap = rover()
     listed = ap.handle(decoded(mavlink.MAVLink_param_request_list_message(1, 1)), 0.0)
-    names = {p.param_id for p in listed}
-    assert {"RC_OVERRIDE_TIME", "SERVO1_FUNCTION", "SERVO3_FUNCTION", "SYSID_THISMAV"} <= names
+    assert len(listed) == len(rover_defaults("4.5"))
+    assert [p.param_index for p in listed] == list(range(len(listed)))
     assert all(p.param_count == len(listed) for p in listed)
     (value,) = ap.handle(
         decoded(mavlink.MAVLink_param_request_read_message(1, 1, b"RC_OVERRIDE_TIME", -1)), 0.0
     )
-    assert value.param_value == 1.5
-    ap.armed = True
-    ap.handle(override({1: 1500, 3: 1900}), 0.0)
-    assert ap.setpoints(0.0) == (1.0, 1.0)
-    # swap the thruster wiring as a miswired boat would have it
-    for servo, function in ((1, 74), (3, 73)):
-        name = f"SERVO{servo}_FUNCTION".encode()
-        ap.handle(decoded(mavlink.MAVLink_param_set_message(1, 1, name, function, 9)), 0.0)
-    ap.handle(override({1: 1700}), 0.0)
-    left, right = ap.setpoints(0.0)
-    assert left < right
-    (ro,) = ap.handle(decoded(mavlink.MAVLink_param_set_message(1, 1, b"SYSID_THISMAV", 5, 9)), 0)
-    assert ro.param_value == 1.0
+    assert (value.param_value, value.param_index) == (3.0, -1)
+    unknown = decoded(mavlink.MAVLink_param_set_message(1, 1, b"NO_SUCH_PARAM", 1.0, 9))
+    assert ap.handle(unknown, 0.0) == []
+    (mygcs,) = ap.handle(decoded(mavlink.MAVLink_param_set_message(1, 1, b"SYSID_MYGCS", 7.4, 9)),
+                         0.0)  # fmt: skip
+    assert mygcs.param_value == 7.0 and mygcs.param_type == mavlink.MAV_PARAM_TYPE_INT16
+    ap.handle(command(mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 1), 0.0)
+    fly(ap, 0.0, 1.5, {3: 1900})  # from 255: no longer the GCS
+    assert ap.pwm(3) == 1500
+    ap4 = rover(firmware="4.7")
+    assert "MAV_GCS_SYSID" in ap4.params and "SYSID_MYGCS" not in ap4.params
 
 
-def test_streams_follow_their_intervals_and_set_message_interval() -> None:
-    ap = Autopilot(OutputConfig(), SitlConfig(stream_rate_hz=4.0, ais_interval_s=3.0))
-    times = [k * 0.001 for k in range(10001)]  # 10 s at 1 kHz
+def test_streams_as_rover_defaults_and_set_message_interval_rules() -> None:
+    ap = rover()
     counts: dict[int, int] = {}
-    for t in times:
-        for msg_id in ap.due(t):
+    for k in range(10001):  # 10 s at 1 kHz
+        for msg_id in ap.due(k * 0.001):
             counts[msg_id] = counts.get(msg_id, 0) + 1
     assert counts[mavlink.MAVLINK_MSG_ID_HEARTBEAT] == 11  # t = 0, 1, ..., 10
-    assert counts[mavlink.MAVLINK_MSG_ID_ATTITUDE] == 41
-    assert counts[mavlink.MAVLINK_MSG_ID_AIS_VESSEL] == 4  # 0, 3, 6, 9
+    assert counts[mavlink.MAVLINK_MSG_ID_ATTITUDE] == 11  # SR0_EXTRA1 = 1 Hz
+    assert mavlink.MAVLINK_MSG_ID_AIS_VESSEL not in counts  # SR0_ADSB = 0
     att = mavlink.MAVLINK_MSG_ID_ATTITUDE
     ack = ap.handle(command(mavlink.MAV_CMD_SET_MESSAGE_INTERVAL, att, 20000), 10.0)
-    assert ack_result(ack) == mavlink.MAV_RESULT_ACCEPTED
+    assert ack_result(ack) == mavlink.MAV_RESULT_ACCEPTED  # 4.5 raises it to 25 ms
     n = sum(att in ap.due(10.0 + k * 0.001) for k in range(1, 1001))
-    assert n == 1 + 50  # at once, then on the 20 ms grid up to t = 11 s
+    assert n == 40
     replies = ap.handle(command(mavlink.MAV_CMD_GET_MESSAGE_INTERVAL, att), 11.0)
-    assert [r.interval_us for r in replies if r.get_type() == "MESSAGE_INTERVAL"] == [20000]
+    assert [r.interval_us for r in replies if r.get_type() == "MESSAGE_INTERVAL"] == [25000]
     ap.handle(command(mavlink.MAV_CMD_SET_MESSAGE_INTERVAL, att, -1), 11.0)
     assert not any(att in ap.due(11.0 + k * 0.01) for k in range(300))
     assert ack_result(ap.handle(command(mavlink.MAV_CMD_SET_MESSAGE_INTERVAL, 9999, 1e5), 0)) == (
-        mavlink.MAV_RESULT_UNSUPPORTED
+        mavlink.MAV_RESULT_DENIED
+    )
+    ap7 = rover(firmware="4.7")  # 4.7 denies faster than 0.8 x the 50 Hz loop
+    assert ack_result(ap7.handle(command(mavlink.MAV_CMD_SET_MESSAGE_INTERVAL, att, 20000), 0)) == (
+        mavlink.MAV_RESULT_DENIED
     )
     ap.handle(command(mavlink.MAV_CMD_REQUEST_MESSAGE, mavlink.MAVLINK_MSG_ID_AUTOPILOT_VERSION), 0)
     assert ap.due(11.5) == [mavlink.MAVLINK_MSG_ID_AUTOPILOT_VERSION]
@@ -175,7 +230,6 @@ MISSION = {
     "origin": {"lat_deg": 50.0, "lon_deg": -4.0},
     "trajectory": {"type": "line", "start_m": [0.0, 0.0], "velocity_mps": [0.0, 0.0]},
     "initial_state": {"u_mps": 0.0, "heading_deg": 30.0},
-    "output": {"mode": "actuator"},
     "targets": [
         {"name": "ship", "r_min_m": 5.0, "position_m": [100.0, 0.0], "velocity_mps": [0.0, 2.0],
          "mmsi": 235000001, "track_id": 7},
@@ -183,13 +237,20 @@ MISSION = {
 }  # fmt: skip
 
 
-def test_simulation_reaches_the_drag_balance_and_reports_it() -> None:
-    sim = Simulation(parse_mission(MISSION))
-    sim.autopilot.armed = True
-    sim.autopilot.actuators[:2] = [0.4, 0.4]
-    for _ in range(20000):
+def drive(sim: Simulation, steps: int, throttle_pwm: int) -> tuple[float, ...]:
+    """Arm, then `steps` physics steps with a throttle override every 100 steps."""
+    sim.receive(command(mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 1))
+    for k in range(steps):
+        if k % 100 == 0:
+            sim.receive(override({1: 1500, 3: throttle_pwm}))
         row = sim.step()
-    tau_x = 2 * 0.4 * 2250.0
+    return row
+
+
+def test_simulation_reaches_the_drag_balance_and_reports_it() -> None:
+    sim = Simulation(parse_mission(MISSION), params=SHIPPED)
+    row = drive(sim, 20000, 1660)  # throttle 40 %: both thrusters at setpoint 0.4
+    tau_x = 2 * 2250.0 * (1659 - 1500) / 400  # 40 % is 0.39999998 in float: PWM 1659, not 1660
     assert row[sim.columns.index("tau_x")] == pytest.approx(tau_x)
     assert sim.state.u == pytest.approx(steady_surge_speed(VesselParams(), tau_x), rel=1e-6)
     assert sim.state.psi == pytest.approx(math.radians(30.0))
@@ -198,12 +259,9 @@ def test_simulation_reaches_the_drag_balance_and_reports_it() -> None:
 
 def test_realism_mismatch_and_lag_change_the_plant() -> None:
     m = parse_mission({**MISSION, "sitl": {"realism": {"drag_scale": 1.5, "thruster_lag_s": 1.0}}})
-    sim = Simulation(m)
+    sim = Simulation(m, params=SHIPPED)
     assert sim.plant == dataclasses.replace(m.vehicle).scaled(drag=1.5)
-    sim.autopilot.armed = True
-    sim.autopilot.actuators[:2] = [1.0, 1.0]
-    for _ in range(1000):
-        row = sim.step()
+    row = drive(sim, 1020, 1900)  # full throttle from the first 20 ms loop on
     t_left = row[sim.columns.index("t_left")]
     assert t_left == pytest.approx(2250.0 * (1 - math.exp(-1.0)), rel=1e-3)
 
@@ -243,3 +301,56 @@ def test_ground_truth_round_trip_and_torn_last_line(tmp_path) -> None:
 def test_bad_endpoints_are_rejected(text: str) -> None:
     with pytest.raises(ValueError):
         parse_udp_endpoint(text)
+
+
+def test_position_is_zero_until_the_ekf_has_an_origin() -> None:
+    sim = Simulation(parse_mission({**MISSION, "sitl": {"ekf_startup_s": 1.5}}))
+    sim.receive(command(mavlink.MAV_CMD_SET_MESSAGE_INTERVAL, 33, 100000))  # 10 Hz
+    fixes = []
+    for _ in range(3000):
+        sim.step()
+        fixes += [(sim.t, m.lat, m.lon) for m in sim.outgoing()
+                  if m.get_type() == "GLOBAL_POSITION_INT"]  # fmt: skip
+    assert all((lat, lon) == (0, 0) for t, lat, lon in fixes if t < 1.5 - 1e-9)
+    assert all(lat != 0 and lon != 0 for t, lat, lon in fixes if t >= 1.5)
+    assert sum(t >= 1.5 for t, _, _ in fixes) >= 14
+
+
+def test_ais_vessel_only_when_asked_one_vessel_per_message_round_robin() -> None:
+    targets = [
+        {"name": f"v{i}", "r_min_m": 5.0, "position_m": [100.0 + 10 * i, 0.0],
+         "mmsi": 235000001 + i}
+        for i in range(3)
+    ]  # fmt: skip
+    m = parse_mission({**MISSION, "targets": targets, "sitl": {"ais_interval_s": 1.0}})
+    sim = Simulation(m)
+
+    def ais_for(seconds: float) -> list:
+        out = []
+        for _ in range(round(seconds * sim.physics_hz)):
+            sim.step()
+            out += [m for m in sim.outgoing() if m.get_type() == "AIS_VESSEL"]
+        return out
+
+    assert ais_for(3.0) == []  # SR0_ADSB = 0: nothing until asked
+    ack = sim.receive(command(mavlink.MAV_CMD_SET_MESSAGE_INTERVAL, 301, 250000))
+    assert ack_result(ack) == mavlink.MAV_RESULT_ACCEPTED
+    got = ais_for(3.0)
+    # 4 Hz asks, one vessel each, a vessel only when its report is newer than its last send
+    assert sorted({m.MMSI for m in got}) == [235000001, 235000002, 235000003]
+    assert len(got) == 9  # each vessel once per 1 s report
+    first = got[0]
+    assert first.flags & mavlink.AIS_FLAGS_VALID_VELOCITY and first.velocity == 0
+    assert first.heading == 51100 and first.COG == 36000  # stationary: not available (4.5)
+
+
+def test_radar_tracks_come_once_a_sweep_from_the_radar_driver() -> None:
+    m = parse_mission({**MISSION, "sitl": {"radar_interval_s": 0.5}})
+    sim = Simulation(m)
+    tracks = []
+    for _ in range(2000):
+        sim.step()
+        tracks += [(sim.t, t) for t in sim.radar_tracks()]
+        assert all(x.get_type() != "FOLLOW_TARGET" for x in sim.outgoing())
+    assert [round(t, 3) for t, _ in tracks] == [0.001, 0.501, 1.001, 1.501]
+    assert all(t.custom_state == 7 for _, t in tracks)

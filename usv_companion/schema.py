@@ -160,6 +160,16 @@ def _convert(tp: Any, value: Any, path: str, meta: dict[str, Any]) -> Any:
         if not isinstance(value, list):
             raise ConfigError(path, f"expected a list, got {_describe(value)}")
         return [_convert(item, v, _join(path, i), meta) for i, v in enumerate(value)]
+    if origin is dict:
+        item = get_args(tp)[1]
+        if not isinstance(value, dict):
+            raise ConfigError(path, f"expected a mapping, got {_describe(value)}")
+        out = {}
+        for k, v in value.items():
+            if not isinstance(k, str):
+                raise ConfigError(path, f"keys must be text, got {_describe(k)}")
+            out[k] = _convert(item, v, _join(path, k), meta)
+        return out
     if dataclasses.is_dataclass(tp):
         return load(tp, value, path)
     if tp is bool:
@@ -238,6 +248,8 @@ def _type_name(tp: Any) -> str:
         return "[" + ", ".join(_type_name(a) for a in get_args(tp)) + "]"
     if origin is list:
         return f"list of {_type_name(get_args(tp)[0])}"
+    if origin is dict:
+        return f"mapping of text to {_type_name(get_args(tp)[1])}"
     if dataclasses.is_dataclass(tp):
         return "mapping"
     return {float: "number", int: "integer", bool: "boolean", str: "text"}.get(tp, str(tp))

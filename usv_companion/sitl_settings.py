@@ -9,6 +9,7 @@ autopilot parameters it boots with.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Literal
 
 from usv_companion.mavlink.signing import SigningConfig
 from usv_companion.realism import RealismConfig
@@ -59,38 +60,38 @@ class SitlConfig:
         RealismConfig(),
         doc="corruptions of what the SITL reports and how its plant responds (all off)",
     )
-    stream_rate_hz: float = spec(
-        1.0,
-        doc="default rate of every streamed telemetry message but HEARTBEAT (ArduPilot "
-        "Rover's SRx_* default); MAV_CMD_SET_MESSAGE_INTERVAL changes it per message",
-        unit="Hz",
+    firmware: Literal["4.5", "4.7"] = spec(
+        "4.5",
+        doc="the ArduPilot Rover release imitated: parameter names (4.7 renames SYSID_MYGCS "
+        "to MAV_GCS_SYSID, SR0_ to MAV1_), SET_MESSAGE_INTERVAL's rules, AIS_VESSEL's units",
+    )
+    params: dict[str, float] = spec(
+        {},
+        doc="autopilot parameters set at boot, after Rover's defaults and any `sitl --params` "
+        "file (a factory-fresh boat when empty)",
+    )
+    ekf_startup_s: float = spec(
+        2.0,
+        doc="after each boot, GLOBAL_POSITION_INT reports lat = lon = 0 this long, as Rover "
+        "does until its EKF has an origin",
+        unit="s",
         ge=0,
-        le=500,
+        le=600,
     )
     ais_interval_s: float = spec(
-        3.0, doc="interval of AIS_VESSEL reports of each target with an mmsi", unit="s", gt=0
+        3.0,
+        doc="interval of the AIS position reports each target with an mmsi transmits (what "
+        "the autopilot's AIS receiver hears; it sends AIS_VESSEL only when asked)",
+        unit="s",
+        gt=0,
     )
     radar_interval_s: float = spec(
         2.5,
         doc="interval of FOLLOW_TARGET radar tracks of each target with a track_id "
-        "(one 24 rpm antenna sweep)",
+        "(one 24 rpm antenna sweep), sent by a radar driver: the autopilot's system, "
+        "component MAV_COMP_ID_PERIPHERAL (158)",
         unit="s",
         gt=0,
-    )
-    rc_override_time_s: float = spec(
-        3.0,
-        doc="RC_OVERRIDE_TIME: an RC override expires this long after its last message; "
-        "-1 never, 0 ignores overrides",
-        unit="s",
-        ge=-1,
-        le=120,
-    )
-    gcs_sysid: int = spec(
-        255,
-        doc="SYSID_MYGCS: RC_CHANNELS_OVERRIDE is accepted only from this system id, "
-        "as in ArduPilot",
-        ge=1,
-        le=255,
     )
     seed: int = spec(0, doc="seed of the noise and packet-loss generator (--seed overrides)", ge=0)
     faults: FaultConfig = spec(FaultConfig(), doc="injected faults (all off)")

@@ -12,10 +12,12 @@ import math
 import re
 import struct
 from dataclasses import dataclass
+from pathlib import Path
 
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
 from sitl.rover.overrides import RC_OPTIONS_DEFAULT, check_firmware
+from usv_companion.schema import SetupError
 
 INT8 = mavlink.MAV_PARAM_TYPE_INT8
 INT16 = mavlink.MAV_PARAM_TYPE_INT16
@@ -238,3 +240,18 @@ def parse_param_file(text: str) -> dict[str, float]:
                              f"(1-{MAX_NAME_LEN} of A-Z, 0-9, _)")
         out[name] = _number(value, lineno)
     return out
+
+
+def read_param_file(path: str | Path) -> dict[str, float]:
+    """`parse_param_file` of a file; SetupError("PATH: line N: reason") if it cannot be used."""
+    p = Path(path)
+    try:
+        text = p.read_bytes().decode("utf-8")
+    except OSError as e:
+        raise SetupError(f"{p}: cannot read the parameter file ({e.strerror})") from None
+    except UnicodeDecodeError:
+        raise SetupError(f"{p}: not a parameter file (not UTF-8 text)") from None
+    try:
+        return parse_param_file(text)
+    except ValueError as e:
+        raise SetupError(f"{p}: {e}") from None
