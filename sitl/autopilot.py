@@ -113,6 +113,7 @@ class ParamTable:
             name, self.values[name], self.types[name], count=len(self.values), index=index
         )
         fields["param_id"] = str(fields["param_id"]).encode()
+        fields["param_index"] = index & 0xFFFF  # -1 is 65535 on the wire (uint16)
         return mavlink.MAVLink_param_value_message(**fields)
 
     def gcs_sysid(self) -> tuple[int, int]:

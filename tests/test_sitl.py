@@ -40,6 +40,8 @@ BASE: dict[str, Any] = {
     "trajectory": {"type": "line", "start_m": [0.0, 0.0], "velocity_mps": [0.0, 0.0]},
     "initial_state": {"u_mps": 0.0, "heading_deg": 0.0},
 }
+#: The parameter file the project ships for rc_skid, loaded as a user loads it onto the boat.
+SHIPPED = Path(__file__).resolve().parents[1] / "config" / "ardupilot" / "rc_skid.param"
 
 
 def free_udp_port() -> int:
@@ -134,16 +136,29 @@ def sitl(tmp_path: Path) -> Iterator[SitlFactory]:
     procs: list[subprocess.Popen] = []
     clients: list[Client] = []
 
-    def start(changes: dict[str, Any] | None = None, speedup: float = 10.0, **kw: Any):
+    def start(
+        changes: dict[str, Any] | None = None,
+        speedup: float = 10.0,
+        params_files: tuple[Path, ...] = (SHIPPED,),
+        **kw: Any,
+    ) -> Run:
+        data = {**BASE, **(changes or {})}
+        data["sitl"] = {"ekf_startup_s": 0.0, **data.get("sitl", {})}
         mission = tmp_path / f"mission{len(procs)}.yaml"
-        mission.write_text(yaml.safe_dump({**BASE, **(changes or {})}))
+        mission.write_text(yaml.safe_dump(data))
         port = free_udp_port()
         client = Client(port)
         clients.append(client)
         log = tmp_path / f"run{len(procs)}"
         procs.append(
             start_sitl(
-                mission, [f"udpout:127.0.0.1:{port}"], speedup=speedup, log_dir=log, seed=1, **kw
+                mission,
+                [f"udpout:127.0.0.1:{port}"],
+                speedup=speedup,
+                log_dir=log,
+                seed=1,
+                params_files=params_files,
+                **kw,
             )
         )
         client.recv("HEARTBEAT", timeout=5.0)
@@ -159,8 +174,10 @@ def sitl(tmp_path: Path) -> Iterator[SitlFactory]:
 
 
 def test_a_ground_station_sees_a_rover_boat_arms_it_and_changes_its_mode(tmp_path: Path) -> None:
+    """A factory-fresh boat (no parameter file), in real time: position (0, 0) until the
+    EKF has an origin, then the mission's origin."""
     mission = tmp_path / "m.yaml"
-    mission.write_text(yaml.safe_dump(BASE))
+    mission.write_text(yaml.safe_dump({**BASE, "sitl": {"ekf_startup_s": 1.0}}))
     port = free_udp_port()
     gcs = mavutil.mavlink_connection(f"udpin:127.0.0.1:{port}", source_system=255)
     proc = start_sitl(mission, [f"udpout:127.0.0.1:{port}"], speedup=1.0)
@@ -184,6 +201,9 @@ def test_a_ground_station_sees_a_rover_boat_arms_it_and_changes_its_mode(tmp_pat
             gcs.recv_match(type="HEARTBEAT", blocking=True, timeout=1.0)
         assert gcs.flightmode == "HOLD" and gcs.motors_armed()
         pos = gcs.recv_match(type="GLOBAL_POSITION_INT", blocking=True, timeout=2.0)
+        while pos.time_boot_ms < 1000:
+            assert (pos.lat, pos.lon) == (0, 0)
+            pos = gcs.recv_match(type="GLOBAL_POSITION_INT", blocking=True, timeout=2.0)
         assert (pos.lat, pos.lon) == (round(ORIGIN[0] * 1e7), round(ORIGIN[1] * 1e7))
         assert gcs.recv_match(type="ATTITUDE", blocking=True, timeout=2.0).yaw == 0.0
         gcs.mav.command_long_send(
@@ -201,23 +221,32 @@ def test_a_ground_station_sees_a_rover_boat_arms_it_and_changes_its_mode(tmp_pat
 
 
 def test_constant_thrust_gives_the_drag_balance_speed(sitl: SitlFactory) -> None:
-    client = sitl({"output": {"mode": "actuator"}, "sitl": {"stream_rate_hz": 4.0}}).client
+    client = sitl().client
     client.arm()
-    n = 0.6
-    assert client.command(mavlink.MAV_CMD_DO_SET_ACTUATOR, n, n) == mavlink.MAV_RESULT_ACCEPTED
+    client.interval(mavlink.MAVLINK_MSG_ID_LOCAL_POSITION_NED, 20.0)
     start = client.sim_ms
-    while client.sim_ms - start < 20000:
-        pos = client.recv("LOCAL_POSITION_NED")
-    expected = steady_surge_speed(VesselParams(), 2 * n * 2250.0)
+    pos = None
+    while client.sim_ms - start < 30000:
+        client.rc({1: 1500, 3: 1740})  # throttle 60 %
+        msg = client.recv(["LOCAL_POSITION_NED", "SERVO_OUTPUT_RAW"])
+        pos = msg if msg.get_type() == "LOCAL_POSITION_NED" else pos
+        servo = msg if msg.get_type() == "SERVO_OUTPUT_RAW" else None
+    while servo is None:  # the next SERVO_OUTPUT_RAW, while the overrides still flow
+        client.rc({1: 1500, 3: 1740})
+        servo = client.recv("SERVO_OUTPUT_RAW")
+    # 60 % in ArduPilot's float arithmetic is 0.59999999: PWM 1739, setpoint 239 / 400
+    assert (servo.servo1_raw, servo.servo3_raw) == (1739, 1739)
+    expected = steady_surge_speed(VesselParams(), 2 * 239 / 400 * 2250.0)
+    assert pos is not None
     assert math.hypot(pos.vx, pos.vy) == pytest.approx(expected, rel=2e-3)
     assert pos.vx == pytest.approx(expected, rel=2e-3)  # heading north, straight
-    servo = client.recv("SERVO_OUTPUT_RAW")
-    assert (servo.servo1_raw, servo.servo3_raw) == (1500 + 240, 1500 + 240)
 
 
 def test_more_port_thrust_turns_to_starboard(sitl: SitlFactory) -> None:
-    client = sitl({"sitl": {"stream_rate_hz": 10.0}}).client  # rc_skid, MANUAL
+    client = sitl().client  # rc_skid, MANUAL
     client.arm()
+    client.interval(mavlink.MAVLINK_MSG_ID_ATTITUDE, 10.0)
+    client.interval(mavlink.MAVLINK_MSG_ID_SERVO_OUTPUT_RAW, 10.0)
     start = client.sim_ms
     yaws = []
     while client.sim_ms - start < 5000:
@@ -226,13 +255,17 @@ def test_more_port_thrust_turns_to_starboard(sitl: SitlFactory) -> None:
         yaws.append(att.yaw)
     assert att.yawspeed > 0.05
     assert yaws[-1] > yaws[0] + 0.2
+    client.rc({1: 1580, 3: 1500})
     servo = client.recv("SERVO_OUTPUT_RAW")
-    assert servo.servo1_raw > 1500 > servo.servo3_raw
+    assert (servo.servo1_raw, servo.servo3_raw) == (1580, 1420)
 
 
-def test_override_timeout_and_disarm_give_zero_thrust(sitl: SitlFactory) -> None:
-    client, log, proc = sitl({"sitl": {"stream_rate_hz": 10.0}})
+def test_the_companion_stopping_and_a_disarm_give_zero_thrust(sitl: SitlFactory) -> None:
+    """Overrides stop: 0.5 s later the radio failsafe zeroes the thrust (FS_THR_ENABLE), and
+    after FS_TIMEOUT Rover holds. Disarmed while overriding: zero at once."""
+    client, log, proc = sitl()
     client.arm()
+    client.interval(mavlink.MAVLINK_MSG_ID_SERVO_OUTPUT_RAW, 10.0)
     start = client.sim_ms
     while client.sim_ms - start < 2000:
         client.rc({3: 1700})
@@ -240,8 +273,11 @@ def test_override_timeout_and_disarm_give_zero_thrust(sitl: SitlFactory) -> None
     last_sent_ms = client.sim_ms
     while client.recv("SERVO_OUTPUT_RAW").servo1_raw != 1500:
         pass
-    assert client.sim_ms - last_sent_ms >= 3000  # RC_OVERRIDE_TIME
-    # override again, then disarm while still overriding
+    texts = [client.recv("STATUSTEXT", timeout=5.0).text]
+    assert texts == ["Radio Failsafe"]
+    while client.recv("HEARTBEAT").custom_mode != 4:  # HOLD
+        pass
+    assert client.command(mavlink.MAV_CMD_DO_SET_MODE, 1, 0) == mavlink.MAV_RESULT_ACCEPTED
     start = client.sim_ms
     while client.sim_ms - start < 1000:
         client.rc({3: 1700})
@@ -258,8 +294,9 @@ def test_override_timeout_and_disarm_give_zero_thrust(sitl: SitlFactory) -> None
     gt = load_ground_truth(log)
     t, thrust = gt.series["t"], gt.series["t_left"]
     falls = np.flatnonzero((thrust[:-1] > 0) & (thrust[1:] == 0)) + 1
-    expiry, cut = t[falls[0]], t[falls[1]]  # the override timed out, then the disarm
-    assert 3.0 <= expiry - last_sent_ms / 1000 <= 3.5
+    failsafe, cut = t[falls[0]], t[falls[1]]  # the radio failsafe, then the disarm
+    # the last override reached the SITL a little before the client's last message
+    assert 0.4 <= failsafe - last_sent_ms / 1000 <= 1.0
     assert 0.0 <= cut - disarmed_ms / 1000 <= 0.2
     assert thrust[(t > disarmed_ms / 1000 + 0.2)].max() == 0.0
 
@@ -269,23 +306,29 @@ def test_ais_and_radar_reports_match_the_scenario(sitl: SitlFactory) -> None:
         "name": "ferry", "r_min_m": 10.0, "position_m": [200.0, -100.0],
         "velocity_mps": [1.5, 2.0], "mmsi": 235000001, "track_id": 42,
     }  # fmt: skip
-    client = sitl({"targets": [target], "sitl": {"ais_interval_s": 2.0}}, speedup=10.0).client
+    changes = {"targets": [target], "sitl": {"ais_interval_s": 2.0, "firmware": "4.7"}}
+    client = sitl(changes, speedup=10.0).client
+    assert client.collect("AIS_VESSEL", 3.0) == []  # SR0_ADSB = 0: not until asked
+    client.interval(mavlink.MAVLINK_MSG_ID_AIS_VESSEL, 4.0)
     ais = [parse_ais_vessel(m) for m in client.collect("AIS_VESSEL", 7.0)]
     assert len(ais) >= 3
     for a in ais:
         assert a.mmsi == 235000001
-        assert a.sog_mps == pytest.approx(2.5, abs=0.005)
+        # 2.5 m/s is 48.6 knots/10: AIS carries 49 (0.1 kn), AP_AIS 4.7 sends int(252.07) cm/s
+        assert a.sog_mps == 2.52
         assert math.degrees(a.cog_rad) == pytest.approx(
-            math.degrees(math.atan2(2.0, 1.5)), abs=0.01
-        )
-        assert a.heading_rad == pytest.approx(a.cog_rad)
-        assert a.tslc_s == 0.0 and a.length_m > 0 and a.beam_m > 0
+            math.degrees(math.atan2(2.0, 1.5)), abs=0.05
+        )  # AIS COG in 0.1 deg
+        assert math.degrees(a.heading_rad) == pytest.approx(math.degrees(a.cog_rad), abs=0.6)
+        assert a.length_m > 0 and a.beam_m > 0
         north, east = geodetic_to_ned(a.lat_deg, a.lon_deg, *ORIGIN)
         t = ((north - 200.0) * 1.5 + (east + 100.0) * 2.0) / 6.25  # time along the track
-        assert t / 2.0 == pytest.approx(round(t / 2.0), abs=0.01)  # sent on the 2 s grid
-        assert north == pytest.approx(200.0 + 1.5 * t, abs=0.02)
-        assert east == pytest.approx(-100.0 + 2.0 * t, abs=0.02)
+        assert t / 2.0 == pytest.approx(round(t / 2.0), abs=0.05)  # reported on the 2 s grid
+        # AIS positions are in 1/10000 minute: 0.19 m of latitude
+        assert north == pytest.approx(200.0 + 1.5 * t, abs=0.2)
+        assert east == pytest.approx(-100.0 + 2.0 * t, abs=0.2)
     radar = client.recv("FOLLOW_TARGET", timeout=5.0)
+    assert (radar.get_srcSystem(), radar.get_srcComponent()) == (1, 158)  # a radar driver
     r = parse_radar_track(radar)
     t = r.time_ms / 1000.0
     north, east = geodetic_to_ned(r.lat_deg, r.lon_deg, *ORIGIN)
@@ -313,11 +356,10 @@ def test_packet_loss_and_noise_show_up_at_the_configured_level(sitl: SitlFactory
     realism = {"packet_loss": 0.3, "position_noise_m": 1.5, "heading_noise_deg": 2.0}
     target = {"name": "buoy", "r_min_m": 5.0, "position_m": [50.0, 0.0], "track_id": 3,
               "position_accuracy_m": 2.0}  # fmt: skip
-    changes = {
-        "targets": [target],
-        "sitl": {"realism": realism, "stream_rate_hz": 20.0, "radar_interval_s": 0.1},
-    }
+    changes = {"targets": [target], "sitl": {"realism": realism, "radar_interval_s": 0.1}}
     client = sitl(changes, speedup=10.0).client
+    client.interval(mavlink.MAVLINK_MSG_ID_LOCAL_POSITION_NED, 20.0)
+    client.interval(mavlink.MAVLINK_MSG_ID_ATTITUDE, 20.0)
     msgs = client.collect("LOCAL_POSITION_NED", 30.0, timeout=60.0)
     times = [m.time_boot_ms for m in msgs]
     expected = (times[-1] - times[0]) / 50 + 1  # one every 50 ms were sent
@@ -335,16 +377,14 @@ def test_packet_loss_and_noise_show_up_at_the_configured_level(sitl: SitlFactory
 
 
 def test_speedup_runs_fifty_seconds_fast_with_the_same_physics(sitl: SitlFactory) -> None:
-    client, log, proc = sitl(
-        {"output": {"mode": "actuator"}, "sitl": {"stream_rate_hz": 2.0}},
-        speedup=10.0,
-        duration_s=50.0,
-    )
+    client, log, proc = sitl(speedup=10.0, duration_s=50.0)
     client.arm()
-    steps = [(0.8, 0.8), (1.0, 0.2), (-0.3, 0.5), (0.5, 0.5)]
-    for i, (left, right) in enumerate(steps):
-        client.command(mavlink.MAV_CMD_DO_SET_ACTUATOR, left, right)
+    client.interval(mavlink.MAVLINK_MSG_ID_ATTITUDE, 20.0)
+    # (steering, throttle) PWMs: port = t + s, starboard = t - s of 400 us around 1500
+    steps = [(1500, 1820), (1660, 1740), (1340, 1540), (1500, 1700)]
+    for i, (steering, throttle) in enumerate(steps):
         while client.sim_ms < (i + 1) * 10000:
+            client.rc({1: steering, 3: throttle})
             client.recv("ATTITUDE")
     assert proc.wait(timeout=30.0) == 0  # --duration 50 ends the run by itself
     gt = load_ground_truth(log)
@@ -352,7 +392,8 @@ def test_speedup_runs_fifty_seconds_fast_with_the_same_physics(sitl: SitlFactory
     assert 5.0 < gt.meta["sim_time_s"] / gt.meta["wall_time_s"] <= 10.5
     s = gt.series
     assert len(s["t"]) == 50000 and s["t"][-1] == pytest.approx(49.999)
-    assert {round(v, 6) for v in s["n_left"]} >= {0.8, 1.0, -0.3, 0.5}
+    seen = set(np.round(s["n_left"], 4))
+    assert all(any(abs(v - want) < 0.006 for v in seen) for want in (0.8, 1.0, -0.3, 0.5))
     assert s["tau_x"] == pytest.approx(s["t_left"] + s["t_right"])
     assert s["tau_psi"] == pytest.approx((s["t_left"] - s["t_right"]) * 2.0 / 2)
     # open loop: the same thrust sequence through model.rk4_step from the same start

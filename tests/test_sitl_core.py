@@ -183,7 +183,7 @@ def test_params_list_read_set_typed_and_the_gcs_id_moves() -> None:
     (value,) = ap.handle(
         decoded(mavlink.MAVLink_param_request_read_message(1, 1, b"RC_OVERRIDE_TIME", -1)), 0.0
     )
-    assert (value.param_value, value.param_index) == (3.0, -1)
+    assert (value.param_value, value.param_index) == (3.0, 65535)  # -1 as uint16
     unknown = decoded(mavlink.MAVLink_param_set_message(1, 1, b"NO_SUCH_PARAM", 1.0, 9))
     assert ap.handle(unknown, 0.0) == []
     (mygcs,) = ap.handle(decoded(mavlink.MAVLink_param_set_message(1, 1, b"SYSID_MYGCS", 7.4, 9)),
