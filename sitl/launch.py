@@ -8,6 +8,14 @@ import sys
 from collections.abc import Sequence
 from pathlib import Path
 
+#: The parameter files shipped for each output mode, loaded as a user loads them onto a boat.
+PARAM_FILES = Path(__file__).resolve().parents[1] / "config" / "ardupilot"
+
+
+def shipped_params(output_mode: str) -> Path:
+    """The shipped parameter file for an `output.mode` (config/ardupilot/MODE.param)."""
+    return PARAM_FILES / f"{output_mode}.param"
+
 
 def sitl_argv(
     mission: str | Path,

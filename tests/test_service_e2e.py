@@ -21,7 +21,7 @@ import yaml
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
 from sitl.groundtruth import load_ground_truth
-from sitl.launch import start_sitl, stop_sitl
+from sitl.launch import shipped_params, start_sitl, stop_sitl
 from usv_companion import assemble
 from usv_companion.geo import ned_to_geodetic
 from usv_companion.harness.pilot import Pilot, free_udp_port, until_bound
@@ -124,8 +124,14 @@ class Rig:
 
 @asynccontextmanager
 async def rig(
-    tmp_path: Path, mission_path: Path, mode: str | None = None, pilot_wire: Wire | None = None
+    tmp_path: Path,
+    mission_path: Path,
+    mode: str | None = None,
+    pilot_wire: Wire | None = None,
+    stock: bool = False,
 ) -> AsyncIterator[Rig]:
+    """SITL + relay + service + pilot; the SITL boots with the shipped parameter file unless
+    `stock` (a factory-fresh Rover boat)."""
     mission = load_mission(mission_path)
     relay_port, service_port, pilot_port = free_udp_port(), free_udp_port(), free_udp_port()
     loop = asyncio.get_running_loop()
@@ -151,6 +157,7 @@ async def rig(
         outs=[f"udpout:127.0.0.1:{relay_port}", f"udpout:127.0.0.1:{pilot_port}"],
         speedup=SPEEDUP,
         log_dir=sitl_dir,
+        params_files=() if stock else [shipped_params(mission.output.mode)],
         stdout=asyncio.subprocess.DEVNULL,
     )
     try:

@@ -15,7 +15,7 @@ import csv
 import math
 import sys
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -135,9 +135,10 @@ async def fly_demo(
     on_tick: Callable[[Session, float], None] | None = None,
     timeout_s: float = 60.0,
     before_stop: Callable[[], None] | None = None,
+    params_files: Sequence[Path] = (),
 ) -> tuple[Service, float]:
     """Run SITL (on `mission_path`) + service (`session`) + pilot until `duration` s of the
-    trajectory are flown; (service, wall s).
+    trajectory are flown; (service, wall s). `params_files` are loaded into the SITL at boot.
 
     `before_stop` runs before the SITL is stopped (and prints its last line)."""
     svc_port, pilot_port = free_udp_port(), free_udp_port()
@@ -163,6 +164,7 @@ async def fly_demo(
         outs=[f"udpout:127.0.0.1:{svc_port}", f"udpout:127.0.0.1:{pilot_port}"],
         speedup=speedup,
         log_dir=out / "sitl",
+        params_files=params_files,
         stdout=asyncio.subprocess.DEVNULL,
     )
     wall0 = time.monotonic()

@@ -20,7 +20,7 @@ from typing import Any
 import numpy as np
 from pymavlink.dialects.v20 import ardupilotmega as mav
 
-from sitl.launch import start_sitl, stop_sitl
+from sitl.launch import shipped_params, start_sitl, stop_sitl
 from usv_companion import assemble
 from usv_companion.benchmarks.missions import CONFIG_DIR, mission_variant
 from usv_companion.harness.pilot import Pilot, free_udp_port, until_bound
@@ -93,7 +93,15 @@ def service_loop(config_dir: Path = CONFIG_DIR, seconds: float = 10.0) -> dict[s
         task = asyncio.create_task(svc.run(stop))
         pilot = await Pilot.listen(svc.session.mode, p_pilot)
         await until_bound(svc, task)
-        procs.append(start_sitl(path, outs, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL))
+        procs.append(
+            start_sitl(
+                path,
+                outs,
+                params_files=[shipped_params(m.output.mode)],
+                stdout=subprocess.DEVNULL,
+                stderr=subprocess.DEVNULL,
+            )
+        )
         try:
             await engage(svc, pilot)
             await asyncio.sleep(0.5)  # settle the streams

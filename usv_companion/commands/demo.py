@@ -15,6 +15,7 @@ import sys
 import time
 from pathlib import Path
 
+from sitl.launch import shipped_params
 from usv_companion import assemble
 from usv_companion.demo import StatusLine, fly_demo, ground_truth_result, read_controller_csv
 from usv_companion.mission import load_mission
@@ -60,6 +61,7 @@ def main(args: argparse.Namespace) -> int:
                 mission.link.signing,
                 status,
                 before_stop=status.end,
+                params_files=[shipped_params(mission.output.mode)],
             )
         )
     except TimeoutError:

@@ -21,6 +21,7 @@ from typing import Any
 
 import yaml
 
+from sitl.launch import shipped_params
 from usv_companion import assemble
 from usv_companion.demo import fly_demo
 from usv_companion.mavlink.session import Session
@@ -151,7 +152,15 @@ def main(args: argparse.Namespace) -> int:
         tracemalloc.start()
     session = assemble.session(mission)
     service, wall = asyncio.run(
-        fly_demo(path, session, mission.sim.duration_s, out, args.speedup, on_tick=tick)
+        fly_demo(
+            path,
+            session,
+            mission.sim.duration_s,
+            out,
+            args.speedup,
+            on_tick=tick,
+            params_files=[shipped_params(mission.output.mode)],
+        )
     )
     result = {
         "sim_hours": args.hours,
