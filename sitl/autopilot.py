@@ -203,6 +203,13 @@ class Autopilot:
             override_time_s=p["RC_OVERRIDE_TIME"], rc_options=int(p["RC_OPTIONS"]),
         )  # fmt: skip
 
+    def state(self) -> tuple:
+        """Everything a received message can change (for the fuzzer's oracle)."""
+        return (
+            self.armed, self.mode, tuple(self.params.values.items()), self.overrides.state(),
+            self.schedule.intervals(), self.gcs_seen, self._new_overrides, tuple(self.requested),
+        )  # fmt: skip
+
     # -- input -------------------------------------------------------------------------
 
     def handle(self, msg: Message, t: float) -> list[Message]:

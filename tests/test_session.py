@@ -1,9 +1,15 @@
 """The MAVLink session core without sockets: identity, streams, value checks, engagement,
-failsafes and outputs, against messages built as an autopilot would send them."""
+failsafes and outputs, against messages built as an autopilot would send them.
+
+The autopilot of these tests answers the preflight's parameter reads as Rover 4.5 does
+after `config/ardupilot/rc_skid.param` was loaded (`ROVER_PARAMS`); the preflight's own
+tests are in test_preflight.py.
+"""
 
 from __future__ import annotations
 
 import math
+from pathlib import Path
 from typing import Any
 
 import pytest
@@ -29,8 +35,84 @@ MISSION = {
     ],
     "sim": {"rate_hz": 20.0},
     "failsafe": {"state_timeout_s": 0.5, "heartbeat_timeout_s": 2.0},
+    # the preflight decides that the other firmware's name of the GCS id is missing after
+    # 4 asks: at 1 s with this retry time
+    "link": {"request_retry_s": 0.25},
 }  # fmt: skip
 H = 0.05
+REPO = Path(__file__).resolve().parents[1]
+PARAM_FILE = REPO / "config" / "ardupilot" / "rc_skid.param"
+
+#: Rover's defaults of the parameters the preflight reads (docs/ardupilot-protocol.md,
+#: docs/ardupilot-rc-motors.md), common to 4.5 and 4.7; RC1..RC4_DZ are Rover's 30.
+ROVER_DEFAULTS: dict[str, float] = {
+    "FRAME_CLASS": 1, "SERVO1_FUNCTION": 26, "SERVO3_FUNCTION": 70,
+    **{f"SERVO{n}_{k}": v for n in range(1, 17)
+       for k, v in (("MIN", 1100), ("TRIM", 1500), ("MAX", 1900), ("REVERSED", 0))},
+    **{f"RC{n}_{k}": v for n in range(1, 17)
+       for k, v in (("MIN", 1100), ("TRIM", 1500), ("MAX", 1900), ("REVERSED", 0),
+                    ("DZ", 30 if n <= 4 else 0))},
+    "RCMAP_ROLL": 1, "RCMAP_THROTTLE": 3, "PILOT_STEER_TYPE": 0, "MANUAL_STR_EXPO": 0.0,
+    "MOT_SLEWRATE": 100, "MOT_THR_MIN": 0, "MOT_THR_MAX": 100, "MOT_THST_EXPO": 0.0,
+    "MOT_THST_ASYM": 1.0, "RC_OPTIONS": 32, "RC_OVERRIDE_TIME": 3.0, "FS_THR_ENABLE": 1,
+    "FS_ACTION": 2,
+}  # fmt: skip
+#: The ground station's id, by firmware.
+GCS_IDS = {"4.5": {"SYSID_MYGCS": 255.0},
+           "4.7": {"MAV_GCS_SYSID": 255.0, "MAV_GCS_SYSID_HI": 0.0}}  # fmt: skip
+REAL32 = {"MANUAL_STR_EXPO", "MOT_THST_EXPO", "MOT_THST_ASYM", "RC_OVERRIDE_TIME"}
+
+
+def read_param_file(path: Path) -> dict[str, float]:
+    """A Mission Planner parameter file (NAME,VALUE lines, # comments)."""
+    out = {}
+    for line in path.read_text().splitlines():
+        line = line.split("#", 1)[0].strip()
+        if line:
+            name, value = line.split(",")
+            out[name.strip()] = float(value)
+    return out
+
+
+def rover_params(firmware: str = "4.5", param_file: bool = True) -> dict[str, float]:
+    """What the autopilot holds: Rover's defaults, then the project's parameter file."""
+    params = {k: float(v) for k, v in ROVER_DEFAULTS.items()} | GCS_IDS[firmware]
+    return params | (read_param_file(PARAM_FILE) if param_file else {})
+
+
+ROVER_PARAMS = rover_params()
+
+
+def param_value(name: str, value: float, system: int = 1, component: int = 1) -> Any:
+    """PARAM_VALUE as ArduPilot answers a read by name (index -1, sent as uint16)."""
+    kind = mavlink.MAV_PARAM_TYPE_REAL32 if name in REAL32 else mavlink.MAV_PARAM_TYPE_INT16
+    return wire(
+        mavlink.MAVLink_param_value_message(name.encode(), value, kind, 1000, 65535),
+        system, component,
+    )  # fmt: skip
+
+
+#: flight_sw_version of Rover 4.7.0 (its AIS_VESSEL.velocity is in cm/s, as MAVLink says).
+ROVER_4_7 = (4 << 24) | (7 << 16)
+
+
+def answers(events: list[Any], params: dict[str, float], system: int = 1) -> list[Any]:
+    """The autopilot's PARAM_VALUE replies to the PARAM_REQUEST_READs among `events`, its
+    COMMAND_ACKs of stream and message requests, and AUTOPILOT_VERSION (Rover 4.7)."""
+    replies = [
+        param_value(m.param_id, params[m.param_id], system)
+        for m in sent(events, "PARAM_REQUEST_READ")
+        if m.param_id in params
+    ]
+    for m in sent(events, "COMMAND_LONG"):
+        if m.command in (mavlink.MAV_CMD_SET_MESSAGE_INTERVAL, mavlink.MAV_CMD_REQUEST_MESSAGE):
+            replies.append(ack(m.command))
+        if m.command == mavlink.MAV_CMD_REQUEST_MESSAGE and m.param1 == 148:
+            version = mavlink.MAVLink_autopilot_version_message(
+                0, ROVER_4_7, 0, 0, 0, [0] * 8, [0] * 8, [0] * 8, 0, 0, 0
+            )
+            replies.append(wire(version, system))
+    return replies
 
 
 def make_session(**sections: Any) -> Session:
@@ -103,15 +185,20 @@ def notices(events: list[Any]) -> list[Notice]:
 class Driver:
     """Feeds a session a consistent vehicle: heartbeats, state, AIS, and control ticks."""
 
-    def __init__(self, session: Session) -> None:
+    def __init__(self, session: Session, params: dict[str, float] | None = None) -> None:
         self.s = session
         self.t = 0.0
         self.armed = False
         self.mode = "MANUAL"
         self.state_on = True
+        self.ais_on = True
+        self.gcs_on = False  # a ground station's heartbeat once a second
+        self.params = ROVER_PARAMS if params is None else params
+        self._replies: list[Any] = []  # answers to the last tick's parameter reads
 
     def engage(self) -> list[Any]:
-        """Run 0.2 s disarmed, then arm (in MANUAL) and run 1 s: the pilot hands over."""
+        """Run 0.2 s disarmed, then arm (in MANUAL) and run 1 s: the pilot hands over (the
+        preflight passes at 1 s)."""
         events = self.run(0.2)
         self.armed = True
         return events + self.run(1.0)
@@ -125,11 +212,26 @@ class Driver:
             if self.state_on:
                 events += self.s.receive(position(self.t, self.t - 10, self.t - 10), self.t)
                 events += self.s.receive(attitude(self.t), self.t)
-            if k % 20 == 0:
+            if k % 20 == 0 and self.ais_on:
                 events += self.s.receive(ais(0.0, self.t - 20.0), self.t)
-            events += self.s.tick(self.t)
+            if k % 20 == 0 and self.gcs_on:
+                events += self.s.receive(gcs_heartbeat(), self.t)
+            for reply in self._replies:
+                events += self.s.receive(reply, self.t)
+            tick = self.s.tick(self.t)
+            self._replies = answers(tick, self.params)
+            events += tick
             self.t = round(self.t + H, 9)
         return events
+
+
+def gcs_heartbeat(system: int = 255, component: int = 190) -> Any:
+    return wire(
+        mavlink.MAVLink_heartbeat_message(
+            mavlink.MAV_TYPE_GCS, mavlink.MAV_AUTOPILOT_INVALID, 0, 0, 0, 3
+        ),
+        system, component,
+    )  # fmt: skip
 
 
 # ------------------------------------------------------------ identity and streams
@@ -138,14 +240,7 @@ class Driver:
 def test_learns_sysid_from_the_autopilot_heartbeat_only() -> None:
     s = make_session()
     assert s.tick(0.0) == []  # nothing is sent before the autopilot is known
-    gcs = wire(
-        mavlink.MAVLink_heartbeat_message(
-            mavlink.MAV_TYPE_GCS, mavlink.MAV_AUTOPILOT_INVALID, 0, 0, 0, 3
-        ),
-        system=255,
-        component=190,
-    )
-    s.receive(gcs, 0.0)
+    s.receive(gcs_heartbeat(), 0.0)
     assert s.sysid is None
     s.receive(heartbeat(system=7), 0.1)
     assert s.sysid == 7
@@ -164,7 +259,7 @@ def test_heartbeat_once_a_second_as_onboard_controller() -> None:
 
 
 def test_message_intervals_requested_one_at_a_time_retried_and_after_reboot() -> None:
-    s = make_session(link={"state_rate_hz": 25.0, "heartbeat_rate_hz": 5.0})
+    s = make_session(link={"state_rate_hz": 25.0, "heartbeat_rate_hz": 5.0, "request_retry_s": 1.0})
     s.receive(heartbeat(), 0.0)
     first = sent(s.tick(0.0), "COMMAND_LONG")
     assert [(m.command, m.param1, m.param2) for m in first] == [
@@ -178,7 +273,8 @@ def test_message_intervals_requested_one_at_a_time_retried_and_after_reboot() ->
         s.receive(ack(mavlink.MAV_CMD_SET_MESSAGE_INTERVAL), t)
         t += 0.05
         requested += [(m.param1, m.param2) for m in sent(s.tick(t), "COMMAND_LONG")]
-    assert requested == [(33.0, 40000.0), (30.0, 40000.0)]
+    # the state streams, then AUTOPILOT_VERSION (REQUEST_MESSAGE 148: the AIS speed unit)
+    assert requested == [(33.0, 40000.0), (30.0, 40000.0), (148.0, 0.0)]
     # the autopilot reboots: its clock starts again from zero
     s.receive(position(100.0, 0.0, 0.0), 2.0)
     events = s.receive(position(0.5, 0.0, 0.0), 2.1)
@@ -266,12 +362,13 @@ def test_trajectory_clock_can_start_at_a_utc_time() -> None:
     epoch = 1797328800.0  # 2026-12-15T10:00:00Z
     s = make_session(engagement={"start_utc": start})
     d = Driver(s)
-    d.run(1.0)
-    queued = s.link.pending()  # no ACKs in this test: all still pending
-    assert mavlink.MAVLINK_MSG_ID_SYSTEM_TIME in queued
-    plain = make_session()
-    Driver(plain).run(1.0)
-    assert mavlink.MAVLINK_MSG_ID_SYSTEM_TIME not in plain.link.pending()
+
+    def streams(events: list[Any]) -> set[float]:
+        return {m.param1 for m in sent(events, "COMMAND_LONG")
+                if m.command == mavlink.MAV_CMD_SET_MESSAGE_INTERVAL}  # fmt: skip
+
+    assert mavlink.MAVLINK_MSG_ID_SYSTEM_TIME in streams(d.run(1.0))
+    assert mavlink.MAVLINK_MSG_ID_SYSTEM_TIME not in streams(Driver(make_session()).run(1.0))
     d.armed = True
     d.run(1.0)
     assert s.phase == "idle" and "no UTC time" in s.waiting
@@ -295,16 +392,11 @@ def test_a_start_time_without_zone_is_refused() -> None:
 def test_waits_for_the_target_of_interest() -> None:
     s = make_session()
     d = Driver(s)
+    d.ais_on = False  # no AIS report
+    d.run(1.2)
+    assert s.preflight.state == "passed"
     d.armed = True
-    s.receive(heartbeat(), 0.0)
-    s.tick(0.0)
-    # no AIS report: the driver sends AIS every second, so skip it by feeding state only
-    for k in range(10):
-        t = 0.05 * (k + 1)
-        s.receive(heartbeat(armed=True), t)
-        s.receive(position(t, t - 10, t - 10), t)
-        s.receive(attitude(t), t)
-        events = s.tick(t)
+    events = d.run(0.5)
     assert s.phase == "idle"
     assert s.waiting == "no report of target ship"
     assert not sent(events, "RC_CHANNELS_OVERRIDE")
@@ -400,10 +492,112 @@ def test_target_lost_policy(policy: str, phase: str) -> None:
         assert not tail
 
 
+# ------------------------------------------------------------- the ground station
+
+
+def gcs_texts(events: list[Any]) -> list[tuple[int, str]]:
+    return [(m.severity, m.text) for m in sent(events, "STATUSTEXT")
+            if m.text.startswith("ground station")]  # fmt: skip
+
+
+def test_ground_station_watch_starts_only_once_one_is_heard() -> None:
+    s = make_session(failsafe={"gcs_timeout_s": 2.0})
+    d = Driver(s)
+    d.engage()
+    events = d.run(6.0)  # no ground station ever
+    assert s.phase == "engaged" and not gcs_texts(events)
+    assert s.status()["ground_station"] == "unheard"
+
+
+@pytest.mark.parametrize(
+    ("action", "phase"), [("neutral", "faulted"), ("release", "faulted"), ("continue", "engaged")]
+)
+def test_ground_station_heartbeat_lost(action: str, phase: str) -> None:
+    s = make_session(failsafe={"gcs_timeout_s": 2.0, "gcs_lost": action})
+    d = Driver(s)
+    d.gcs_on = True
+    d.engage()
+    events = d.run(3.0)
+    assert s.phase == "engaged" and not gcs_texts(events)
+    assert s.status()["ground_station"] == "heard"
+    d.gcs_on = False  # the operator's link goes
+    events = d.run(3.0)
+    assert s.phase == phase
+    said = "continuing" if action == "continue" else action
+    assert gcs_texts(events) == [(mavlink.MAV_SEVERITY_WARNING,
+                                  f"ground station heartbeat lost: {said}")]  # fmt: skip
+    assert s.status()["ground_station"] == "lost"
+    i = next(i for i, e in enumerate(events) if isinstance(e, Notice) and "lost" in e.text)
+    rc = sent(events[i:], "RC_CHANNELS_OVERRIDE")
+    if action == "neutral":
+        assert rc and all((m.chan1_raw, m.chan3_raw) == (1500, 1500) for m in rc)
+    elif action == "release":
+        assert [(m.chan1_raw, m.chan3_raw) for m in rc] == [(0, 0)] * 3
+    else:
+        assert len(rc) > 10 and len(sent(events[i:], "NAMED_VALUE_FLOAT")) > 0  # driving on
+    d.gcs_on = True  # back: a notice; a latched failsafe stays until the pilot takes over
+    events = d.run(1.0)
+    assert gcs_texts(events) == [(mavlink.MAV_SEVERITY_NOTICE, "ground station heartbeat back")]
+    assert s.phase == phase
+    if action == "neutral":
+        d.mode = "HOLD"
+        d.run(0.2)
+        d.mode = "MANUAL"
+        d.run(0.2)
+        assert s.phase == "engaged"
+
+
+def test_ground_station_lost_while_idle_blocks_engaging() -> None:
+    s = make_session(failsafe={"gcs_timeout_s": 2.0})
+    d = Driver(s)
+    d.gcs_on = True
+    d.run(1.5)
+    d.gcs_on = False
+    d.run(3.0)
+    d.armed = True
+    events = d.run(1.0)
+    assert s.phase == "idle" and s.waiting == "no ground station heartbeat"
+    assert not sent(events, "RC_CHANNELS_OVERRIDE")
+    d.gcs_on = True
+    d.run(1.0)
+    assert s.phase == "engaged"
+    s = make_session(failsafe={"gcs_timeout_s": 2.0, "gcs_lost": "continue"})
+    d = Driver(s)
+    d.gcs_on = True
+    d.run(1.5)
+    d.gcs_on = False
+    d.run(3.0)
+    d.armed = True
+    events = d.run(1.0)
+    assert s.phase == "engaged"
+    assert gcs_texts(events) == [(mavlink.MAV_SEVERITY_WARNING,
+                                  "ground station heartbeat lost: continuing")]  # fmt: skip
+
+
+@pytest.mark.parametrize(
+    ("system", "component", "kind"),
+    [
+        (1, 191, mavlink.MAV_TYPE_GCS),  # the service's own id
+        (42, 190, mavlink.MAV_TYPE_GCS),  # not one of link.gcs_sysids
+        (255, 190, mavlink.MAV_TYPE_ONBOARD_CONTROLLER),  # not a ground station
+    ],
+)
+def test_only_ground_station_heartbeats_start_the_watch(
+    system: int, component: int, kind: int
+) -> None:
+    s = make_session(failsafe={"gcs_timeout_s": 2.0})
+    d = Driver(s)
+    d.engage()
+    hb = mavlink.MAVLink_heartbeat_message(kind, mavlink.MAV_AUTOPILOT_INVALID, 0, 0, 0, 3)
+    s.receive(wire(hb, system, component), d.t)
+    d.run(4.0)
+    assert s.phase == "engaged" and s.status()["ground_station"] == "unheard"
+
+
 def test_telemetry_named_values() -> None:
     s = make_session(link={"telemetry_rate_hz": 2.0})
     d = Driver(s)
-    d.run(0.2)
+    d.run(1.2)  # the preflight passes at 1 s
     d.armed = True
     events = d.run(2.0)
     names = [m.name for m in sent(events, "NAMED_VALUE_FLOAT")]
@@ -428,16 +622,11 @@ def test_rc_skid_setpoint_is_the_inverse_of_the_skid_mixer(left: float, right: f
     assert l2 == pytest.approx(left, abs=0.006) and r2 == pytest.approx(right, abs=0.006)
 
 
-def test_passthrough_and_actuator_setpoints_and_release() -> None:
-    s = make_session(output={"mode": "rc_passthrough"})
-    msg = s.encoder.setpoint(1, 0.5, -0.25)
-    assert (msg.chan9_raw, msg.chan10_raw, msg.chan1_raw, msg.chan3_raw) == (1700, 1400, 65535,
-                                                                           65535)  # fmt: skip
-    rel = s.encoder.release(1)
-    assert (rel.chan9_raw, rel.chan10_raw) == (65534, 65534)
-    s = make_session(output={"mode": "actuator"})
-    msg = s.encoder.setpoint(1, 0.5, -0.25)
-    assert msg.command == mavlink.MAV_CMD_DO_SET_ACTUATOR
-    assert (msg.param1, msg.param2, msg.param7) == (0.5, -0.25, 0.0)
-    assert all(math.isnan(p) for p in (msg.param3, msg.param4, msg.param5, msg.param6))
-    assert s.mode_name == "GUIDED"
+@pytest.mark.parametrize(
+    ("mode", "why"),
+    [("rc_passthrough", "RCIN outputs fail the motors pre-arm check"),
+     ("actuator", "Rover has no MAV_CMD_DO_SET_ACTUATOR handler")],
+)  # fmt: skip
+def test_output_modes_stock_rover_cannot_make_safe_are_refused(mode: str, why: str) -> None:
+    with pytest.raises(MissionError, match=rf"output\.mode: {mode} cannot be made safe.*{why}"):
+        make_session(output={"mode": mode})

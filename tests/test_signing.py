@@ -167,3 +167,51 @@ def test_the_session_counts_rejections_of_the_wire() -> None:
     assert texts == []  # no STATUSTEXT before the autopilot is known
     assert [e.text for e in events] == ["rejected: signing: unsigned",
                                         "rejected: signing: bad signature"]  # fmt: skip
+
+
+# --- clock skew at start-up (a Raspberry Pi without RTC or GPS) ----------------------------
+
+SKEW_S = 600  # ten minutes
+UNIT = 100_000  # timestamp units per second
+
+
+@pytest.mark.parametrize("autopilot_ahead_s", [-SKEW_S, SKEW_S])
+def test_the_first_authentic_stream_is_accepted_whatever_the_skew(autopilot_ahead_s: int) -> None:
+    s = Signing(KEY, clock=clock)
+    ours = s.timestamp
+    first = ours + autopilot_ahead_s * UNIT
+    assert s.check(signed(stamp=first)) is None
+    assert s.skewed_stream == (((0, 1, 1), SKEW_S) if autopilot_ahead_s < 0 else None)
+    # the stream is recorded: its packets must go on increasing
+    assert s.check(signed(stamp=first)) == "replayed (old signing timestamp)"
+    assert s.check(signed(stamp=first + 10)) is None
+    # our timestamp is never lowered, and is raised to a peer ahead of us
+    assert s.timestamp == max(ours, first + 10)
+    out = int.from_bytes(s.sign(signed())[-12:-6], "little")
+    assert out > max(ours, first + 10)
+    # after the first authentic packet the one-minute window applies to new streams again
+    old = min(ours, first) - 2 * 60 * UNIT
+    assert s.check(signed(system=7, stamp=old)) == "old signing timestamp on a new stream"
+    assert s.check(signed(system=8, stamp=s.timestamp - 30 * UNIT)) is None  # within a minute
+
+
+def test_a_replayed_old_packet_after_start_up_is_still_rejected() -> None:
+    s = Signing(KEY, clock=clock)
+    recorded = signed(stamp=timestamp_of(NOW - 3600))  # an authentic packet an hour old
+    assert s.check(signed(stamp=timestamp_of(NOW) + 5)) is None  # the genuine autopilot
+    assert s.check(recorded) == "replayed (old signing timestamp)"  # same stream
+    assert s.check(signed(component=2, stamp=timestamp_of(NOW - 3600))) == (
+        "old signing timestamp on a new stream"
+    )
+    assert s.skewed_stream is None
+
+
+def test_only_one_skewed_stream_and_only_an_authentic_one() -> None:
+    s = Signing(KEY, clock=clock)
+    behind = timestamp_of(NOW) - SKEW_S * UNIT
+    # a wrong signature or an unsigned packet does not count as the first authentic packet
+    assert s.check(signed(OTHER, stamp=behind)) == "bad signature"
+    assert s.check(bytes(heartbeat().pack(mavlink.MAVLink(None, 1, 1)))) == "unsigned"
+    assert not s.authentic_seen
+    assert s.check(signed(stamp=behind)) is None
+    assert s.check(signed(system=2, stamp=behind + 1)) == "old signing timestamp on a new stream"

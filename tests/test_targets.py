@@ -71,3 +71,31 @@ def test_other_vessels_only_with_r_avoid_and_forgotten_when_old() -> None:
     assert (v.state.radius, v.state.sigma) == pytest.approx((15.0, 1.0))
     assert tt.others(31.0) == []
     assert tt.others(0.0) == []  # forgotten, not just hidden
+
+
+def test_max_age_defaults_by_source_when_unset() -> None:
+    from usv_companion.targets import DEFAULT_MAX_AGE_S
+
+    ais = Interest("a", "ais", 1, r_min_m=1.0, accuracy_m=0.0, max_age_s=None)
+    radar = Interest("r", "radar", 2, r_min_m=1.0, accuracy_m=0.0)
+    assert (ais.max_age_s, radar.max_age_s) == (200.0, 10.0) == (
+        DEFAULT_MAX_AGE_S["ais"], DEFAULT_MAX_AGE_S["radar"])  # fmt: skip
+    assert SHIP.max_age_s == 10.0  # an explicit value is kept
+    tt = TargetTable([ais, radar], TrackingRule())
+    tt.update(Report("ais", 1, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0))
+    tt.update(Report("radar", 2, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0))
+    assert tt.stale(180.0) == [radar]
+
+
+def test_a_report_without_velocity_grows_sigma_at_its_own_speed_sigma() -> None:
+    tt = table(speed_sigma_mps=0.5, r_avoid_m=10.0, other_accuracy_m=0.0)
+    unknown = Report("ais", 1001, 0.0, 10.0, 0.0, 0.0, 0.0, 0.0, speed_sigma_mps=2.0)
+    assert not unknown.velocity_known and Report("ais", 1, 0, 0, 0, 0, 0, 0).velocity_known
+    tt.update(unknown)
+    v = tt.interest_view(SHIP, 4.0)
+    assert v is not None and (v.state.x, v.state.y) == (10.0, 0.0)
+    assert v.sigma_m == pytest.approx(math.hypot(3.0, 2.0 * 4.0))
+    # never slower than the rule's speed sigma; other traffic the same
+    tt.update(Report("ais", 55, 0.0, 20.0, 0.0, 0.0, 0.0, 0.0, speed_sigma_mps=0.1))
+    (other,) = tt.others(4.0)
+    assert other.sigma_m == pytest.approx(0.5 * 4.0)

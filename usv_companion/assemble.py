@@ -10,19 +10,24 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import TypeVar
 
 from usv_companion.control.controller import Controller
 from usv_companion.control.mpc import MpcCbfController
 from usv_companion.control.trajectory import Trajectory
-from usv_companion.mavlink.autopilot_link import LinkSettings
+from usv_companion.mavlink.autopilot_link import AIS_STREAM, LinkSettings
 from usv_companion.mavlink.decode import Limits
 from usv_companion.mavlink.output import OutputEncoder
+from usv_companion.mavlink.preflight import PreflightSettings
 from usv_companion.mavlink.session import Session, SessionSettings
 from usv_companion.mission import Mission, MissionError
 from usv_companion.model import VesselState
 from usv_companion.offline import SimResult, simulate, substeps
-from usv_companion.service_settings import DEFAULT_MODES
+from usv_companion.service_settings import DEFAULT_MODE
 from usv_companion.targets import Interest, PlannedTarget, TrackingRule
+
+#: A kind of session (`session`'s `kind`).
+S = TypeVar("S", bound=Session)
 
 
 @dataclass(frozen=True)
@@ -90,7 +95,8 @@ def interests(m: Mission) -> tuple[Interest, ...]:
             if ident is not None:
                 out.append(
                     Interest(
-                        tg.name, source, ident, tg.r_min_m, tg.position_accuracy_m, tg.max_age_s
+                        tg.name, source, ident, tg.r_min_m, tg.position_accuracy_m,
+                        tg.resolved_max_age_s,
                     )
                 )
                 break
@@ -98,16 +104,18 @@ def interests(m: Mission) -> tuple[Interest, ...]:
 
 
 def session_settings(m: Mission, r: Rates, p: Plan) -> SessionSettings:
-    """The session's settings: link, failsafes, tracking, engagement, as plain values."""
-    fs, tr, link, eng = m.failsafe, m.tracking, m.link, m.engagement
+    """The session's settings: link, failsafes, tracking, engagement, preflight, as plain
+    values."""
+    fs, tr, link, eng, out = m.failsafe, m.tracking, m.link, m.engagement, m.output
     limits = Limits(fs.plausible_speed_mps, math.radians(fs.plausible_yaw_rate_dps),
                     fs.jump_margin_m)  # fmt: skip
     reported = {t.name for t in m.targets if t.mmsi is not None or t.track_id is not None}
     start = eng.start_epoch_s()
+    wants_ais = any(t.mmsi is not None for t in m.targets) or tr.r_avoid_m is not None
     return SessionSettings(
         origin=(m.origin.lat_deg, m.origin.lon_deg),
         period_s=r.period_s,
-        mode_name=eng.mode or DEFAULT_MODES[m.output.mode],
+        mode_name=eng.mode or DEFAULT_MODE,
         link=LinkSettings(
             autopilot_sysid=link.autopilot_sysid,
             state_rate_hz=link.state_rate_hz,
@@ -115,6 +123,8 @@ def session_settings(m: Mission, r: Rates, p: Plan) -> SessionSettings:
             request_retry_s=link.request_retry_s,
             heartbeat_timeout_s=fs.heartbeat_timeout_s,
             wants_system_time=start is not None,
+            extra_streams=(AIS_STREAM,) if wants_ais else (),
+            request_version=True,
         ),
         limits=limits,
         interests=interests(m),
@@ -137,16 +147,28 @@ def session_settings(m: Mission, r: Rates, p: Plan) -> SessionSettings:
         start_epoch_s=start,
         start_utc=eng.start_utc,
         state_latency_s=m.safety.state_latency_s,
+        preflight=PreflightSettings(
+            output_mode=out.mode,
+            steering_channel=out.steering_channel,
+            throttle_channel=out.throttle_channel,
+            pwm_min=out.thrusters.pwm_min,
+            pwm_trim=out.thrusters.pwm_trim,
+            pwm_max=out.thrusters.pwm_max,
+            rc_sysid=link.rc_sysid,
+        ),
+        gcs_timeout_s=fs.gcs_timeout_s,
+        gcs_lost=fs.gcs_lost,
     )
 
 
-def session(m: Mission, control_hz: float | None = None) -> Session:
-    """A service session for the mission, with a fresh controller."""
+def session(m: Mission, control_hz: float | None = None, kind: type[S] = Session) -> S:
+    """A service session for the mission, with a fresh controller (`kind`: a subclass of
+    `Session` taking the same arguments, e.g. the `preflight` command's)."""
     r = rates(m, control_hz)
     p = plan(m)
     ctrl = controller(m, p.trajectory)
     encoder = OutputEncoder(m.output, m.vehicle.thruster_max_n)
-    return Session(session_settings(m, r, p), ctrl, encoder)  # type: ignore[arg-type]
+    return kind(session_settings(m, r, p), ctrl, encoder)  # type: ignore[arg-type]
 
 
 def run_offline(m: Mission) -> SimResult:

@@ -19,6 +19,7 @@ COMMANDS: tuple[tuple[str, str, str], ...] = (
     ("check", "usv_companion.commands.check", "validate a mission file"),
     ("sitl", "sitl.cli", "built-in SITL: the vessel as a MAVLink autopilot"),
     ("run", "usv_companion.commands.run", "the companion service against an autopilot"),
+    ("preflight", "usv_companion.commands.preflight", "check the autopilot before a run"),
     ("demo", "usv_companion.commands.demo", "SITL + service on loopback, flown as a pilot would"),
     ("campaign", "usv_companion.commands.campaign", "randomised scenario campaign (safety check)"),
     ("bench", "usv_companion.commands.bench", "benchmarks: controllers, simulator, loop"),

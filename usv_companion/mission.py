@@ -37,6 +37,7 @@ from usv_companion.service_settings import (
     TrackingConfig,
 )
 from usv_companion.sitl_settings import SitlConfig
+from usv_companion.targets import default_max_age_s
 
 Pair = tuple[float, float]
 
@@ -170,9 +171,11 @@ class TargetConfig:
     )
     mmsi: int | None = spec(None, doc="AIS MMSI the target is reported under", ge=0, le=999999999)
     track_id: int | None = spec(None, doc="radar track id the target is reported under", ge=0)
-    max_age_s: float = spec(
-        10.0,
-        doc="service: a report older than this is lost (failsafe.target_lost)",
+    max_age_s: float | None = spec(
+        None,
+        doc="service: a report older than this is lost (failsafe.target_lost); unset: 200 s "
+        "for an `mmsi` target (a moored or anchored Class A vessel reports every 3 min, "
+        "ArduPilot re-sends an unchanged vessel every 30 s), 10 s for a radar `track_id`",
         unit="s",
         gt=0,
     )
@@ -180,6 +183,15 @@ class TargetConfig:
     def check(self) -> None:
         if self.waypoints_m is not None and self.velocity_mps != (0.0, 0.0):
             raise ConfigError("waypoints_m", "give either velocity_mps or waypoints_m, not both")
+
+    @property
+    def resolved_max_age_s(self) -> float:
+        """`max_age_s`, or the default of the target's source when unset: AIS (`mmsi`, which
+        wins when both are given, as in `assemble.interests`) 200 s, radar 10 s; a planned
+        target (neither) gets the radar value, unused."""
+        if self.max_age_s is not None:
+            return self.max_age_s
+        return default_max_age_s("ais" if self.mmsi is not None else "radar")
 
     def motion(self) -> Trajectory:
         """The target's path in NED as a trajectory."""

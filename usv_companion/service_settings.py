@@ -14,12 +14,8 @@ from usv_companion.mavlink.protocol import ROVER_MODES, parse_endpoint
 from usv_companion.mavlink.signing import SigningConfig
 from usv_companion.schema import ConfigError, spec
 
-#: Default engagement mode per output mode (see `EngagementConfig.mode`).
-DEFAULT_MODES: dict[str, str] = {
-    "rc_skid": "MANUAL",
-    "rc_passthrough": "GUIDED",
-    "actuator": "GUIDED",
-}
+#: The engagement mode of `rc_skid`: Rover applies throttle/steering overrides in MANUAL.
+DEFAULT_MODE = "MANUAL"
 
 
 @dataclass(frozen=True)
@@ -35,13 +31,16 @@ class LinkConfig:
     rc_sysid: int = spec(
         255,
         doc="system id RC_CHANNELS_OVERRIDE is sent from: ArduPilot takes overrides only from "
-        "its SYSID_MYGCS (default 255); every other message uses the vehicle's system id",
+        "its ground station, SYSID_MYGCS (Rover 4.5) or MAV_GCS_SYSID..MAV_GCS_SYSID_HI (4.7), "
+        "default 255 (the preflight checks it); every other message uses the vehicle's "
+        "system id",
         ge=1,
         le=255,
     )
     state_rate_hz: float = spec(
-        50.0,
-        doc="rate requested for GLOBAL_POSITION_INT and ATTITUDE (SET_MESSAGE_INTERVAL)",
+        40.0,
+        doc="rate requested for GLOBAL_POSITION_INT and ATTITUDE (SET_MESSAGE_INTERVAL); "
+        "Rover serves at most 0.8 x its 50 Hz loop (4.7 denies a faster request)",
         unit="Hz",
         gt=0,
         le=400,
@@ -59,7 +58,8 @@ class LinkConfig:
     )
     request_retry_s: float = spec(
         1.0,
-        doc="an unacknowledged SET_MESSAGE_INTERVAL is sent again after this time",
+        doc="an unacknowledged SET_MESSAGE_INTERVAL, or a preflight PARAM_REQUEST_READ left "
+        "unanswered, is sent again after this time",
         unit="s",
         gt=0,
     )
@@ -73,7 +73,8 @@ class LinkConfig:
     gcs_sysids: list[int] = spec(
         [255],
         doc="system ids whose commands to the service (COMMAND_LONG to component 191) are "
-        "obeyed; commands from any other system are counted and ignored",
+        "obeyed (commands from any other system are counted and ignored), and whose "
+        "MAV_TYPE_GCS heartbeats the ground-station watch follows (`failsafe.gcs_lost`)",
     )
     signing: SigningConfig = spec(SigningConfig(), doc="MAVLink 2 signing (off by default)")
 
@@ -94,8 +95,7 @@ class EngagementConfig:
     mode: str | None = spec(
         None,
         doc="autopilot mode in which the service drives (Rover mode name); default "
-        "MANUAL for `rc_skid` (ArduPilot applies throttle/steering overrides only in "
-        "MANUAL), GUIDED for `rc_passthrough` and `actuator`",
+        "MANUAL (ArduPilot applies throttle/steering overrides only in MANUAL)",
     )
     rate_hz: float | None = spec(
         None, doc="control rate (default: `sim.rate_hz`)", unit="Hz", gt=0, le=400
@@ -150,6 +150,20 @@ class FailsafeConfig:
         doc="a target of interest older than its `max_age_s`: `neutral` (neutral thrust until "
         "the pilot takes over), `release` (stop commanding, hand back to the autopilot), "
         "`continue` (keep its prediction, with the radius growing with age)",
+    )
+    gcs_timeout_s: float = spec(
+        5.0,
+        doc="no ground-station HEARTBEAT (MAV_TYPE_GCS from `link.gcs_sysids`) for this long, "
+        "once one has been heard, while driving -> `gcs_lost`; as Rover's FS_GCS_TIMEOUT, "
+        "whose own failsafe the service's overrides mask",
+        unit="s",
+        gt=0,
+    )
+    gcs_lost: Literal["neutral", "release", "continue"] = spec(
+        "neutral",
+        doc="the ground station's heartbeat lost: `neutral` (neutral thrust until the pilot "
+        "takes over), `release` (hand back to the autopilot), `continue` (a warning only); "
+        "not `continue`: no engaging while it is lost",
     )
     plausible_speed_mps: float = spec(
         15.0,

@@ -6,6 +6,18 @@ Uncertainty rule. A report observed at time t_obs with 1-sigma position accuracy
 is predicted at constant velocity; its 1-sigma position error at age a = t - t_obs is
 sigma(a) = sqrt(sigma_0^2 + (speed_sigma * a)^2). The table hands the controller r_min and
 sigma(a); how far beyond r_min an uncertain target is kept is the controller's rule.
+
+Unknown velocity. A report that gives no velocity (an AIS_VESSEL whose COG or speed is not
+flagged valid) is kept with zero velocity and its own `speed_sigma_mps`: the prediction
+stays where the target was seen and its sigma grows at max(rule speed_sigma, the report's)
+instead: the AIS speed when only the course is missing, else the rule's
+`unknown_speed_sigma_mps`. A target that reports a speed of zero has a known velocity.
+
+Staleness. A target of interest is lost when its last report is older than its
+`max_age_s`; unset, that is `DEFAULT_MAX_AGE_S` of its source: 200 s for AIS (a Class A
+vessel at anchor or moored reports every 3 minutes, ITU-R M.1371; ArduPilot re-sends an
+unchanged vessel only every 30 s and with its time since the report, so the age is the
+report's) and 10 s for radar tracks.
 """
 
 from __future__ import annotations
@@ -21,8 +33,23 @@ from usv_companion.control.trajectory import Trajectory
 Source = Literal["ais", "radar"]
 
 
+#: `max_age_s` of a target of interest that does not set one, by source (s).
+DEFAULT_MAX_AGE_S: dict[str, float] = {"ais": 200.0, "radar": 10.0}
+#: 1-sigma speed of a target whose report gives no velocity (m/s; see the module docstring).
+UNKNOWN_SPEED_SIGMA_MPS = 1.0
+
+
+def default_max_age_s(source: Source) -> float:
+    """The staleness limit of a target of interest of `source` that sets none (s)."""
+    return DEFAULT_MAX_AGE_S[source]
+
+
 class Report(NamedTuple):
-    """One target report in mission NED: position (m), velocity (m/s), sigma_0 (m)."""
+    """One target report in mission NED: position (m), velocity (m/s), sigma_0 (m).
+
+    `speed_sigma_mps` None: the velocity is the reported one. A number: the report gives no
+    velocity (vx = vy = 0 stand in) and its position error grows at this speed (m/s).
+    """
 
     source: Source
     ident: int
@@ -32,6 +59,12 @@ class Report(NamedTuple):
     vx: float
     vy: float
     sigma_m: float
+    speed_sigma_mps: float | None = None
+
+    @property
+    def velocity_known(self) -> bool:
+        """Whether vx, vy are the target's reported velocity (not zeros for "unknown")."""
+        return self.speed_sigma_mps is None
 
 
 @dataclass(frozen=True)
@@ -64,14 +97,21 @@ class PlannedTarget:
 
 @dataclass(frozen=True)
 class Interest:
-    """A target the mission names: its key, stand-off radius and staleness limit."""
+    """A target the mission names: its key, stand-off radius and staleness limit.
+
+    `max_age_s` None is replaced by the source's default (`default_max_age_s`).
+    """
 
     name: str
     source: Source
     ident: int
     r_min_m: float
     accuracy_m: float
-    max_age_s: float
+    max_age_s: float = None  # type: ignore[assignment]  # None: the source's default
+
+    def __post_init__(self) -> None:
+        if self.max_age_s is None:
+            object.__setattr__(self, "max_age_s", default_max_age_s(self.source))
 
 
 class TrackView(NamedTuple):
@@ -89,6 +129,7 @@ class TrackingRule:
     """Uncertainty growth and the treatment of other traffic (see the module docstring)."""
 
     speed_sigma_mps: float = 0.05
+    unknown_speed_sigma_mps: float = UNKNOWN_SPEED_SIGMA_MPS
     r_avoid_m: float | None = None
     other_max_age_s: float = 60.0
     other_accuracy_m: float = 10.0
@@ -139,15 +180,23 @@ class TargetTable:
             reach + self.rule.jump_margin_m + 3.0 * sigma
         )
 
-    def sigma(self, sigma_0: float, age_s: float) -> float:
-        """1-sigma position error of a report `age_s` old."""
-        return math.hypot(sigma_0, self.rule.speed_sigma_mps * max(0.0, age_s))
+    def speed_sigma(self, report: Report) -> float:
+        """How fast (m/s, 1-sigma) the position error of `report` grows with its age."""
+        if report.speed_sigma_mps is None:
+            return self.rule.speed_sigma_mps
+        return max(self.rule.speed_sigma_mps, report.speed_sigma_mps)
+
+    def sigma(self, sigma_0: float, age_s: float, speed_sigma_mps: float | None = None) -> float:
+        """1-sigma position error of a report `age_s` old (growing at the rule's speed sigma
+        unless `speed_sigma_mps` is given)."""
+        rate = self.rule.speed_sigma_mps if speed_sigma_mps is None else speed_sigma_mps
+        return math.hypot(sigma_0, rate * max(0.0, age_s))
 
     def _view(self, name: str, rep: Report, t: float, r_min: float, sigma_0: float,
               of_interest: bool) -> TrackView:  # fmt: skip
         age = t - rep.t_obs
         dt = max(0.0, age)
-        sig = self.sigma(sigma_0, age)
+        sig = self.sigma(sigma_0, age, self.speed_sigma(rep))
         state = TargetState(rep.x + rep.vx * dt, rep.y + rep.vy * dt, rep.vx, rep.vy, r_min, sig)
         return TrackView(name, state, age, sig, of_interest)
 

@@ -204,6 +204,10 @@ class Overrides:
             return True
         return not self.config.ignore_overrides and self.has_active_overrides(now)
 
+    def state(self) -> tuple[tuple[int, ...], tuple[int, ...]]:
+        """Every channel's override value and time (ms): what a received message can change."""
+        return tuple(self._value), tuple(self._time_ms)
+
     def clear(self) -> None:
         """``RC_Channels::clear_overrides``, called by Rover::failsafe_trigger."""
         self._value = [0] * NUM_RC_CHANNELS

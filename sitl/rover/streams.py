@@ -158,6 +158,10 @@ class StreamSchedule:
             interval_ms = 100 if interval_ms == 0 else min(interval_ms, 1000)
         self._interval[mid] = loop_cap_ms(interval_ms, self.loop_rate_hz)
 
+    def intervals(self) -> tuple[tuple[int, int], ...]:
+        """(message id, interval ms) of every message, sorted: the schedule's whole state."""
+        return tuple(sorted(self._interval.items()))
+
     def interval_ms(self, mid: int) -> int:
         """Current interval of message ``mid`` in ms; 0 = not sent."""
         return self._interval.get(mid, 0)

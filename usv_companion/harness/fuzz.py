@@ -48,7 +48,7 @@ MISSION: dict[str, Any] = {
         {"name": "buoy", "r_min_m": 4.0, "position_m": [30.0, 10.0], "track_id": 7},
     ],
     "sim": {"rate_hz": 20.0, "physics_hz": 100.0},
-    "sitl": {"stream_rate_hz": 10.0, "ais_interval_s": 1.0, "radar_interval_s": 1.0},
+    "sitl": {"ais_interval_s": 1.0, "radar_interval_s": 1.0, "ekf_startup_s": 0.5},
 }
 #: A wrong signing key.
 WRONG_KEY = bytes(32)
@@ -64,11 +64,7 @@ def _snapshot_session(s: Session) -> tuple:
 
 
 def _snapshot_autopilot(sim: Simulation) -> tuple:
-    ap = sim.autopilot
-    return (
-        ap.armed, ap.mode, tuple(sorted(ap.rc.items())), tuple(ap.actuators),
-        tuple((k, p.value) for k, p in ap.params.items()), tuple(sorted(ap.interval.items())),
-    )  # fmt: skip
+    return sim.autopilot.state()
 
 
 def _obeyable(buf: bytes, sysid: int | None) -> bool:

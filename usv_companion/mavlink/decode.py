@@ -3,6 +3,11 @@
 Pure: messages are anything with the pymavlink field attributes, times are arguments.
 A message with any bad field (NaN, out of range, a jump beyond physical limits, a stale
 timestamp) is rejected whole; the reason is returned for counting and logging.
+
+ArduPilot specifics. GLOBAL_POSITION_INT holds lat = lon = 0 until the EKF has an origin
+(`send_global_position_int` ignores the result of `get_location`): exactly (0, 0) is "no
+position yet", rejected without becoming the reference of the jump check. AIS_VESSEL
+fields count only where its flags say so; see `ais_report`.
 """
 
 from __future__ import annotations
@@ -12,14 +17,21 @@ from dataclasses import dataclass
 from typing import Any, NamedTuple
 
 from usv_companion.geo import geodetic_to_ned
-from usv_companion.mavlink.protocol import parse_ais_vessel, parse_radar_track
+from usv_companion.mavlink.protocol import (
+    AIS_HIGH_VELOCITY_MPS,
+    AIS_VELOCITY_CM_S,
+    parse_ais_vessel,
+    parse_radar_track,
+)
 from usv_companion.model import VesselState, ned_to_body
-from usv_companion.targets import Report
+from usv_companion.targets import UNKNOWN_SPEED_SIGMA_MPS, Report
 
 #: A decrease of the autopilot's time_boot_ms by more than this (s) means it rebooted.
 REBOOT_BACKSTEP_S = 2.0
 #: A sender's timestamp may run ahead of its clock as mapped to ours by this much (s).
 FUTURE_TOLERANCE_S = 1.0
+#: Why a GLOBAL_POSITION_INT at exactly lat = lon = 0 is not used.
+NO_POSITION_YET = "no position yet (EKF origin not set)"
 
 
 @dataclass(frozen=True)
@@ -113,7 +125,13 @@ class StateDecoder:
         return None
 
     def position(self, msg: Any, t: float) -> Rejected | None:
-        """Take a GLOBAL_POSITION_INT received at t; None if accepted."""
+        """Take a GLOBAL_POSITION_INT received at t; None if accepted.
+
+        Exactly lat = lon = 0 is ArduPilot's "no EKF origin yet": rejected, and nothing of it
+        (time, position) is kept, so the first real fix is not a jump from (0, 0).
+        """
+        if msg.lat == 0 and msg.lon == 0:
+            return Rejected(NO_POSITION_YET)
         lat, lon = msg.lat * 1e-7, msg.lon * 1e-7
         vn, ve = msg.vx / 100.0, msg.vy / 100.0
         boot_s = msg.time_boot_ms / 1000.0
@@ -169,17 +187,48 @@ class StateDecoder:
 
 
 def ais_report(
-    msg: Any, t: float, origin: tuple[float, float], limits: Limits
+    msg: Any,
+    t: float,
+    origin: tuple[float, float],
+    limits: Limits,
+    velocity_unit_mps: float = AIS_VELOCITY_CM_S,
+    unknown_speed_sigma_mps: float = UNKNOWN_SPEED_SIGMA_MPS,
+    low_accuracy_sigma_m: float = 0.0,
 ) -> Report | Rejected:
-    """An AIS_VESSEL received at t as a report observed at t - tslc."""
-    a = parse_ais_vessel(msg)
-    if not _valid_latlon(a.lat_deg, a.lon_deg):
+    """An AIS_VESSEL received at t as a report observed at t - tslc.
+
+    `velocity_unit_mps`: the unit of `velocity` (0.01, cm/s, as MAVLink defines it and
+    ArduPilot 4.7 sends it; 0.1 knot from ArduPilot 4.5: `protocol.ais_velocity_unit_mps`).
+
+    Flags. The velocity is known only when both AIS_FLAGS_VALID_COG and
+    AIS_FLAGS_VALID_VELOCITY are set, or when the speed is valid and zero (a moored vessel
+    often sends no course). Otherwise the report keeps its position with zero velocity and
+    `speed_sigma_mps` set: the valid speed when only the course is missing, else
+    `unknown_speed_sigma_mps`, so its uncertainty grows at that rate (see `targets`).
+    AIS_FLAGS_HIGH_VELOCITY means 102.2 knots or more, above any plausible speed: rejected.
+    A report without AIS_FLAGS_POSITION_ACCURACY (fix worse than 10 m) carries
+    `low_accuracy_sigma_m` as its sigma_0 (0: the mission's accuracy alone, as before).
+    A valid-flagged COG outside [0, 36000) cdeg, a position out of range or exactly (0, 0)
+    are rejected.
+    """
+    a = parse_ais_vessel(msg, velocity_unit_mps)
+    if (msg.lat == 0 and msg.lon == 0) or not _valid_latlon(a.lat_deg, a.lon_deg):
         return Rejected("AIS position out of range")
-    if not 0 <= msg.COG < 36000 or a.sog_mps > limits.plausible_speed_mps:
+    if a.cog_rad is not None and not 0 <= msg.COG < 36000:
+        return Rejected("AIS course or speed out of range")
+    sog = a.sog_mps
+    if a.high_velocity:
+        sog = max(sog or 0.0, AIS_HIGH_VELOCITY_MPS)
+    if sog is not None and (not _finite(sog) or sog > limits.plausible_speed_mps):
         return Rejected("AIS course or speed out of range")
     x, y = geodetic_to_ned(a.lat_deg, a.lon_deg, *origin)
-    vx, vy = a.sog_mps * math.cos(a.cog_rad), a.sog_mps * math.sin(a.cog_rad)
-    return Report("ais", a.mmsi, t - a.tslc_s, x, y, vx, vy, 0.0)
+    sigma_0 = 0.0 if a.position_accurate else low_accuracy_sigma_m
+    if sog is not None and (a.cog_rad is not None or sog == 0.0):
+        cog = a.cog_rad or 0.0
+        vx, vy = sog * math.cos(cog), sog * math.sin(cog)
+        return Report("ais", a.mmsi, t - a.tslc_s, x, y, vx, vy, sigma_0)
+    speed_sigma = unknown_speed_sigma_mps if sog is None else sog
+    return Report("ais", a.mmsi, t - a.tslc_s, x, y, 0.0, 0.0, sigma_0, speed_sigma)
 
 
 def radar_report(

@@ -1,18 +1,21 @@
-"""Thrust setpoints -> the MAVLink messages of each output mode, and their neutral / release.
+"""Thrust setpoints -> the MAVLink messages of the output path, and their neutral / release.
 
-- `rc_skid`: RC_CHANNELS_OVERRIDE, throttle and steering = `skid_unmix` of the normalised
-  per-thruster setpoints, as PWM;
-- `rc_passthrough`: RC_CHANNELS_OVERRIDE, one channel per thruster, PWM of its setpoint;
-- `actuator`: COMMAND_LONG MAV_CMD_DO_SET_ACTUATOR, the setpoint per actuator index, NaN
-  for the others.
+`rc_skid`, the one output path that stock ArduPilot Rover makes safe: RC_CHANNELS_OVERRIDE of
+throttle and steering = `skid_unmix` of the normalised per-thruster setpoints, as PWM, into
+MANUAL's skid mixer (with `config/ardupilot/rc_skid.param`: docs/ARDUPILOT.md). Refused at
+load, with the reason: `rc_passthrough` (RCIN outputs fail Rover's motors pre-arm check, and
+pass the RC input through disarmed and in every failsafe) and `actuator` (Rover has no
+MAV_CMD_DO_SET_ACTUATOR handler).
 
-Releasing RC channels follows the RC_CHANNELS_OVERRIDE definition: 0 releases channels 1-8
-and UINT16_MAX - 1 releases channels 9-18; UINT16_MAX (1-8) and 0 (9-18) leave a channel alone.
+Releasing RC channels follows the RC_CHANNELS_OVERRIDE definition as ArduPilot applies it
+(GCS_Common.cpp `handle_rc_channels_override`): 0 releases channels 1-8 and UINT16_MAX - 1
+releases channels 9-16; UINT16_MAX (1-8) and 0 (9-16) leave a channel alone. ArduPilot never
+applies channels 17 and 18 (NUM_RC_CHANNELS 16), so the configuration allows channels 1-16
+only and the encoder always sends 17 and 18 as "ignore" (0).
 """
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
 from typing import Any, Literal
 
@@ -23,6 +26,16 @@ from usv_companion.mavlink.protocol import skid_unmix
 from usv_companion.schema import ConfigError, spec
 
 UINT16_MAX = 65535
+#: Output modes stock Rover cannot make safe, and why (see the module docstring).
+UNSAFE_MODES = {
+    "rc_passthrough": "rc_passthrough cannot be made safe on stock ArduPilot Rover (RCIN "
+    "outputs fail the motors pre-arm check and pass through disarmed and in failsafe); "
+    "use rc_skid",
+    "actuator": "actuator cannot be made safe on stock ArduPilot Rover (Rover has no "
+    "MAV_CMD_DO_SET_ACTUATOR handler: the ACK is UNSUPPORTED); use rc_skid",
+}
+#: The highest RC channel ArduPilot applies from RC_CHANNELS_OVERRIDE.
+MAX_RC_CHANNEL = 16
 
 
 @dataclass(frozen=True)
@@ -31,36 +44,23 @@ class OutputConfig:
 
     mode: Literal["rc_skid", "rc_passthrough", "actuator"] = spec(
         "rc_skid",
-        doc="`rc_skid`: RC_CHANNELS_OVERRIDE throttle/steering for the skid mixer; "
-        "`rc_passthrough`: one RC channel per thruster; `actuator`: MAV_CMD_DO_SET_ACTUATOR",
+        doc="`rc_skid`: RC_CHANNELS_OVERRIDE throttle/steering into Rover's skid mixer in "
+        "MANUAL; `rc_passthrough` and `actuator` cannot be made safe on stock Rover and are "
+        "refused with the reason",
     )
-    steering_channel: int = spec(1, doc="rc_skid: steering RC channel (RCMAP_ROLL)", ge=1, le=18)
+    steering_channel: int = spec(1, doc="rc_skid: steering RC channel (RCMAP_ROLL)", ge=1, le=16)
     throttle_channel: int = spec(
-        3, doc="rc_skid: throttle RC channel (RCMAP_THROTTLE)", ge=1, le=18
-    )
-    left_channel: int = spec(9, doc="rc_passthrough: RC channel of the port thruster", ge=1, le=18)
-    right_channel: int = spec(
-        10, doc="rc_passthrough: RC channel of the starboard thruster", ge=1, le=18
-    )
-    left_actuator: int = spec(
-        1, doc="actuator: DO_SET_ACTUATOR index of the port thruster", ge=1, le=6
-    )
-    right_actuator: int = spec(
-        2, doc="actuator: DO_SET_ACTUATOR index of the starboard thruster", ge=1, le=6
+        3, doc="rc_skid: throttle RC channel (RCMAP_THROTTLE)", ge=1, le=16
     )
     thrusters: ThrusterMap = spec(
         ThrusterMap(), doc="setpoint <-> PWM map and deadband of each thruster"
     )
 
     def check(self) -> None:
-        pairs = {
-            "rc_skid": ("steering_channel", "throttle_channel"),
-            "rc_passthrough": ("left_channel", "right_channel"),
-            "actuator": ("left_actuator", "right_actuator"),
-        }
-        a, b = pairs[self.mode]
-        if getattr(self, a) == getattr(self, b):
-            raise ConfigError(b, f"is the same as {a}")
+        if self.mode in UNSAFE_MODES:
+            raise ConfigError("mode", UNSAFE_MODES[self.mode])
+        if self.steering_channel == self.throttle_channel:
+            raise ConfigError("throttle_channel", "is the same as steering_channel")
 
 
 def _ignore(ch: int) -> int:
@@ -72,7 +72,12 @@ def _release(ch: int) -> int:
 
 
 def rc_override(target_system: int, values: dict[int, int]) -> Any:
-    """RC_CHANNELS_OVERRIDE setting `values` (channel -> raw value), ignoring other channels."""
+    """RC_CHANNELS_OVERRIDE setting `values` (channel -> raw value), ignoring other channels.
+
+    Channels 17 and 18 are always "ignore": ArduPilot does not apply them.
+    """
+    if any(not 1 <= ch <= MAX_RC_CHANNEL for ch in values):
+        raise ValueError(f"RC override channels are 1..{MAX_RC_CHANNEL}: {sorted(values)}")
     raw = [values.get(ch, _ignore(ch)) for ch in range(1, 19)]
     return mavlink.MAVLink_rc_channels_override_message(target_system, 1, *raw)
 
@@ -84,15 +89,12 @@ class OutputEncoder:
         self.cfg = cfg
         self.map = cfg.thrusters
         self.thruster_max_n = thruster_max_n
+        if not all(1 <= ch <= MAX_RC_CHANNEL for ch in self.channels()):
+            raise ValueError(f"RC channels {self.channels()} not in 1..{MAX_RC_CHANNEL}")
 
     def channels(self) -> tuple[int, int]:
-        """The two RC channels (or actuator indices) this mode drives."""
-        c = self.cfg
-        if c.mode == "rc_skid":
-            return c.throttle_channel, c.steering_channel
-        if c.mode == "rc_passthrough":
-            return c.left_channel, c.right_channel
-        return c.left_actuator, c.right_actuator
+        """The two RC channels driven: throttle, steering."""
+        return self.cfg.throttle_channel, self.cfg.steering_channel
 
     def normalised(self, t_left_n: float, t_right_n: float) -> tuple[float, float]:
         """Per-thruster thrust (N) -> normalised setpoints in [-1, 1]."""
@@ -103,27 +105,13 @@ class OutputEncoder:
         """The message commanding normalised setpoints (left, right)."""
         a, b = self.channels()
         pwm = self.map.pwm_from_normalised
-        if self.cfg.mode == "rc_skid":
-            throttle, steering = skid_unmix(left, right)
-            return rc_override(target_system, {a: pwm(throttle), b: pwm(steering)})
-        if self.cfg.mode == "rc_passthrough":
-            return rc_override(target_system, {a: pwm(left), b: pwm(right)})
-        params = [math.nan] * 6
-        params[a - 1], params[b - 1] = left, right
-        return mavlink.MAVLink_command_long_message(
-            target_system, 1, mavlink.MAV_CMD_DO_SET_ACTUATOR, 0, *params, 0.0
-        )
+        throttle, steering = skid_unmix(left, right)
+        return rc_override(target_system, {a: pwm(throttle), b: pwm(steering)})
 
     def neutral(self, target_system: int) -> Any:
         """The message commanding zero thrust."""
         return self.setpoint(target_system, 0.0, 0.0)
 
     def release(self, target_system: int) -> Any:
-        """The message handing the outputs back: RC channels released, actuators at zero.
-
-        DO_SET_ACTUATOR values persist in the autopilot, so the actuator mode "releases" by
-        commanding zero thrust.
-        """
-        if self.cfg.mode == "actuator":
-            return self.neutral(target_system)
+        """The message handing the outputs back: the RC channels released."""
         return rc_override(target_system, {ch: _release(ch) for ch in self.channels()})

@@ -14,7 +14,18 @@ Radar tracks travel as FOLLOW_TARGET (common dialect), mapped as:
 | `vel[0]`, `vel[1]` | NED velocity north, east (m/s); `vel[2]` = 0 |
 | `position_cov[0]`, `position_cov[1]` | position variance north, east (m^2) |
 
-AIS targets travel as AIS_VESSEL with the standard units (degE7, cdeg, cm/s, s).
+AIS targets travel as AIS_VESSEL with the standard units (degE7, cdeg, cm/s, s), as
+ArduPilot's AP_AIS fills it (libraries/AP_AIS/AP_AIS.cpp), with these differences the
+decoder (`parse_ais_vessel`) allows for:
+
+- `flags` says which fields hold a value: COG only with AIS_FLAGS_VALID_COG, `velocity` only
+  with AIS_FLAGS_VALID_VELOCITY (AIS_FLAGS_HIGH_VELOCITY: 102.2 knots or more, the value is a
+  lower bound), AIS_FLAGS_POSITION_ACCURACY set for a fix better than 10 m;
+- `velocity`: ArduPilot before 4.7 (AP_AIS before PR #30185) sends the raw AIS SOG in 0.1 knot,
+  4.7 in cm/s, MAVLink's unit; `ais_velocity_unit_mps` maps AUTOPILOT_VERSION's
+  `flight_sw_version` to the unit;
+- COG: before 4.7 an unavailable course is sent as 36000 (4.7 sends 0), without the flag;
+- `heading`: 51100 (AIS 511) from ArduPilot, 36000 from this project's SITL: unknown.
 """
 
 from __future__ import annotations
@@ -40,8 +51,16 @@ AIS_FLAGS = (
     | mavlink.AIS_FLAGS_VALID_VELOCITY
     | mavlink.AIS_FLAGS_VALID_DIMENSIONS
 )
-#: AIS "heading not available".
+#: AIS "heading not available" as this module's `ais_vessel_fields` sends it. Any heading
+#: of 36000 or more (ArduPilot sends 51100, AIS 511 x 100) is read as unknown.
 AIS_HEADING_UNKNOWN = 36000
+#: AIS_VESSEL.velocity units: MAVLink's cm/s (ArduPilot 4.7) and 0.1 knot (ArduPilot 4.5, 4.6).
+AIS_VELOCITY_CM_S = 0.01
+AIS_VELOCITY_DECIKNOT = 0.1 * 1852.0 / 3600.0
+#: The speed AIS_FLAGS_HIGH_VELOCITY stands for: 102.2 knots or more (m/s).
+AIS_HIGH_VELOCITY_MPS = 102.2 * 1852.0 / 3600.0
+#: The first ArduPilot release whose AIS_VESSEL.velocity is in cm/s (major, minor).
+AIS_VELOCITY_CM_S_SINCE = (4, 7)
 
 
 def skid_mix(throttle: float, steering: float) -> tuple[float, float]:
@@ -71,17 +90,45 @@ def cdeg(angle_rad: float) -> int:
 
 
 class AisReport(NamedTuple):
-    """What an AIS_VESSEL message says, in SI units."""
+    """What an AIS_VESSEL message says, in SI units; None where its flags say "no value"."""
 
     mmsi: int
     lat_deg: float
     lon_deg: float
-    cog_rad: float
-    sog_mps: float
+    cog_rad: float | None
+    sog_mps: float | None
     heading_rad: float | None
     tslc_s: float
     length_m: float
     beam_m: float
+    high_velocity: bool = False
+    position_accurate: bool = False
+
+
+def firmware_version(flight_sw_version: int) -> tuple[int, int, int, int]:
+    """(major, minor, patch, type) of AUTOPILOT_VERSION.flight_sw_version.
+
+    ArduPilot packs it as major << 24 | minor << 16 | patch << 8 | FIRMWARE_VERSION_TYPE
+    (0 dev, 64 alpha, 128 beta, 192 rc, 255 official).
+    """
+    v = int(flight_sw_version) & 0xFFFFFFFF
+    return v >> 24, (v >> 16) & 0xFF, (v >> 8) & 0xFF, v & 0xFF
+
+
+def ais_velocity_unit_mps(flight_sw_version: int | None) -> float:
+    """The unit (m/s) of AIS_VESSEL.velocity from an ArduPilot of this flight_sw_version.
+
+    0.1 knot before 4.7, cm/s from 4.7 on (4.7.0-dev included): AP_AIS sent the raw AIS SOG
+    until PR #30185 (opened 2025-05-28, after the 4.6 branch was made; that no 4.6.x carries
+    it was not checked against the 4.6 tags). Unknown (None or 0: no AUTOPILOT_VERSION yet):
+    cm/s, the unit MAVLink defines.
+    """
+    if not flight_sw_version:
+        return AIS_VELOCITY_CM_S
+    major, minor, _, _ = firmware_version(flight_sw_version)
+    if (major, minor) >= AIS_VELOCITY_CM_S_SINCE:
+        return AIS_VELOCITY_CM_S
+    return AIS_VELOCITY_DECIKNOT
 
 
 def ais_vessel_fields(
@@ -120,20 +167,30 @@ def ais_vessel_fields(
     }
 
 
-def parse_ais_vessel(msg: Any) -> AisReport:
-    """An AIS_VESSEL message in SI units (no validation: see the session's value checks)."""
+def parse_ais_vessel(msg: Any, velocity_unit_mps: float = AIS_VELOCITY_CM_S) -> AisReport:
+    """An AIS_VESSEL message in SI units (no range checks: see `decode.ais_report`).
+
+    COG and speed are None unless `flags` marks them valid; `velocity_unit_mps` is the unit
+    of `velocity` (`ais_velocity_unit_mps` of the autopilot's version). A heading of 36000 or
+    more is unknown (None).
+    """
+    flags = int(msg.flags)
+    cog_valid = bool(flags & mavlink.AIS_FLAGS_VALID_COG)
+    sog_valid = bool(flags & mavlink.AIS_FLAGS_VALID_VELOCITY)
     return AisReport(
         mmsi=int(msg.MMSI),
         lat_deg=msg.lat * 1e-7,
         lon_deg=msg.lon * 1e-7,
-        cog_rad=math.radians(msg.COG / 100.0),
-        sog_mps=msg.velocity / 100.0,
+        cog_rad=math.radians(msg.COG / 100.0) if cog_valid else None,
+        sog_mps=msg.velocity * velocity_unit_mps if sog_valid else None,
         heading_rad=None
-        if msg.heading >= AIS_HEADING_UNKNOWN
+        if not 0 <= msg.heading < AIS_HEADING_UNKNOWN
         else math.radians(msg.heading / 100.0),
         tslc_s=float(msg.tslc),
         length_m=float(msg.dimension_bow + msg.dimension_stern),
         beam_m=float(msg.dimension_port + msg.dimension_starboard),
+        high_velocity=bool(flags & mavlink.AIS_FLAGS_HIGH_VELOCITY),
+        position_accurate=bool(flags & mavlink.AIS_FLAGS_POSITION_ACCURACY),
     )
 
 

@@ -9,22 +9,34 @@ the autopilot's identity and streams in `autopilot_link`, target reports in `tar
 the controller's step and its row in `control_step`. This module holds the engagement.
 
 Engagement. The controller drives only while the autopilot's heartbeat is fresh, it is
-armed and in the engagement mode, the vehicle state is fresh and every target of interest
-has been reported. The pilot hands over by arming or switching into the mode while the
-service runs: after a failsafe, or when the service starts with the vehicle already armed
-in the mode, it waits until it has seen the vehicle disarmed or in another mode. The
-trajectory clock starts and the controller is reset at each engagement.
+armed and in the engagement mode, its parameters have passed the preflight
+(`mavlink.preflight`: read once the autopilot is found and again after it reboots), the
+vehicle state is fresh and every target of interest has been reported. The pilot hands
+over by arming or switching into the mode while the service runs: after a failsafe, or
+when the service starts with the vehicle already armed in the mode, it waits until it has
+seen the vehicle disarmed or in another mode. The trajectory clock starts and the
+controller is reset at each engagement.
 
 Failsafes latch until the pilot takes over (disarms or leaves the mode). While latched the
-service sends neutral thrust (state timeout, target lost with policy `neutral`), hands back
-the outputs (target lost with policy `release`) or, when the autopilot's heartbeat is lost,
-sends nothing; it sends no heartbeat of its own.
+service sends neutral thrust (state timeout, a preflight requirement broken by a parameter
+change, target lost or ground station lost with policy `neutral`), hands back the outputs
+(policy `release`) or, when the autopilot's heartbeat is lost, sends nothing; it sends no
+heartbeat of its own.
 
-Senders. Vehicle state, heartbeats and acks are taken only from the autopilot (its system
-id, component 1; `link.autopilot_sysid` or the first autopilot heartbeat heard), target
-reports only from `tracking.sources` (default: the autopilot's system), and commands to the
-service (COMMAND_LONG to component 191) only from `link.gcs_sysids`; anything else of
-those kinds is counted and ignored, as is every message with a bad field. The first of
+The ground station. The overrides the service sends as the ground station (`link.rc_sysid`)
+refresh Rover's own GCS failsafe, so Rover no longer notices when the operator's link is
+lost; the session watches instead, as Rover does: once a MAV_TYPE_GCS heartbeat from one of
+`link.gcs_sysids` (not the service's own) has been heard, no such heartbeat for
+`failsafe.gcs_timeout_s` while engaged is a failsafe (`failsafe.gcs_lost`: `neutral`,
+`release`, or `continue` with a warning only); while it is lost (not `continue`) the session
+does not engage.
+
+Senders. Vehicle state, heartbeats, acks and parameter values are taken only from the
+autopilot (its system id, component 1; `link.autopilot_sysid` or the first autopilot
+heartbeat heard), target reports only from `tracking.sources` (default: the autopilot's
+system), and commands to the service (COMMAND_LONG to component 191) only from
+`link.gcs_sysids`; anything else of those kinds is counted and ignored, as is every message
+with a bad field (ground-station heartbeats from other ids are ignored uncounted). The first of
 each kind of rejection is one notice (log line and STATUSTEXT); `status()` has the counts.
 
 Commands. MAV_CMD_DO_PAUSE_CONTINUE: param1 0 stops driving (outputs released) and keeps
@@ -58,12 +70,18 @@ from usv_companion.mavlink.events import (
     statustext,
 )
 from usv_companion.mavlink.output import OutputEncoder
-from usv_companion.mavlink.protocol import ROVER_MODE_NAMES, ROVER_MODES
-from usv_companion.mavlink.target_feed import TargetFeed
+from usv_companion.mavlink.preflight import Preflight, PreflightSettings
+from usv_companion.mavlink.protocol import AIS_VELOCITY_CM_S, ROVER_MODE_NAMES, ROVER_MODES
+from usv_companion.mavlink.target_feed import AIS_UNIT_UNKNOWN, TargetFeed
 from usv_companion.targets import Interest, PlannedTarget, TargetTable, TrackingRule
 
 #: Messages only the autopilot may send us.
-AUTOPILOT_KINDS = frozenset(("GLOBAL_POSITION_INT", "ATTITUDE", "COMMAND_ACK", "SYSTEM_TIME"))
+AUTOPILOT_KINDS = frozenset(
+    (
+        "GLOBAL_POSITION_INT", "ATTITUDE", "COMMAND_ACK", "SYSTEM_TIME", "PARAM_VALUE",
+        "AUTOPILOT_VERSION",
+    )
+)
 
 
 @dataclass(frozen=True)
@@ -88,25 +106,40 @@ class SessionSettings:
     start_epoch_s: float | None = None
     start_utc: str | None = None
     state_latency_s: float = 0.0
+    preflight: PreflightSettings = PreflightSettings()
+    gcs_timeout_s: float = 5.0
+    gcs_lost: Literal["neutral", "release", "continue"] = "neutral"
 
 
 class Session:
-    """One link to one autopilot: identity, streams, state, targets, engagement, control."""
+    """One link to one autopilot: identity, streams, state, targets, engagement, control.
+
+    With `drive=False` the session never engages (the `preflight` command's checks).
+    """
 
     def __init__(
-        self, settings: SessionSettings, controller: Controller, encoder: OutputEncoder
+        self,
+        settings: SessionSettings,
+        controller: Controller,
+        encoder: OutputEncoder,
+        *,
+        drive: bool = True,
     ) -> None:
         self.settings = settings
+        self.drive = drive
         self.controller = controller
         self.h = settings.period_s
         self.mode_name = settings.mode_name
         self.mode = ROVER_MODES[settings.mode_name]
         self.link = AutopilotLink(settings.link)
+        self.preflight = Preflight(settings.preflight, settings.link.request_retry_s)
         self.decoder = StateDecoder(*settings.origin, settings.limits)
         self.targets = TargetTable(settings.interests, settings.tracking)
+        # the unit of AIS_VESSEL.velocity is the autopilot's version's (4.5: 0.1 knot)
+        unit = None if settings.link.request_version else AIS_VELOCITY_CM_S
         self.feed = TargetFeed(
             self.targets, settings.planned, settings.origin, settings.limits,
-            settings.target_sources,
+            settings.target_sources, velocity_unit_mps=unit,
         )  # fmt: skip
         self.encoder = encoder
         self.stepper = ControlStep(controller, encoder, settings.period_s)
@@ -124,6 +157,8 @@ class Session:
         self._lost_warned: set[str] = set()
         self._t0: float | None = None
         self._utc_minus_now: float | None = None
+        self._t_gcs: float | None = None  # last ground-station heartbeat
+        self._gcs_lost = False  # its loss has been reported
         self.last_sample: dict[str, float] | None = None
 
     @property
@@ -140,16 +175,26 @@ class Session:
         kind = msg.get_type()
         src = (msg.get_srcSystem(), msg.get_srcComponent())
         if kind == "HEARTBEAT":
+            if msg.type == mavlink.MAV_TYPE_GCS:
+                return self._gcs_heartbeat(src, now)
             if not self.link.is_autopilot_heartbeat(msg):
                 return []
             if not self.link.accepts(src):
                 return self.rejected("HEARTBEAT not from the autopilot")
-            return self.link.heartbeat(msg, src, now)
+            found = self.sysid is None
+            events = self.link.heartbeat(msg, src, now)
+            if found:
+                events += self._preflight_events(self.preflight.start())
+            return events
         if kind in ("AIS_VESSEL", "FOLLOW_TARGET"):
-            if not self.feed.from_source(src, self.sysid):
+            if not self.feed.from_source(src, self.sysid, kind):
                 return self.rejected("target report from an unconfigured source")
             if kind == "AIS_VESSEL":
-                return self._reject(self.feed.ais(msg, now))
+                reason = self.feed.ais(msg, now)
+                if reason == AIS_UNIT_UNKNOWN:  # until AUTOPILOT_VERSION: counted, no notice
+                    self.counters.count(reason)
+                    return []
+                return self._reject(reason)
             return self._reject(self.feed.radar(msg, src, now))
         if kind == "COMMAND_LONG":
             return self._command(msg, src)
@@ -161,6 +206,12 @@ class Session:
             return self.rejected(f"{kind} not from the autopilot")
         if kind == "COMMAND_ACK":
             return self.link.ack(msg)
+        if kind == "AUTOPILOT_VERSION":
+            events = self.link.autopilot_version(msg)
+            self.feed.velocity_unit_mps = self.link.ais_velocity_unit_mps
+            return events
+        if kind == "PARAM_VALUE":
+            return self._preflight_events(self.preflight.receive(msg))
         if kind == "SYSTEM_TIME":
             if msg.time_unix_usec > 0:  # 0: the autopilot has no GNSS time yet
                 self._utc_minus_now = msg.time_unix_usec / 1e6 - now
@@ -173,9 +224,37 @@ class Session:
             self.decoder.reset()
             self.feed.reset_clocks()
             events.append(Notice(WARNING, "autopilot rebooted: requesting streams again"))
+            events += self._preflight_events(self.preflight.start())
         decode = self.decoder.position if kind == "GLOBAL_POSITION_INT" else self.decoder.attitude
         r = decode(msg, now)
         return events + ([] if r is None else self.rejected(r.reason))
+
+    def _gcs_heartbeat(self, src: tuple[int, int], now: float) -> list[Event]:
+        """A MAV_TYPE_GCS heartbeat: refreshes the ground-station watch if from a GCS id."""
+        if src[0] not in self.settings.gcs_sysids or src == (self.sysid, COMPONENT_ID):
+            return []
+        self._t_gcs = now
+        if not self._gcs_lost:
+            return []
+        self._gcs_lost = False
+        return self._notice(NOTICE, "ground station heartbeat back")
+
+    def _gcs_stale(self, now: float) -> bool:
+        """Heard once, and silent for longer than `gcs_timeout_s`."""
+        return self._t_gcs is not None and now - self._t_gcs > self.settings.gcs_timeout_s
+
+    def _preflight_events(self, events: list[Event]) -> list[Event]:
+        """The preflight's events, its notices also as STATUSTEXT; a failure while engaged
+        is then the failsafe (neutral until the pilot takes over)."""
+        out: list[Event] = []
+        for ev in events:
+            if not isinstance(ev, Notice):
+                out.append(ev)
+                continue
+            out += self._notice(ev.severity, ev.text)
+            if self.phase == "engaged" and self.preflight.state == "failed":
+                out += self._fail("preflight failed: neutral", "neutral")
+        return out
 
     def rejected(self, reason: str) -> list[Event]:
         """Count one rejected message; the first of each reason is a warning notice."""
@@ -221,12 +300,16 @@ class Session:
         return self._notice(NOTICE, "continue: engaging when armed in the mode")
 
     def status(self) -> dict[str, Any]:
-        """Phase, autopilot, commands obeyed and rejected messages by reason."""
+        """Phase, autopilot, preflight (state, failure, table), ground-station watch,
+        commands obeyed and rejected messages by reason."""
+        gcs = "unheard" if self._t_gcs is None else ("lost" if self._gcs_lost else "heard")
         return {
             "phase": self.phase,
             "fault": self.fault,
             "paused": self.paused,
             "autopilot_sysid": self.sysid,
+            "preflight": self.preflight.status(),
+            "ground_station": gcs,
             "commands_accepted": self.commands_accepted,
             "rejected": dict(self.counters.rejected),
         }
@@ -241,6 +324,8 @@ class Session:
             return []
         events = self.link.watch(now)
         events += self.link.send_requests(now)
+        if self.link.link_ok:
+            events += self._preflight_events(self.preflight.tick(now, self.sysid))
         events += self._engagement(now)
         if self.phase != "faulted":
             events += self.link.own_heartbeat(now, self.phase == "engaged")
@@ -263,6 +348,13 @@ class Session:
 
     def _blocker(self, now: float) -> str:
         """Why the service cannot drive now ('' if it can)."""
+        if not self.drive:
+            return "checking only (preflight command)"
+        why = self.preflight.blocker()
+        if why:
+            return why
+        if self._gcs_stale(now) and self.settings.gcs_lost != "continue":
+            return "no ground station heartbeat"
         if not self._state_fresh(now):
             return "no fresh vehicle state"
         missing = self.targets.missing()
@@ -327,6 +419,12 @@ class Session:
         if not self._state_fresh(now):
             return self._fail("vehicle state timeout: neutral", "neutral")
         events: list[Event] = []
+        if self._gcs_stale(now) and not self._gcs_lost:
+            self._gcs_lost = True
+            action = self.settings.gcs_lost
+            if action != "continue":
+                return self._fail(f"ground station heartbeat lost: {action}", action)
+            events += self._notice(WARNING, "ground station heartbeat lost: continuing")
         policy = self.settings.target_lost
         for i in self.targets.stale(now):
             if policy == "continue":

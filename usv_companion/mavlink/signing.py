@@ -8,7 +8,7 @@ the MAVLink guide's (en/guide/message_signing.md):
 - incoming: unsigned packets are rejected unless their message is on the allow-list; a
   signed packet is rejected if its signature is wrong, if its timestamp is not above the
   last one of its stream (a replay), or, for a stream not seen before, if its timestamp is
-  more than one minute behind ours;
+  more than one minute behind ours — except before the first authentic packet (below);
 - the per-stream table and our own timestamp are updated **only after** the signature has
   been checked. pymavlink stores the timestamp first (`MAVLink.check_signature`), so one
   forged packet with a far-future timestamp locks the genuine sender out; that is why the
@@ -17,6 +17,26 @@ the MAVLink guide's (en/guide/message_signing.md):
   the clock does; it is persisted with a reserve (`RESERVE`): a timestamp above the stored
   value is never sent before the store holds timestamp + RESERVE, so after a crash or a
   reboot without a clock the first timestamp is still above every one sent before.
+
+Clock skew at start-up. A Raspberry Pi without RTC or GPS can be minutes off the autopilot,
+whose own timestamp starts at its stored one + 60 s until GPS time arrives. If ours is more
+than the window ahead, the autopilot's first packet looks like an old new stream, and with
+the plain rule the service would never talk to it. As ArduPilot's own link does, our
+outgoing timestamp follows the newest authentic timestamp heard (raised to the peer's,
+never lowered), and a new stream whose first packet is more than the window behind ours is
+accepted when its signature is right **and no authentic packet of any stream has been
+accepted since start-up**: exactly the boot-time skew case. That stream is recorded (its
+later packets must increase), our timestamp is not lowered, and from then on the window
+applies to every new stream again. `skewed_stream` tells which stream came in so and how far
+behind (for a log line).
+
+Trade-off (replay). Until the genuine autopilot is heard, an attacker who recorded authentic
+packets of an earlier session can replay them, however old, and they are accepted — as one
+stream only, whose later packets must increase, and only before any genuine packet arrived.
+When the genuine sender then uses that stream with higher timestamps the replay ends; if
+the replayed packets are of another stream, or have higher timestamps than the genuine
+sender's skewed clock, the genuine packets are rejected (denial of service, the same as
+without this exception). After the first authentic packet nothing old is accepted.
 
 The key is held by `Signing` only; it is never logged, printed or put in a repr.
 """
@@ -207,6 +227,11 @@ class Signing:
         self.timestamp = max(store.load() if store else 0, timestamp_of(clock()))
         self._reserved = self.timestamp
         self.streams: dict[tuple[int, int, int], int] = {}
+        #: Whether an authentic signed packet was accepted since start-up.
+        self.authentic_seen = False
+        #: The stream (link id, system, component) accepted although its first packet was
+        #: more than the new-stream window behind our timestamp, and how far (s); or None.
+        self.skewed_stream: tuple[tuple[int, int, int], float] | None = None
 
     def __repr__(self) -> str:
         return f"Signing(link_id={self.link_id}, timestamp={self.timestamp})"
@@ -229,9 +254,13 @@ class Signing:
         if last is not None and stamp <= last:
             return "replayed (old signing timestamp)"
         if last is None and stamp + NEW_STREAM_WINDOW < self.timestamp:
-            return "old signing timestamp on a new stream"
+            if self.authentic_seen:
+                return "old signing timestamp on a new stream"
+            # boot-time clock skew: the first authentic packet since start-up
+            self.skewed_stream = (stream, (self.timestamp - stamp) / UNITS_PER_S)
         self.streams[stream] = stamp
         self.timestamp = max(self.timestamp, stamp)
+        self.authentic_seen = True
         return None
 
     def sign(self, buf: bytes) -> bytes:
