@@ -55,7 +55,7 @@ DEFAULT_TABLE = {
     "SERVO3_MIN": "1100", "SERVO3_TRIM": "1500", "SERVO3_MAX": "1900",
     "RC1_MIN": "1100", "RC1_TRIM": "1500", "RC1_MAX": "1900", "RC1_DZ": "0", "RC1_REVERSED": "0",
     "RC3_MIN": "1100", "RC3_TRIM": "1500", "RC3_MAX": "1900", "RC3_DZ": "0", "RC3_REVERSED": "0",
-    "RCMAP_ROLL": "1", "RCMAP_THROTTLE": "3", "PILOT_STEER_TYPE": "3", "MANUAL_STR_EXPO": "0",
+    "RCMAP_ROLL": "1", "RCMAP_THROTTLE": "3", "PILOT_STEER_TYPE": "1", "MANUAL_STR_EXPO": "0",
     "MOT_SLEWRATE": "0", "MOT_THR_MIN": "0", "MOT_THR_MAX": "100", "MOT_THST_EXPO": "0",
     "MOT_THST_ASYM": "1", "RC_OPTIONS": "bit 1 clear", "RC_OVERRIDE_TIME": "(0, 1]",
     "FS_THR_ENABLE": "not 0", "SYSID_MYGCS": "255",
@@ -96,7 +96,7 @@ def test_requirement_table_of_the_default_mission() -> None:
 
 def test_requirements_follow_the_mission() -> None:
     s = make_session(
-        output={"steering_channel": 2, "throttle_channel": 4,
+        output={"port_channel": 2, "starboard_channel": 4,
                 "thrusters": {"pwm_min": 1000, "pwm_trim": 1490, "pwm_max": 2000}},
         link={"rc_sysid": 250},
     )  # fmt: skip
@@ -150,7 +150,7 @@ def test_every_parameter_file_line_is_a_requirement_or_fs_action() -> None:
     ("name", "value", "text"),
     [
         ("FRAME_CLASS", 1.0, "preflight: FRAME_CLASS is 1, needs 2"),
-        ("PILOT_STEER_TYPE", 0.0, "preflight: PILOT_STEER_TYPE is 0, needs 3"),
+        ("PILOT_STEER_TYPE", 0.0, "preflight: PILOT_STEER_TYPE is 0, needs 1"),
         ("SERVO1_FUNCTION", 26.0, "preflight: SERVO1_FUNCTION is 26, needs 73"),
         ("SERVO3_TRIM", 1520.0, "preflight: SERVO3_TRIM is 1520, needs 1500"),
         ("RC1_DZ", 30.0, "preflight: RC1_DZ is 30, needs 0"),
@@ -180,7 +180,7 @@ def test_each_requirement_refuses(name: str, value: float, text: str) -> None:
 def test_every_failure_fits_a_statustext_after_not_engaging() -> None:
     """The longest names with the longest needs: each failure notice within 50 characters,
     and the blocker with "not engaging: " too."""
-    p = Preflight(PreflightSettings(steering_channel=16, throttle_channel=15), 1.0)
+    p = Preflight(PreflightSettings(port_channel=16, starboard_channel=15), 1.0)
     for req in p.requirements:
         assert len(f"preflight: {req.name} is 12345, needs {req.needs}") <= 50 or req.alternative
         assert len(f"not engaging: preflight failed ({req.name})") <= 50
@@ -466,7 +466,7 @@ def test_command_checks_parameters_then_the_echo_and_releases() -> None:
                 and e.msg.command == mavlink.MAV_CMD_REQUEST_MESSAGE
                 and e.msg.param1 != mavlink.MAVLINK_MSG_ID_AUTOPILOT_VERSION]  # fmt: skip
     assert requests and all(m.param1 == mavlink.MAVLINK_MSG_ID_RC_CHANNELS for m in requests)
-    assert "command path: echoed ch3 1500, ch1 1500" in texts(events)
+    assert "command path: echoed ch1 1500, ch3 1500" in texts(events)
     code, out, err = report(s, "udpin:0.0.0.0:14550", 30.0)
     assert (code, err) == (0, "")
     lines = out.splitlines()
@@ -474,7 +474,7 @@ def test_command_checks_parameters_then_the_echo_and_releases() -> None:
     assert lines[1].split() == ["parameter", "value", "needed", "ok"]
     assert lines[2].split() == ["FRAME_CLASS", "2", "2", "ok"]
     assert lines[-2] == ("command path: RC_CHANNELS echoed the neutral override "
-                         "(ch3 1500, ch1 1500); channels released")  # fmt: skip
+                         "(ch1 1500, ch3 1500); channels released")  # fmt: skip
     assert lines[-1] == "ready"
     assert s.shutdown() == []  # nothing owed
 
@@ -511,7 +511,7 @@ def test_command_path_fails_when_the_overrides_are_not_applied() -> None:
     rover.run(2.0 + ECHO_REQUESTS * s.settings.link.request_retry_s + 1.0)
     assert s.done and not s.path.echoed
     failure = (
-        "RC_CHANNELS shows ch3 0, ch1 0, not ch3 1500, ch1 1500: the overrides are not applied"
+        "RC_CHANNELS shows ch1 0, ch3 0, not ch1 1500, ch3 1500: the overrides are not applied"
     )
     assert s.path.failure == failure
     rc = [e.msg for e in rover.sent if e.msg.get_type() == "RC_CHANNELS_OVERRIDE"]

@@ -88,16 +88,11 @@ class Relay(asyncio.DatagramProtocol):
         self.udp.sendto(buf, ("127.0.0.1", self.service_port))
 
     def setpoints(self, start: int = 0) -> list[Any]:
-        """Thrust setpoints the service sent (overrides that set a value, actuator commands)."""
-        out = []
-        for m in self.from_service[start:]:
-            if (
-                (m.get_type() == "RC_CHANNELS_OVERRIDE" and 800 <= m.chan3_raw <= 2200)
-                or (m.get_type() == "RC_CHANNELS_OVERRIDE" and 800 <= m.chan9_raw <= 2200)
-                or (m.get_type() == "COMMAND_LONG" and m.command == mavlink.MAV_CMD_DO_SET_ACTUATOR)
-            ):
-                out.append(m)
-        return out
+        """Thrust setpoints the service sent (overrides that set a throttle value)."""
+        return [
+            m for m in self.from_service[start:]
+            if m.get_type() == "RC_CHANNELS_OVERRIDE" and 800 <= m.chan3_raw <= 2200
+        ]  # fmt: skip
 
     def texts(self) -> list[str]:
         return [m.text for m in self.from_service if m.get_type() == "STATUSTEXT"]
@@ -249,23 +244,20 @@ async def _fly(tmp_path: Path, mission: Path, seconds: float) -> Any:
     return r, load_ground_truth(r.sitl_dir)
 
 
-@pytest.mark.parametrize("mode", ["rc_passthrough", "actuator"])
-async def test_each_output_mode_moves_the_boat_the_same_way(tmp_path: Path, mode: str) -> None:
-    ref_dir, dir_ = tmp_path / "skid", tmp_path / mode
-    ref_dir.mkdir()
-    dir_.mkdir()
-    _, ref = await _fly(ref_dir, mission_file(ref_dir), 12.0)
-    _, other = await _fly(dir_, mission_file(dir_, output={"mode": mode}), 12.0)
-    for gt in (ref, other):
-        assert gt.series["x"][-1] > -25.0 + 8.0  # it moved along the plan
-
-    # compare the paths at equal trajectory times: the position where x crosses -15 m
-    def y_at(gt: Any, x: float) -> float:
-        i = int(np.argmax(gt.series["x"] >= x))
-        return float(gt.series["y"][i])
-
-    for x in (-20.0, -17.0, -15.0):
-        assert y_at(other, x) == pytest.approx(y_at(ref, x), abs=0.3)
+async def test_a_factory_fresh_rover_is_refused_naming_the_first_wrong_parameter(
+    tmp_path: Path,
+) -> None:
+    """Without the shipped parameter file the SITL is wired as Rover ships (SERVO1 steering,
+    SERVO3 throttle): the service never drives, and says which parameter is wrong."""
+    async with rig(tmp_path, mission_file(tmp_path), stock=True) as r:
+        r.pilot.want_armed = True
+        await r.until(lambda: r.service.session.preflight.state == "failed", 2000)
+        await r.periods(20)
+        assert r.service.session.phase == "idle"
+        assert not r.relay.setpoints()
+    assert "preflight: SERVO1_FUNCTION is 26, needs 73" in r.relay.texts()
+    gt = load_ground_truth(r.sitl_dir).series
+    assert np.abs(gt["t_left"]).max() == 0.0 and np.abs(gt["t_right"]).max() == 0.0
 
 
 async def test_ais_vessel_appearing_mid_run_is_avoided_and_lost_target_policy(

@@ -20,7 +20,7 @@ from usv_companion import assemble
 from usv_companion.geo import ned_to_geodetic
 from usv_companion.mavlink.events import Notice, Sample, Send
 from usv_companion.mavlink.output import OutputEncoder
-from usv_companion.mavlink.protocol import ROVER_MODES, ais_vessel_fields, skid_mix
+from usv_companion.mavlink.protocol import ROVER_MODES, ais_vessel_fields
 from usv_companion.mavlink.session import Session
 from usv_companion.mission import MissionError, parse_mission
 
@@ -611,15 +611,15 @@ def test_telemetry_named_values() -> None:
 
 
 @pytest.mark.parametrize("left,right", [(0.3, 0.1), (-0.5, 0.5), (1.0, 0.2), (0.0, 0.0)])
-def test_rc_skid_setpoint_is_the_inverse_of_the_skid_mixer(left: float, right: float) -> None:
+def test_rc_skid_setpoint_is_one_paddle_per_thruster(left: float, right: float) -> None:
+    """Port on channel 1 (RCMAP_ROLL), starboard on 3 (RCMAP_THROTTLE), to the microsecond."""
     s = make_session()
     enc: OutputEncoder = s.encoder
     msg = enc.setpoint(1, left, right)
+    assert (msg.chan1_raw, msg.chan3_raw) == (round(1500 + 400 * left), round(1500 + 400 * right))
     tm = enc.map
-    throttle = tm.normalised_from_pwm(msg.chan3_raw)
-    steering = tm.normalised_from_pwm(msg.chan1_raw)
-    l2, r2 = skid_mix(throttle, steering)
-    assert l2 == pytest.approx(left, abs=0.006) and r2 == pytest.approx(right, abs=0.006)
+    assert tm.normalised_from_pwm(msg.chan1_raw) == pytest.approx(left, abs=0.0013)
+    assert tm.normalised_from_pwm(msg.chan3_raw) == pytest.approx(right, abs=0.0013)
 
 
 @pytest.mark.parametrize(

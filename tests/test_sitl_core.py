@@ -115,6 +115,10 @@ def test_commands_rover_lacks_are_unsupported_and_other_vehicles_are_ignored() -
         (3, 1600, 1300, (1400, 1200)),  # astern: steering keeps its sense
         (0, 1600, 1300, (1200, 1400)),  # Rover's default reverses steering astern
         (3, 1900, 1900, (1900, 1500)),  # |s| + |t| = 2: MANUAL scales both by 1/2
+        # two paddles (the shipped file): RC1 is the port thruster, RC3 the starboard one
+        (1, 1600, 1300, (1600, 1300)),
+        (1, 1899, 1101, (1899, 1101)),
+        (1, 1501, 1500, (1501, 1500)),  # one microsecond still gets through
     ],
 )
 def test_manual_skid_outputs_with_the_shipped_parameters(
@@ -142,10 +146,10 @@ def test_rover_defaults_shape_the_command_dead_zone_and_slew() -> None:
 def test_overrides_from_the_gcs_id_only_then_the_radio_failsafe_and_hold() -> None:
     ap = rover(SHIPPED)
     ap.handle(command(mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 1), 0.0)
-    ap.handle(override({1: 1500, 3: 1700}, src=1), 0.02)  # not SYSID_MYGCS: dropped
+    ap.handle(override({1: 1700, 3: 1700}, src=1), 0.02)  # not SYSID_MYGCS: dropped
     ap.update(0.02)
     assert servos(ap) == (1500, 1500)
-    fly(ap, 0.02, 1.0, {1: 1500, 3: 1700})
+    fly(ap, 0.02, 1.0, {1: 1700, 3: 1700})
     assert servos(ap) == (1700, 1700)
     fly(ap, 1.0, 1.5)  # the companion stops: control_in holds...
     assert servos(ap) == (1700, 1700) and ap.mode == MANUAL
@@ -156,7 +160,7 @@ def test_overrides_from_the_gcs_id_only_then_the_radio_failsafe_and_hold() -> No
     fly(ap, 3.0, 3.1)
     assert ap.mode == HOLD and [m.text for m in ap.texts] == ["Radio Failsafe"]
     ap.handle(command(mavlink.MAV_CMD_DO_SET_MODE, 1, MANUAL), 3.1)
-    fly(ap, 3.1, 3.2, {1: 1500, 3: 1600})
+    fly(ap, 3.1, 3.2, {1: 1600, 3: 1600})
     assert servos(ap) == (1600, 1600) and ap.failsafe == set()
     assert ap.texts[-1].text == "Radio Failsafe Cleared"
 
@@ -238,19 +242,20 @@ MISSION = {
 
 
 def drive(sim: Simulation, steps: int, throttle_pwm: int) -> tuple[float, ...]:
-    """Arm, then `steps` physics steps with a throttle override every 100 steps."""
+    """Arm, then `steps` physics steps with both paddles at `pwm` every 100 steps."""
     sim.receive(command(mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 1))
     for k in range(steps):
         if k % 100 == 0:
-            sim.receive(override({1: 1500, 3: throttle_pwm}))
+            sim.receive(override({1: throttle_pwm, 3: throttle_pwm}))
         row = sim.step()
     return row
 
 
 def test_simulation_reaches_the_drag_balance_and_reports_it() -> None:
     sim = Simulation(parse_mission(MISSION), params=SHIPPED)
-    row = drive(sim, 20000, 1660)  # throttle 40 %: both thrusters at setpoint 0.4
-    tau_x = 2 * 2250.0 * (1659 - 1500) / 400  # 40 % is 0.39999998 in float: PWM 1659, not 1660
+    row = drive(sim, 20000, 1660)  # both paddles at 1660 us: setpoint 0.4
+    # the mixer's float arithmetic makes 0.4 of 1660 us into 0.39999998: PWM 1659 (truncated)
+    tau_x = 2 * 2250.0 * (1659 - 1500) / 400
     assert row[sim.columns.index("tau_x")] == pytest.approx(tau_x)
     assert sim.state.u == pytest.approx(steady_surge_speed(VesselParams(), tau_x), rel=1e-6)
     assert sim.state.psi == pytest.approx(math.radians(30.0))

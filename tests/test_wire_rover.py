@@ -366,7 +366,7 @@ def test_a_moored_vessel_reporting_every_3_minutes_is_not_lost() -> None:
 # ------------------------------------------------------------------- RC channels 1-16
 
 
-@pytest.mark.parametrize("key", ["steering_channel", "throttle_channel"])
+@pytest.mark.parametrize("key", ["port_channel", "starboard_channel"])
 def test_rc_channels_17_and_18_are_refused_by_the_loader(key: str) -> None:
     data = {"name": "rc", "origin": {"lat_deg": 50.0, "lon_deg": -4.0},
             "trajectory": {"type": "line", "start_m": [0.0, 0.0], "velocity_mps": [1.0, 0.0]},
@@ -379,14 +379,14 @@ def test_rc_channels_17_and_18_are_refused_by_the_loader(key: str) -> None:
 
 
 def test_channels_17_and_18_are_only_ever_ignore() -> None:
-    enc = OutputEncoder(OutputConfig(steering_channel=15, throttle_channel=16), 100.0)
+    enc = OutputEncoder(OutputConfig(port_channel=15, starboard_channel=16), 100.0)
     for msg in (enc.setpoint(1, 0.5, -0.5), enc.neutral(1), enc.release(1)):
         assert (msg.chan17_raw, msg.chan18_raw) == (0, 0)
     assert (enc.release(1).chan15_raw, enc.release(1).chan16_raw) == (65534, 65534)
     with pytest.raises(ValueError):
         rc_override(1, {17: 1500})
     with pytest.raises(ValueError):
-        OutputEncoder(OutputConfig(steering_channel=17), 100.0)
+        OutputEncoder(OutputConfig(port_channel=17), 100.0)
 
 
 # ------------------------------------------------------------- radar tracks: not from 1

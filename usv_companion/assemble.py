@@ -149,8 +149,8 @@ def session_settings(m: Mission, r: Rates, p: Plan) -> SessionSettings:
         state_latency_s=m.safety.state_latency_s,
         preflight=PreflightSettings(
             output_mode=out.mode,
-            steering_channel=out.steering_channel,
-            throttle_channel=out.throttle_channel,
+            port_channel=out.port_channel,
+            starboard_channel=out.starboard_channel,
             pwm_min=out.thrusters.pwm_min,
             pwm_trim=out.thrusters.pwm_trim,
             pwm_max=out.thrusters.pwm_max,

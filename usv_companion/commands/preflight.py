@@ -90,7 +90,7 @@ class CommandPath:
         return self._release(Notice(INFO, f"command path: echoed {self.values()}"))
 
     def values(self, which: dict[int, int] | None = None) -> str:
-        """'ch3 1500, ch1 1500' of the wanted (or given) channel values."""
+        """'ch1 1500, ch3 1500' of the wanted (or given) channel values."""
         values = self.want if which is None else which
         return ", ".join(f"ch{ch} {v}" for ch, v in values.items())
 

@@ -1,8 +1,12 @@
 """Thrust setpoints -> the MAVLink messages of the output path, and their neutral / release.
 
 `rc_skid`, the one output path that stock ArduPilot Rover makes safe: RC_CHANNELS_OVERRIDE of
-throttle and steering = `skid_unmix` of the normalised per-thruster setpoints, as PWM, into
-MANUAL's skid mixer (with `config/ardupilot/rc_skid.param`: docs/ARDUPILOT.md). Refused at
+each thruster's setpoint as PWM into MANUAL's skid steering with two paddles
+(PILOT_STEER_TYPE 1, `config/ardupilot/rc_skid.param`: docs/ARDUPILOT.md): the port paddle on
+RCMAP_ROLL's channel, the starboard one on RCMAP_THROTTLE's. Rover reads paddles as floats
+(`RC_Channel::norm_input_dz`) and its mixer gives each thruster its own paddle back, so the
+resolution is one microsecond of PWM; as throttle and steering, Rover would quantise the
+throttle to whole percent and reverse the steering astern. Refused at
 load, with the reason: `rc_passthrough` (RCIN outputs fail Rover's motors pre-arm check, and
 pass the RC input through disarmed and in every failsafe) and `actuator` (Rover has no
 MAV_CMD_DO_SET_ACTUATOR handler).
@@ -22,7 +26,6 @@ from typing import Any, Literal
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
 from usv_companion.control.allocation import ThrusterMap
-from usv_companion.mavlink.protocol import skid_unmix
 from usv_companion.schema import ConfigError, spec
 
 UINT16_MAX = 65535
@@ -48,9 +51,11 @@ class OutputConfig:
         "MANUAL; `rc_passthrough` and `actuator` cannot be made safe on stock Rover and are "
         "refused with the reason",
     )
-    steering_channel: int = spec(1, doc="rc_skid: steering RC channel (RCMAP_ROLL)", ge=1, le=16)
-    throttle_channel: int = spec(
-        3, doc="rc_skid: throttle RC channel (RCMAP_THROTTLE)", ge=1, le=16
+    port_channel: int = spec(
+        1, doc="RC channel of the port thruster's paddle (Rover's RCMAP_ROLL)", ge=1, le=16
+    )
+    starboard_channel: int = spec(
+        3, doc="RC channel of the starboard thruster's paddle (RCMAP_THROTTLE)", ge=1, le=16
     )
     thrusters: ThrusterMap = spec(
         ThrusterMap(), doc="setpoint <-> PWM map and deadband of each thruster"
@@ -59,8 +64,8 @@ class OutputConfig:
     def check(self) -> None:
         if self.mode in UNSAFE_MODES:
             raise ConfigError("mode", UNSAFE_MODES[self.mode])
-        if self.steering_channel == self.throttle_channel:
-            raise ConfigError("throttle_channel", "is the same as steering_channel")
+        if self.port_channel == self.starboard_channel:
+            raise ConfigError("starboard_channel", "is the same as port_channel")
 
 
 def _ignore(ch: int) -> int:
@@ -93,8 +98,8 @@ class OutputEncoder:
             raise ValueError(f"RC channels {self.channels()} not in 1..{MAX_RC_CHANNEL}")
 
     def channels(self) -> tuple[int, int]:
-        """The two RC channels driven: throttle, steering."""
-        return self.cfg.throttle_channel, self.cfg.steering_channel
+        """The two RC channels driven: port, starboard."""
+        return self.cfg.port_channel, self.cfg.starboard_channel
 
     def normalised(self, t_left_n: float, t_right_n: float) -> tuple[float, float]:
         """Per-thruster thrust (N) -> normalised setpoints in [-1, 1]."""
@@ -103,10 +108,9 @@ class OutputEncoder:
 
     def setpoint(self, target_system: int, left: float, right: float) -> Any:
         """The message commanding normalised setpoints (left, right)."""
-        a, b = self.channels()
+        port, starboard = self.channels()
         pwm = self.map.pwm_from_normalised
-        throttle, steering = skid_unmix(left, right)
-        return rc_override(target_system, {a: pwm(throttle), b: pwm(steering)})
+        return rc_override(target_system, {port: pwm(left), starboard: pwm(right)})
 
     def neutral(self, target_system: int) -> Any:
         """The message commanding zero thrust."""

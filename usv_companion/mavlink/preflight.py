@@ -15,7 +15,7 @@ exist in the autopilot's firmware: it is missing. When every parameter is answer
 missing the
 preflight decides, once: passed (one INFO notice "preflight passed") or failed (one WARNING
 notice naming the first wrong parameter in the table's order, its value and the value
-needed, e.g. "preflight: PILOT_STEER_TYPE is 0, needs 3"). While it has not passed the
+needed, e.g. "preflight: PILOT_STEER_TYPE is 0, needs 1"). While it has not passed the
 session does not engage.
 
 The requirements of `output.mode: rc_skid` (a skid-steer boat driven in MANUAL by
@@ -30,7 +30,7 @@ RC_CHANNELS_OVERRIDE on the steering and throttle channels), each with why it ma
 | RCs/RCt_DZ | 0 | Rover's default 30 us dead zone swallows small commands |
 | RCs/RCt_REVERSED | 0 | the sense of steering and throttle |
 | RCMAP_ROLL, RCMAP_THROTTLE | s, t | which channel is which |
-| PILOT_STEER_TYPE | 3 | the default (0) reverses steering when going astern |
+| PILOT_STEER_TYPE | 1 | two paddles, one per thruster, read as floats (0 reverses astern) |
 | MANUAL_STR_EXPO | 0 | no steering expo |
 | MOT_SLEWRATE | 0 | no throttle slew limit (default 100 %/s) |
 | MOT_THR_MIN, MOT_THR_MAX | 0, 100 | no throttle offset, no throttle cap |
@@ -40,7 +40,7 @@ RC_CHANNELS_OVERRIDE on the steering and throttle channels), each with why it ma
 | FS_THR_ENABLE | not 0 | the throttle failsafe stops the boat when overrides stop |
 | SYSID_MYGCS, MAV_GCS_SYSID(_HI) | include `link.rc_sysid` | overrides only from the GCS |
 
-(s, t: `output.steering_channel`, `output.throttle_channel`.) The ground station's id has
+(s, t: `output.port_channel`, `output.starboard_channel`.) The ground station's id has
 two names: Rover 4.5 has SYSID_MYGCS, 4.7 MAV_GCS_SYSID with MAV_GCS_SYSID_HI (a range
 MAV_GCS_SYSID..MAV_GCS_SYSID_HI when HI > ID, else the one id). Both are asked for; the one
 the firmware lacks never answers and is shown as "n/a" once the other has answered.
@@ -101,8 +101,8 @@ class PreflightSettings:
     """What the requirements are computed from (`assemble.session_settings` fills it)."""
 
     output_mode: str = "rc_skid"
-    steering_channel: int = 1
-    throttle_channel: int = 3
+    port_channel: int = 1
+    starboard_channel: int = 3
     pwm_min: int = 1100
     pwm_trim: int = 1500
     pwm_max: int = 1900
@@ -148,13 +148,13 @@ def requirements(p: PreflightSettings) -> tuple[Requirement, ...]:
     ]
     for servo in (PORT_SERVO, STARBOARD_SERVO):
         reqs += [equals(f"SERVO{servo}_{key}", value) for key, value in pwm]
-    for ch in (p.steering_channel, p.throttle_channel):
+    for ch in (p.port_channel, p.starboard_channel):
         reqs += [equals(f"RC{ch}_{key}", value) for key, value in pwm]
         reqs += [equals(f"RC{ch}_DZ", 0), equals(f"RC{ch}_REVERSED", 0)]
     reqs += [
-        equals("RCMAP_ROLL", p.steering_channel),
-        equals("RCMAP_THROTTLE", p.throttle_channel),
-        equals("PILOT_STEER_TYPE", 3),
+        equals("RCMAP_ROLL", p.port_channel),
+        equals("RCMAP_THROTTLE", p.starboard_channel),
+        equals("PILOT_STEER_TYPE", 1),
         equals("MANUAL_STR_EXPO", 0),
         equals("MOT_SLEWRATE", 0),
         equals("MOT_THR_MIN", 0),

@@ -63,23 +63,6 @@ AIS_HIGH_VELOCITY_MPS = 102.2 * 1852.0 / 3600.0
 AIS_VELOCITY_CM_S_SINCE = (4, 7)
 
 
-def skid_mix(throttle: float, steering: float) -> tuple[float, float]:
-    """ArduPilot's skid-steer mixer: normalised throttle and steering -> left, right in [-1, 1].
-
-    left = throttle + steering, right = throttle - steering (positive steering turns to
-    starboard); when a side exceeds 1 the throttle gives way so steering is kept.
-    """
-    steering = max(-1.0, min(1.0, steering))
-    room = 1.0 - abs(steering)
-    throttle = max(-room, min(room, throttle))
-    return throttle + steering, throttle - steering
-
-
-def skid_unmix(left: float, right: float) -> tuple[float, float]:
-    """Throttle and steering that `skid_mix` turns into (left, right)."""
-    return 0.5 * (left + right), 0.5 * (left - right)
-
-
 def deg_e7(value_deg: float) -> int:
     return round(value_deg * 1e7)
 
