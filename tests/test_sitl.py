@@ -227,16 +227,15 @@ def test_constant_thrust_gives_the_drag_balance_speed(sitl: SitlFactory) -> None
     start = client.sim_ms
     pos = None
     while client.sim_ms - start < 30000:
-        client.rc({1: 1500, 3: 1740})  # throttle 60 %
+        client.rc({1: 1740, 3: 1740})  # both paddles at setpoint 0.6
         msg = client.recv(["LOCAL_POSITION_NED", "SERVO_OUTPUT_RAW"])
         pos = msg if msg.get_type() == "LOCAL_POSITION_NED" else pos
         servo = msg if msg.get_type() == "SERVO_OUTPUT_RAW" else None
     while servo is None:  # the next SERVO_OUTPUT_RAW, while the overrides still flow
-        client.rc({1: 1500, 3: 1740})
+        client.rc({1: 1740, 3: 1740})
         servo = client.recv("SERVO_OUTPUT_RAW")
-    # 60 % in ArduPilot's float arithmetic is 0.59999999: PWM 1739, setpoint 239 / 400
-    assert (servo.servo1_raw, servo.servo3_raw) == (1739, 1739)
-    expected = steady_surge_speed(VesselParams(), 2 * 239 / 400 * 2250.0)
+    assert (servo.servo1_raw, servo.servo3_raw) == (1740, 1740)
+    expected = steady_surge_speed(VesselParams(), 2 * 0.6 * 2250.0)
     assert pos is not None
     assert math.hypot(pos.vx, pos.vy) == pytest.approx(expected, rel=2e-3)
     assert pos.vx == pytest.approx(expected, rel=2e-3)  # heading north, straight
@@ -250,14 +249,15 @@ def test_more_port_thrust_turns_to_starboard(sitl: SitlFactory) -> None:
     start = client.sim_ms
     yaws = []
     while client.sim_ms - start < 5000:
-        client.rc({1: 1580, 3: 1500})  # steering +0.2 -> port +0.2, starboard -0.2
+        client.rc({1: 1580, 3: 1420})  # paddles: port +0.2, starboard -0.2
         att = client.recv("ATTITUDE")
         yaws.append(att.yaw)
     assert att.yawspeed > 0.05
     assert yaws[-1] > yaws[0] + 0.2
-    client.rc({1: 1580, 3: 1500})
+    client.rc({1: 1580, 3: 1420})
     servo = client.recv("SERVO_OUTPUT_RAW")
-    assert (servo.servo1_raw, servo.servo3_raw) == (1580, 1420)
+    # each within the microsecond the mixer's float truncation may take off
+    assert 1579 <= servo.servo1_raw <= 1580 and 1420 <= servo.servo3_raw <= 1421
 
 
 def test_the_companion_stopping_and_a_disarm_give_zero_thrust(sitl: SitlFactory) -> None:
@@ -268,7 +268,7 @@ def test_the_companion_stopping_and_a_disarm_give_zero_thrust(sitl: SitlFactory)
     client.interval(mavlink.MAVLINK_MSG_ID_SERVO_OUTPUT_RAW, 10.0)
     start = client.sim_ms
     while client.sim_ms - start < 2000:
-        client.rc({3: 1700})
+        client.rc({1: 1700, 3: 1700})
         client.recv("SERVO_OUTPUT_RAW")
     last_sent_ms = client.sim_ms
     while client.recv("SERVO_OUTPUT_RAW").servo1_raw != 1500:
@@ -280,12 +280,12 @@ def test_the_companion_stopping_and_a_disarm_give_zero_thrust(sitl: SitlFactory)
     assert client.command(mavlink.MAV_CMD_DO_SET_MODE, 1, 0) == mavlink.MAV_RESULT_ACCEPTED
     start = client.sim_ms
     while client.sim_ms - start < 1000:
-        client.rc({3: 1700})
+        client.rc({1: 1700, 3: 1700})
         client.recv("SERVO_OUTPUT_RAW")
     assert client.command(mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 0) == mavlink.MAV_RESULT_ACCEPTED
     disarmed_ms = client.sim_ms
     while client.sim_ms - disarmed_ms < 1000:
-        client.rc({3: 1700})
+        client.rc({1: 1700, 3: 1700})
         servo = client.recv("SERVO_OUTPUT_RAW")
     assert (servo.servo1_raw, servo.servo3_raw) == (1500, 1500)
     hb = client.recv("HEARTBEAT")
@@ -380,11 +380,11 @@ def test_speedup_runs_fifty_seconds_fast_with_the_same_physics(sitl: SitlFactory
     client, log, proc = sitl(speedup=10.0, duration_s=50.0)
     client.arm()
     client.interval(mavlink.MAVLINK_MSG_ID_ATTITUDE, 20.0)
-    # (steering, throttle) PWMs: port = t + s, starboard = t - s of 400 us around 1500
-    steps = [(1500, 1820), (1660, 1740), (1340, 1540), (1500, 1700)]
-    for i, (steering, throttle) in enumerate(steps):
+    # (port, starboard) paddle PWMs: setpoints (0.8, 0.8), (1.0, 0.2), (-0.3, 0.5), (0.5, 0.5)
+    steps = [(1820, 1820), (1900, 1580), (1380, 1700), (1700, 1700)]
+    for i, (port, starboard) in enumerate(steps):
         while client.sim_ms < (i + 1) * 10000:
-            client.rc({1: steering, 3: throttle})
+            client.rc({1: port, 3: starboard})
             client.recv("ATTITUDE")
     assert proc.wait(timeout=30.0) == 0  # --duration 50 ends the run by itself
     gt = load_ground_truth(log)
