@@ -1,22 +1,47 @@
 """The SITL's simulation and the service's session in lock step, with no sockets.
 
 `Harness` runs `sitl.simulation.Simulation` and a `Session` in simulated time, each behind
-its own `Wire` (signed with one key when signing is on): every datagram the SITL sends
-reaches the session at once, every reply reaches the SITL, and one control period is a
-whole number of physics steps followed by one session tick. Nothing depends on the wall
-clock, so what it shows is deterministic: the fuzzer and the fault tests run on it.
+its own `Wire` (signed with one key when signing is on). One control period is a whole
+number of physics steps followed by one session tick. Nothing depends on the wall clock,
+so what it shows is deterministic: the fuzzer and the fault tests run on it.
+
+The SITL boots with `params` (a parameter file's values), by default the file shipped for
+the mission's output mode, as the e2e rig loads it (`{}`: a factory-fresh Rover). Its
+autopilot's telemetry and replies come from component 1, its radar driver's tracks from
+`RADAR_COMPID`, as `sitl.server` sends them.
+
+The SITL→service path is the real SITL's link (`sitl.server`, `sitl.links.UdpLink`) in
+simulated time: every datagram the SITL sends (telemetry and replies alike) passes the
+link's fault `Shaper` when `sitl.faults` duplicates, reorders or delays (its generator
+seeded from the simulation's, as the server seeds it), delayed datagrams are released at
+the first physics step at or after their time, and each datagram written is lost when
+`Simulation.lost()` says so (a loss burst, `sitl.realism.packet_loss`). The faults inside
+`Simulation` (loss of what it receives, AIS jump, GPS glitch, reboot) act as they do in
+the SITL. The service→SITL path has no shaper, as in the SITL; what the SITL drops on
+receipt it drops here.
+
+With `record=True` the harness keeps what it saw, in order: `log`, one `Seen` (simulated
+time, direction, message) per message decoded by the service (`TO_SERVICE`), sent by it
+(`FROM_SERVICE`) and per notice of the session (`NOTICE`, the message is the `Notice`);
+and `truth`, the ground-truth row of every physics step (`Simulation.columns`).
 """
 
 from __future__ import annotations
 
+import random
 from collections import Counter
-from typing import Any
+from collections.abc import Iterable, Mapping
+from typing import Any, NamedTuple
 
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
-from sitl.simulation import Simulation
+from sitl.autopilot import COMPID, SYSID
+from sitl.faults import Shaper
+from sitl.launch import shipped_params
+from sitl.rover.params import read_param_file
+from sitl.simulation import RADAR_COMPID, Simulation
 from usv_companion import assemble
-from usv_companion.mavlink.events import COMPONENT_ID, Send
+from usv_companion.mavlink.events import COMPONENT_ID, Notice, Send
 from usv_companion.mavlink.protocol import ROVER_MODES
 from usv_companion.mavlink.signing import Signing
 from usv_companion.mavlink.wire import Wire
@@ -25,14 +50,45 @@ from usv_companion.mission import Mission
 #: A fixed signing key for the harness (not a secret).
 FUZZ_KEY = bytes(range(32))
 GCS_SYSID = 255
+#: Directions of `Seen`: received by the service, sent by it, a notice of the session.
+TO_SERVICE, FROM_SERVICE, NOTICE = "to service", "from service", "notice"
+
+
+def shipped(mission: Mission) -> dict[str, float]:
+    """The parameter file shipped for the mission's output mode ({} if there is none): what
+    the e2e rig, the demo and the soak load into the SITL."""
+    path = shipped_params(mission.output.mode)
+    return read_param_file(path) if path.exists() else {}
+
+
+class Seen(NamedTuple):
+    """One thing the harness saw: at simulated time t, in a direction, a message."""
+
+    t: float
+    direction: str
+    msg: Any
 
 
 class Harness:
     """SITL simulation and service session, lock-stepped through their wires."""
 
-    def __init__(self, mission: Mission, signed: bool, seed: int = 0) -> None:
+    def __init__(
+        self,
+        mission: Mission,
+        signed: bool = False,
+        seed: int = 0,
+        *,
+        record: bool = False,
+        params: Mapping[str, float] | None = None,
+    ) -> None:
         self.mission = mission
-        self.sim = Simulation(mission, seed, boot_unix_s=1.7e9)
+        boot = shipped(mission) if params is None else dict(params)
+        self.sim = Simulation(mission, seed, boot_unix_s=1.7e9, params=boot)
+        faults = mission.sitl.faults
+        # as `sitl.server.serve` builds the link's shaper (and only then draws from the rng)
+        self.shaper: Shaper | None = None
+        if faults.duplicate > 0 or faults.reorder > 0 or faults.delay_s > 0:
+            self.shaper = Shaper(faults, random.Random(self.sim.rng.random()))
         rates = assemble.rates(mission)
         self.session = assemble.session(mission)
         self.h = rates.period_s
@@ -44,11 +100,16 @@ class Harness:
             return Signing(FUZZ_KEY, allow, clock=self.clock) if signed else None
 
         self.service_wire = Wire(1, COMPONENT_ID, signing(), self._reject)
-        self.sitl_wire = Wire(1, 1, signing(), self._reject)
+        self.sitl_wire = Wire(SYSID, COMPID, signing(), self._reject)
         self.gcs_wire = Wire(GCS_SYSID, 190, signing())
         self.signed = signed
+        self.record = record
         self.setpoints: list[Any] = []
         self.captured: list[bytes] = []
+        self.log: list[Seen] = []
+        self.truth: list[tuple[float, ...]] = []
+        self.sent = 0  # datagrams the SITL wrote towards the service
+        self.dropped = 0  # of those, lost (`Simulation.lost()`)
 
     def _reject(self, reason: str) -> None:
         self.rejections[reason] += 1
@@ -60,13 +121,35 @@ class Harness:
     def to_service(self, data: bytes) -> None:
         """One datagram arriving at the service."""
         for msg in self.service_wire.decode(data, datagram=True):
+            if self.record:
+                self.log.append(Seen(self.sim.t, TO_SERVICE, msg))
             self._service_events(self.session.receive(msg, self.sim.t))
 
     def to_sitl(self, data: bytes) -> None:
-        """One datagram arriving at the SITL; its replies go to the service."""
+        """One datagram arriving at the SITL; its replies go back through the SITL's link."""
         for msg in self.sitl_wire.decode(data, datagram=True):
-            for reply in self.sim.receive(msg):
-                self.to_service(self.sitl_wire.encode(reply))
+            self._sitl_send(self.sim.receive(msg))
+
+    def _sitl_send(
+        self, msgs: Iterable[Any], capture: bool = False, component: int = COMPID
+    ) -> None:
+        """Messages the SITL sends now from `component` of the vehicle: encoded, shaped,
+        then written (`UdpLink.send`)."""
+        self.sitl_wire.set_identity(SYSID, component)
+        for msg in msgs:
+            buf = self.sitl_wire.encode(msg)
+            if capture:
+                self.captured.append(buf)
+            for out in [buf] if self.shaper is None else self.shaper.push(self.sim.t, buf):
+                self._sitl_write(out)
+
+    def _sitl_write(self, buf: bytes) -> None:
+        """One datagram on the wire to the service, unless it is lost (`UdpLink.write`)."""
+        if self.sim.lost():
+            self.dropped += 1
+            return
+        self.sent += 1
+        self.to_service(buf)
 
     def _service_events(self, events: list[Any]) -> None:
         for ev in events:
@@ -75,23 +158,47 @@ class Harness:
                 buf = self.service_wire.encode(ev.msg)
                 if ev.msg.get_type() == "RC_CHANNELS_OVERRIDE":
                     self.setpoints.append(ev.msg)
+                if self.record:
+                    self.log.append(Seen(self.sim.t, FROM_SERVICE, ev.msg))
                 self.to_sitl(buf)
+            elif isinstance(ev, Notice) and self.record:
+                self.log.append(Seen(self.sim.t, NOTICE, ev))
 
     def period(self, capture: bool = False) -> None:
-        """One control period: physics, telemetry to the service, one service tick."""
+        """One control period: physics, telemetry to the service, one service tick.
+
+        After each physics step the delayed datagrams now due leave first, then the
+        autopilot's telemetry due at the new time, then the radar driver's tracks
+        (`UdpLink.flush`, then `UdpLink.send`, as `sitl.server.serve` orders them).
+        """
         for _ in range(self.steps):
-            self.sim.step()
-            for msg in self.sim.outgoing():
-                buf = self.sitl_wire.encode(msg)
-                if capture:
-                    self.captured.append(buf)
-                self.to_service(buf)
+            row = self.sim.step()
+            if self.record:
+                self.truth.append(row)
+            if self.shaper is not None:
+                for out in self.shaper.due(self.sim.t):
+                    self._sitl_write(out)
+            self._sitl_send(self.sim.outgoing(), capture)
+            tracks = self.sim.radar_tracks()
+            if tracks:
+                self._sitl_send(tracks, capture, RADAR_COMPID)
         self._service_events(self.session.tick(self.sim.t))
 
-    def engage(self) -> None:
-        """Fly until the service drives: disarmed first (the handover), then armed."""
-        for _ in range(round(2.0 / self.h)):
+    def run_until(self, t: float) -> None:
+        """Control periods until the simulated time is at least t."""
+        while self.sim.t < t - 1e-9:
+            self.period()
+
+    def engage(self, timeout_s: float = 30.0) -> None:
+        """Fly until the service drives, as a pilot hands over: disarmed for 2 s and until
+        the preflight has decided (at most `timeout_s`), then armed in the engagement mode
+        for 2 s; RuntimeError if the service is not driving then."""
+        for i in range(round(timeout_s / self.h)):
             self.period(capture=True)
+            if i + 1 >= round(2.0 / self.h) and self.session.preflight.state in (
+                "passed", "failed",
+            ):  # fmt: skip
+                break
         ap = self.sim.autopilot
         ap.mode = ROVER_MODES[self.session.mode_name]
         ap.armed = True
@@ -99,6 +206,10 @@ class Harness:
             self.period(capture=True)
         if self.session.phase != "engaged":
             raise RuntimeError(f"the harness did not engage: {self.session.waiting}")
+
+    def texts(self) -> list[str]:
+        """The session's notices so far (recorded), in order."""
+        return [s.msg.text for s in self.log if s.direction == NOTICE]
 
     def commands(self) -> list[bytes]:
         """Valid commands to mutate: to the service, and to the autopilot."""
