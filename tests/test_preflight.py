@@ -585,7 +585,6 @@ def test_command_without_an_autopilot_is_a_one_line_error(
 
 
 @pytest.mark.e2e
-@pytest.mark.skip(reason="needs the stock-Rover SITL")
 @pytest.mark.parametrize("stock", [False, True], ids=["shipped-params", "factory-fresh"])
 def test_preflight_command_against_the_sitl(
     run_cli: Callable[..., CliResult], tmp_path: Path, stock: bool
