@@ -130,6 +130,7 @@ def session_settings(m: Mission, r: Rates, p: Plan) -> SessionSettings:
         interests=interests(m),
         tracking=TrackingRule(
             speed_sigma_mps=tr.speed_sigma_mps,
+            unknown_speed_sigma_mps=tr.unknown_speed_sigma_mps,
             r_avoid_m=tr.r_avoid_m,
             other_max_age_s=tr.other_max_age_s,
             other_accuracy_m=tr.other_accuracy_m,

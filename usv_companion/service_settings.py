@@ -193,6 +193,13 @@ class TrackingConfig:
         unit="m/s",
         ge=0,
     )
+    unknown_speed_sigma_mps: float = spec(
+        1.0,
+        doc="in place of speed_sigma_mps for an AIS report whose speed is not flagged valid "
+        "(its position is used, its velocity taken as zero)",
+        unit="m/s",
+        ge=0,
+    )
     r_avoid_m: float | None = spec(
         None,
         doc="keep this distance from every AIS vessel that is not a target of interest "
