@@ -23,11 +23,13 @@ import numpy as np
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
 from sitl.groundtruth import load_ground_truth
-from sitl.launch import start_sitl, stop_sitl
+from sitl.launch import shipped_params, start_sitl, stop_sitl
+from usv_companion import assemble
 from usv_companion.control.trajectory import Trajectory
 from usv_companion.harness.pilot import Pilot, free_udp_port, until_bound
 from usv_companion.mavlink.session import Session
 from usv_companion.mavlink.signing import SigningConfig
+from usv_companion.mission import Mission
 from usv_companion.model import VesselParams, VesselState, derivative
 from usv_companion.offline import COLUMNS, SimResult
 from usv_companion.service import Service
@@ -181,3 +183,26 @@ async def fly_demo(
             before_stop()
         stop_sitl(proc)
     return service, time.monotonic() - wall0
+
+
+async def fly_mission(
+    mission_path: Path,
+    mission: Mission,
+    out: Path,
+    speedup: float,
+    on_tick: Callable[[Session, float], None] | None = None,
+    before_stop: Callable[[], None] | None = None,
+) -> tuple[Service, float]:
+    """`fly_demo` of a mission as loaded: its session, its duration and signing, and the
+    shipped parameter file of its output mode loaded into the SITL."""
+    return await fly_demo(
+        mission_path,
+        assemble.session(mission),
+        mission.sim.duration_s,
+        out,
+        speedup,
+        mission.link.signing,
+        on_tick,
+        before_stop=before_stop,
+        params_files=[shipped_params(mission.output.mode)],
+    )

@@ -15,9 +15,7 @@ import sys
 import time
 from pathlib import Path
 
-from sitl.launch import shipped_params
-from usv_companion import assemble
-from usv_companion.demo import StatusLine, fly_demo, ground_truth_result, read_controller_csv
+from usv_companion.demo import StatusLine, fly_mission, ground_truth_result, read_controller_csv
 from usv_companion.mission import load_mission
 from usv_companion.run_report import print_summary, write_run
 
@@ -49,20 +47,9 @@ def main(args: argparse.Namespace) -> int:
         else Path("runs") / (f"{mission.name}-demo-{time.strftime('%Y%m%d-%H%M%S')}")
     )
     status = StatusLine()
-    session = assemble.session(mission)
     try:
         service, wall = asyncio.run(
-            fly_demo(
-                path,
-                session,
-                mission.sim.duration_s,
-                out,
-                args.speedup,
-                mission.link.signing,
-                status,
-                before_stop=status.end,
-                params_files=[shipped_params(mission.output.mode)],
-            )
+            fly_mission(path, mission, out, args.speedup, status, before_stop=status.end)
         )
     except TimeoutError:
         status.end()
@@ -70,8 +57,9 @@ def main(args: argparse.Namespace) -> int:
         return 1
     status.end()
     ctrl = read_controller_csv(out / "service" / "controller.csv")
+    trajectory = service.session.controller.trajectory
     result = ground_truth_result(
-        mission.vehicle, session.controller.trajectory, out / "sitl", ctrl, service.rate_hz, wall
+        mission.vehicle, trajectory, out / "sitl", ctrl, service.rate_hz, wall
     )
     summary = write_run(out, mission, result, plots=not args.no_plots)
     summary["speedup"] = args.speedup

@@ -21,6 +21,7 @@ from typing import Any, Literal
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
 from usv_companion import assemble
+from usv_companion.commands.run import add_link_arguments
 from usv_companion.control.controller import Controller
 from usv_companion.mavlink.events import INFO, WARNING, Event, Notice, Send
 from usv_companion.mavlink.output import OutputEncoder
@@ -34,14 +35,7 @@ ECHO_REQUESTS = 5
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
-    p.add_argument("mission", metavar="MISSION", help="mission YAML file")
-    p.add_argument(
-        "--connect",
-        metavar="ENDPOINT",
-        help="udpin:HOST:PORT, udpout:HOST:PORT, tcp:HOST:PORT or a serial device "
-        "(default: link.connect of the mission)",
-    )
-    p.add_argument("--baud", type=int, help="serial baud rate (default: link.baud)")
+    add_link_arguments(p)
     p.add_argument(
         "--timeout",
         type=float,

@@ -19,7 +19,8 @@ from usv_companion.mission import load_mission
 from usv_companion.service import Service
 
 
-def add_arguments(p: argparse.ArgumentParser) -> None:
+def add_link_arguments(p: argparse.ArgumentParser) -> None:
+    """MISSION, --connect and --baud, as `run` and `preflight` take them."""
     p.add_argument("mission", metavar="MISSION", help="mission YAML file")
     p.add_argument(
         "--connect",
@@ -28,6 +29,10 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         "(default: link.connect of the mission, udpin:0.0.0.0:14550)",
     )
     p.add_argument("--baud", type=int, help="serial baud rate (default: link.baud)")
+
+
+def add_arguments(p: argparse.ArgumentParser) -> None:
+    add_link_arguments(p)
     p.add_argument("--out", metavar="DIR", help="run directory for the logs")
     p.add_argument(
         "--time-scale",

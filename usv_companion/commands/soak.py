@@ -21,9 +21,7 @@ from typing import Any
 
 import yaml
 
-from sitl.launch import shipped_params
-from usv_companion import assemble
-from usv_companion.demo import fly_demo
+from usv_companion.demo import fly_mission
 from usv_companion.mavlink.session import Session
 from usv_companion.mission import load_mission
 
@@ -150,18 +148,7 @@ def main(args: argparse.Namespace) -> int:
 
     if args.tracemalloc:
         tracemalloc.start()
-    session = assemble.session(mission)
-    service, wall = asyncio.run(
-        fly_demo(
-            path,
-            session,
-            mission.sim.duration_s,
-            out,
-            args.speedup,
-            on_tick=tick,
-            params_files=[shipped_params(mission.output.mode)],
-        )
-    )
+    service, wall = asyncio.run(fly_mission(path, mission, out, args.speedup, on_tick=tick))
     result = {
         "sim_hours": args.hours,
         "speedup": args.speedup,
