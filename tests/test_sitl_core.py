@@ -359,3 +359,24 @@ def test_radar_tracks_come_once_a_sweep_from_the_radar_driver() -> None:
         assert all(x.get_type() != "FOLLOW_TARGET" for x in sim.outgoing())
     assert [round(t, 3) for t, _ in tracks] == [0.001, 0.501, 1.001, 1.501]
     assert all(t.custom_state == 7 for _, t in tracks)
+
+
+def test_gcs_failsafe_after_the_ground_station_falls_silent_unless_overrides_flow() -> None:
+    """FS_GCS_ENABLE: FS_GCS_TIMEOUT (5 s) after the GCS's last heartbeat or override
+    (`Rover::gcs_failsafe_check`), then FS_ACTION after FS_TIMEOUT; overrides from the GCS
+    id count as contact, so while a companion sends them the failsafe never comes."""
+    gcs_hb = decoded(mavlink.MAVLink_heartbeat_message(6, 8, 0, 0, 0, 3))  # MAV_TYPE_GCS
+    ap = rover({**SHIPPED, "FS_GCS_ENABLE": 1, "FS_THR_ENABLE": 0})
+    ap.handle(command(mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 1), 0.0)
+    ap.handle(gcs_hb, 0.0)
+    fly(ap, 0.0, 5.0)
+    assert ap.failsafe == set()
+    fly(ap, 5.0, 5.04)
+    assert ap.failsafe == {"GCS"} and ap.mode == MANUAL
+    fly(ap, 5.04, 6.6)  # FS_TIMEOUT 1.5 s later: Hold
+    assert ap.mode == HOLD and ap.texts[-1].text == "GCS Failsafe"
+    masked = rover({**SHIPPED, "FS_GCS_ENABLE": 1})
+    masked.handle(command(mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 1), 0.0)
+    masked.handle(gcs_hb, 0.0)
+    fly(masked, 0.0, 20.0, {1: 1600, 3: 1600})  # the companion's overrides, from id 255
+    assert masked.failsafe == set() and masked.mode == MANUAL
