@@ -156,8 +156,8 @@ def radii(
             continue
         guard.append(tg._replace(radius=rho))
         closing = (dx * tg.vx + dy * tg.vy) / d
-        grow = cfg.plan_margin_m + cfg.reaction_s * max(0.0, closing)
-        plan.append(tg._replace(radius=rho + grow))
+        plan_radius = rho + cfg.plan_margin_m + cfg.reaction_s * max(0.0, closing)
+        plan.append(tg._replace(radius=plan_radius))
     return guard, plan
 
 
