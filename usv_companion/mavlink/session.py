@@ -56,7 +56,7 @@ from usv_companion.control.barrier import TargetState
 from usv_companion.control.controller import Controller
 from usv_companion.mavlink.autopilot_link import AutopilotLink, LinkSettings
 from usv_companion.mavlink.control_step import ControlStep, telemetry
-from usv_companion.mavlink.decode import Limits, StateDecoder
+from usv_companion.mavlink.decode import NO_POSITION_YET, Limits, StateDecoder
 from usv_companion.mavlink.events import (
     COMPONENT_ID,
     INFO,
@@ -227,6 +227,9 @@ class Session:
             events += self._preflight_events(self.preflight.start())
         decode = self.decoder.position if kind == "GLOBAL_POSITION_INT" else self.decoder.attitude
         r = decode(msg, now)
+        if r is not None and r.reason == NO_POSITION_YET:  # every boot: a wait, not a fault
+            self.counters.count(r.reason)
+            return events
         return events + ([] if r is None else self.rejected(r.reason))
 
     def _gcs_heartbeat(self, src: tuple[int, int], now: float) -> list[Event]:
@@ -356,6 +359,8 @@ class Session:
         if self._gcs_stale(now) and self.settings.gcs_lost != "continue":
             return "no ground station heartbeat"
         if not self._state_fresh(now):
+            if self.decoder.current() is None and NO_POSITION_YET in self.counters.rejected:
+                return "waiting for the autopilot's EKF origin"
             return "no fresh vehicle state"
         missing = self.targets.missing()
         if missing:
