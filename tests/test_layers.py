@@ -5,9 +5,9 @@ The nodes are the product's top-level modules and its sub-packages (`usv_compani
 sub-package stands for the sub-package. Each node has a layer; a node imports only nodes of
 its own layer or below, and the graph between nodes has no cycle. From the bottom: the typed
 configuration sections, the functional core, the protocol core and the offline simulator,
-the mission file, the one place that assembles the parts, the shells (service, SITL), the
-harnesses and the demo, the commands. Every module must have a layer, so a new module is
-placed deliberately.
+the mission file, the one place that assembles the parts, the shells' operating-system
+helpers (sd_notify, log retention), the shells (service, SITL), the harnesses and the demo,
+the commands. Every module must have a layer, so a new module is placed deliberately.
 """
 
 from __future__ import annotations
@@ -29,8 +29,9 @@ LAYERS: tuple[tuple[str, ...], ...] = (
     ("usv_companion.mavlink", "usv_companion.offline", "usv_companion.metrics"),
     ("usv_companion.campaign", "usv_companion.plots", "usv_companion.service_settings",
      "usv_companion.sitl_settings"),
-    ("usv_companion.mission",),
+    ("usv_companion.mission", "usv_companion.param_store"),
     ("usv_companion.assemble",),
+    ("usv_companion.systemd", "usv_companion.retention"),
     ("usv_companion.service", "usv_companion.run_report", "sitl"),
     ("usv_companion.harness", "usv_companion.demo", "usv_companion.benchmarks"),
     ("usv_companion.commands",),

@@ -630,3 +630,21 @@ def test_rc_skid_setpoint_is_one_paddle_per_thruster(left: float, right: float) 
 def test_output_modes_stock_rover_cannot_make_safe_are_refused(mode: str, why: str) -> None:
     with pytest.raises(MissionError, match=rf"output\.mode: {mode} cannot be made safe.*{why}"):
         make_session(output={"mode": mode})
+
+
+def test_telemetry_rate_set_as_a_parameter() -> None:
+    """USV_TELEM_HZ (component 191's parameter, tests/test_params.py) sets the rate of the
+    NAMED_VALUE_FLOAT telemetry as link.telemetry_rate_hz does."""
+    s = make_session(link={"telemetry_rate_hz": 2.0})
+    d = Driver(s)
+    d.run(1.2)
+    ps = mavlink.MAVLink_param_set_message(1, 191, b"USV_TELEM_HZ", 1.0,
+                                           mavlink.MAV_PARAM_TYPE_REAL32)  # fmt: skip
+    events = s.receive(wire(ps, 255, 190), d.t)
+    assert [(m.param_id, m.param_value) for m in sent(events, "PARAM_VALUE")] == [
+        ("USV_TELEM_HZ", 1.0)
+    ]
+    d.armed = True
+    events = d.run(4.0)
+    assert [m.name for m in sent(events, "NAMED_VALUE_FLOAT")].count("near_m") == 4
+    assert s.status()["params"]["USV_TELEM_HZ"] == 1.0

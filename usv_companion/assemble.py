@@ -3,27 +3,31 @@
 A `Mission` is configuration; the simulator, the service's session, the SITL, the demo,
 the soak and the fuzzer take parts: the trajectory, the targets with their motions, the
 start state, the control and physics rates, the controller, the output encoder and the
-session's settings. Each is built here, once per run, and nowhere else.
+session's settings, with the table of the service's own MAVLink parameters
+(`field_params`). Each is built here, once per run, and nowhere else.
 """
 
 from __future__ import annotations
 
 import math
+from collections.abc import Mapping
 from dataclasses import dataclass
 from typing import TypeVar
 
 from usv_companion.control.controller import Controller
 from usv_companion.control.mpc import MpcCbfController
+from usv_companion.control.robust import SafetyConfig
 from usv_companion.control.trajectory import Trajectory
+from usv_companion.mavlink import params as field
 from usv_companion.mavlink.autopilot_link import AIS_STREAM, LinkSettings
 from usv_companion.mavlink.decode import Limits
 from usv_companion.mavlink.output import OutputEncoder
 from usv_companion.mavlink.preflight import PreflightSettings
 from usv_companion.mavlink.session import Session, SessionSettings
-from usv_companion.mission import Mission, MissionError
+from usv_companion.mission import Mission, MissionError, TargetConfig
 from usv_companion.model import VesselState
 from usv_companion.offline import SimResult, simulate, substeps
-from usv_companion.service_settings import DEFAULT_MODE
+from usv_companion.service_settings import DEFAULT_MODE, FailsafeConfig, LinkConfig
 from usv_companion.targets import Interest, PlannedTarget, TrackingRule
 
 #: A kind of session (`session`'s `kind`).
@@ -103,6 +107,34 @@ def interests(m: Mission) -> tuple[Interest, ...]:
     return tuple(out)
 
 
+def field_params(m: Mission) -> field.FieldParams:
+    """The service's own MAVLink parameters for a mission (`mavlink.params`): its targets, its
+    values as defaults, the ranges of the mission fields they stand for. USV_SPEED_MAX
+    (`safety.max_speed_mps`) only where it applies: the rcbf controller in robust mode."""
+    targets = tuple(field.FieldTarget(t.name, t.mmsi, t.r_min_m) for t in m.targets)
+    toi = field.default_target(targets)
+    robust = m.controller == "rcbf" and m.safety.robust
+    defaults = field.FieldValues(
+        engage=True,
+        rmin_margin_m=0.0,
+        target=None if toi is None else toi.name,
+        standoff_m=None if toi is None else toi.r_min_m,
+        max_speed_mps=m.safety.max_speed_mps if robust else None,
+        target_lost=m.failsafe.target_lost,
+        gcs_lost=m.failsafe.gcs_lost,
+        telemetry_rate_hz=m.link.telemetry_rate_hz,
+    )
+    owners = {
+        "telemetry_rate_hz": (LinkConfig, "telemetry_rate_hz"),
+        "target_lost": (FailsafeConfig, "target_lost"),
+        "gcs_lost": (FailsafeConfig, "gcs_lost"),
+        "r_min_m": (TargetConfig, "r_min_m"),
+        "mmsi": (TargetConfig, "mmsi"),
+        "max_speed_mps": (SafetyConfig, "max_speed_mps"),
+    }
+    return field.field_params(targets, defaults, owners)
+
+
 def session_settings(m: Mission, r: Rates, p: Plan) -> SessionSettings:
     """The session's settings: link, failsafes, tracking, engagement, preflight, as plain
     values."""
@@ -159,17 +191,28 @@ def session_settings(m: Mission, r: Rates, p: Plan) -> SessionSettings:
         ),
         gcs_timeout_s=fs.gcs_timeout_s,
         gcs_lost=fs.gcs_lost,
+        fields=field_params(m),
     )
 
 
-def session(m: Mission, control_hz: float | None = None, kind: type[S] = Session) -> S:
+def session(
+    m: Mission,
+    control_hz: float | None = None,
+    kind: type[S] = Session,
+    params: Mapping[str, float] | None = None,
+) -> S:
     """A service session for the mission, with a fresh controller (`kind`: a subclass of
-    `Session` taking the same arguments, e.g. the `preflight` command's)."""
+    `Session` taking the same arguments, e.g. the `preflight` command's); `params`: the
+    persisted values of its own parameters (`param_store.load`), applied over the
+    mission's."""
     r = rates(m, control_hz)
     p = plan(m)
     ctrl = controller(m, p.trajectory)
     encoder = OutputEncoder(m.output, m.vehicle.thruster_max_n)
-    return kind(session_settings(m, r, p), ctrl, encoder)  # type: ignore[arg-type]
+    s = kind(session_settings(m, r, p), ctrl, encoder)  # type: ignore[arg-type]
+    if params:
+        s.load_params(dict(params))
+    return s
 
 
 def run_offline(m: Mission) -> SimResult:

@@ -26,6 +26,7 @@ COMMANDS: tuple[tuple[str, str, str], ...] = (
     ("fuzz", "usv_companion.commands.fuzz", "fuzz the MAVLink receive paths"),
     ("soak", "usv_companion.commands.soak", "two simulated hours: memory and loop drift"),
     ("key", "usv_companion.commands.key", "create a MAVLink 2 signing key file"),
+    ("install", "usv_companion.commands.install", "install the service on a Raspberry Pi"),
 )
 
 

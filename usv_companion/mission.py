@@ -34,6 +34,7 @@ from usv_companion.service_settings import (
     EngagementConfig,
     FailsafeConfig,
     LinkConfig,
+    LogsConfig,
     TrackingConfig,
 )
 from usv_companion.sitl_settings import SitlConfig
@@ -277,6 +278,9 @@ class Mission:
     failsafe: FailsafeConfig = spec(FailsafeConfig(), doc="service: watchdogs and value checks")
     tracking: TrackingConfig = spec(
         TrackingConfig(), doc="service: target reports, uncertainty, other traffic"
+    )
+    logs: LogsConfig = spec(
+        LogsConfig(), doc="service: run folders kept, free space left, log file sizes"
     )
 
     def check(self) -> None:

@@ -5,9 +5,12 @@ rate on the monotonic clock (drift-free: deadlines are k * h from the start), an
 shutdown path (neutral, release, flush). All decisions are the session's; this module only
 moves messages, keeps time and writes the run directory:
 
-- `mavlink.tlog`: every packet in both directions (pymavlink .tlog, read with mavlogdump);
-- `controller.csv`: one row of controller internals per engaged control period;
-- `service.log`: the log lines (each session notice is one line);
+- `mavlink.tlog`: every packet in both directions (pymavlink .tlog, read with mavlogdump),
+  up to `logs.tlog_max_mb` (then one warning, and the rest of the run is not logged);
+- `controller.csv`: one row of controller internals per engaged control period, up to
+  `logs.csv_max_mb` likewise;
+- `service.log`: the log lines (each session notice is one line), rotated at
+  `logs.service_log_mb` into `logs.service_log_backups` copies;
 - `status.json`: at the end, the session's `status()` and the packet counts.
 
 With `link.signing` set, every packet sent is signed and every packet received is checked
@@ -22,6 +25,18 @@ arrives, before the session sees it; `tick()` at the start of each control tick,
 session steps; `sent(msg_id)` right after each message has been handed to the transport. It
 reads its own clock and must return quickly. Without a probe (the default) the service
 neither computes the ids nor makes a call.
+
+Under systemd (`Type=notify`, `usv_companion.systemd`; the notifier defaults to the one
+`$NOTIFY_SOCKET` describes; disabled when unset, and then costs a test per tick):
+`READY=1` once the autopilot's heartbeat has been heard and the preflight has passed;
+`STATUS=` the engagement state (`engagement_status`) whenever it changes; `STOPPING=1` on
+shutdown. `WATCHDOG=1` (every half `$WATCHDOG_USEC`) is sent from the control loop only, at
+the start of a tick, and only by a tick that keeps the period: a tick that starts more than
+`WATCHDOG_LATE_PERIODS` periods after its deadline (the previous tick's deadline + h, on the
+service's clock, before any catch-up) sends none, so a hung or starved loop stops the
+keep-alives and systemd restarts the process. Until READY the same ticks also send
+`EXTEND_TIMEOUT_USEC=$WATCHDOG_USEC` (without a watchdog: 15 s every `EXTEND_INTERVAL_S`):
+waiting for the autopilot is not a start-up timeout, a hung loop is.
 """
 
 from __future__ import annotations
@@ -31,6 +46,7 @@ import contextlib
 import csv
 import json
 import logging
+import logging.handlers
 import math
 import signal
 import time
@@ -38,14 +54,26 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import Any, Protocol, TextIO
 
+from usv_companion import param_store
 from usv_companion.mavlink.control_step import SAMPLE_COLUMNS
 from usv_companion.mavlink.events import COMPONENT_ID, CRITICAL, WARNING, Notice, Sample, Send
+from usv_companion.mavlink.params import ParamsChanged
 from usv_companion.mavlink.session import Session
 from usv_companion.mavlink.signing import Signing, SigningConfig, open_signing
 from usv_companion.mavlink.transport import TlogWriter, Transport, open_transport
 from usv_companion.mavlink.wire import Wire
+from usv_companion.retention import MB
+from usv_companion.service_settings import LogsConfig
+from usv_companion.systemd import Notifier
 
 log = logging.getLogger("usv_companion.service")
+
+#: A control tick that starts later than this many periods after its deadline sends no
+#: WATCHDOG=1 (see the module docstring).
+WATCHDOG_LATE_PERIODS = 2.0
+#: Without a watchdog (no `$WATCHDOG_USEC`), how often the start timeout is extended (by three
+#: times this) until READY.
+EXTEND_INTERVAL_S = 5.0
 
 
 class ScaledClock:
@@ -63,6 +91,70 @@ class ScaledClock:
     def wall_delay(self, until: float) -> float:
         """Wall seconds until the clock reads `until` (0 if past)."""
         return max(0.0, (until - self.now()) / self.scale)
+
+
+class CappedTlog(TlogWriter):
+    """A .tlog that stops at `max_bytes` (whole records: 8-byte time + packet): from the
+    first record that does not fit, nothing more is written; `on_full` is called then, once."""
+
+    def __init__(self, path: Path, max_bytes: int, on_full: Callable[[], None]) -> None:
+        self._left = max_bytes - (path.stat().st_size if path.exists() else 0)
+        super().__init__(path)
+        self._on_full: Callable[[], None] | None = on_full
+        self.dropped = 0
+
+    def write(self, packet: bytes) -> None:
+        size = 8 + len(packet)
+        if size > self._left:  # full: this record and every later one are dropped
+            self._left = -1
+            self.dropped += 1
+            if self._on_full is not None:
+                self._on_full()
+                self._on_full = None
+            return
+        self._left -= size
+        super().write(packet)
+
+
+class CappedText:
+    """A text file (for `csv.writer`) that stops at `max_bytes` characters (whole writes: whole
+    rows): from the first write that does not fit, nothing more is written; `on_full` is
+    called then, once."""
+
+    def __init__(self, f: TextIO, max_bytes: int, on_full: Callable[[], None]) -> None:
+        self._f = f
+        self._left = max_bytes
+        self._on_full: Callable[[], None] | None = on_full
+
+    def write(self, text: str) -> int:
+        if len(text) > self._left:  # full: this write and every later one are dropped
+            self._left = -1
+            if self._on_full is not None:
+                self._on_full()
+                self._on_full = None
+            return 0
+        self._left -= len(text)
+        return self._f.write(text)
+
+
+def engagement_status(session: Session, endpoint: str) -> str:
+    """One line for `systemctl status`: where the service stands with the autopilot."""
+    if session.sysid is None:
+        return f"waiting for the autopilot's heartbeat on {endpoint}"
+    if not session.link.link_ok:
+        return "autopilot heartbeat lost"
+    pf = session.preflight
+    if pf.state == "failed":
+        return pf.failure or "preflight failed"
+    if pf.state != "passed":
+        return "preflight: reading parameters"
+    if session.phase == "engaged":
+        return f"engaged in {session.mode_name}"
+    if session.phase == "faulted":
+        return f"faulted ({session.fault}): until the pilot disarms or changes mode"
+    if session.waiting:
+        return f"idle: {session.waiting}"
+    return f"idle: ready; engages when armed in {session.mode_name}"
 
 
 class ServiceProbe(Protocol):
@@ -92,6 +184,9 @@ class Service:
         signing: SigningConfig | None = None,
         *,
         probe: ServiceProbe | None = None,
+        notifier: Notifier | None = None,
+        logs: LogsConfig | None = None,
+        params_path: Path | None = None,
     ) -> None:
         self.endpoint = endpoint
         self.session = session
@@ -102,6 +197,13 @@ class Service:
         self.out_dir = out_dir
         self.on_tick = on_tick
         self.probe = probe
+        self.logs = logs or LogsConfig()
+        self.params_path = params_path
+        self.notifier = notifier if notifier is not None else Notifier.from_environment()
+        self.late_ticks = 0  # ticks that started > WATCHDOG_LATE_PERIODS periods late
+        self._ready_sent = False
+        self._status_sent = ""
+        self._next_keepalive = -math.inf
         self.transport: Transport | None = None
         self.signing: Signing | None = None
         self._csv_file: TextIO | None = None
@@ -114,15 +216,30 @@ class Service:
         if self.out_dir is None:
             return None
         self.out_dir.mkdir(parents=True, exist_ok=True)
-        self._csv_file = (self.out_dir / "controller.csv").open("w", newline="")
-        self._csv = csv.writer(self._csv_file)
-        self._csv.writerow(SAMPLE_COLUMNS)
-        handler = logging.FileHandler(self.out_dir / "service.log")
+        cfg = self.logs
+        handler = logging.handlers.RotatingFileHandler(
+            self.out_dir / "service.log",
+            maxBytes=int(cfg.service_log_mb * MB),
+            backupCount=cfg.service_log_backups,
+        )
         handler.setFormatter(logging.Formatter("%(asctime)s %(levelname)s %(message)s"))
         log.addHandler(handler)
         log.setLevel(logging.INFO)
         self._log_handler = handler
-        return TlogWriter(self.out_dir / "mavlink.tlog")
+
+        def full(name: str, limit_mb: float, key: str) -> Callable[[], None]:
+            return lambda: log.warning(
+                "%s reached %g MB (logs.%s): the rest of this run is not written to it",
+                name, limit_mb, key,
+            )  # fmt: skip
+
+        self._csv_file = (self.out_dir / "controller.csv").open("w", newline="")
+        capped = CappedText(self._csv_file, int(cfg.csv_max_mb * MB),
+                            full("controller.csv", cfg.csv_max_mb, "csv_max_mb"))  # fmt: skip
+        self._csv = csv.writer(capped)
+        self._csv.writerow(SAMPLE_COLUMNS)
+        return CappedTlog(self.out_dir / "mavlink.tlog", int(cfg.tlog_max_mb * MB),
+                          full("mavlink.tlog", cfg.tlog_max_mb, "tlog_max_mb"))  # fmt: skip
 
     def _close_logs(self) -> None:
         if self._csv_file is not None:
@@ -149,6 +266,13 @@ class Service:
                 log.log(level, ev.text)
             elif isinstance(ev, Sample) and self._csv is not None:
                 self._csv.writerow(f"{ev.row[c]:.6g}" for c in SAMPLE_COLUMNS)
+            elif isinstance(ev, ParamsChanged) and self.params_path is not None:
+                try:
+                    param_store.save(self.params_path, ev.values)
+                except OSError as e:
+                    self._dispatch(
+                        self.session.announce(WARNING, f"parameters not saved: {e.strerror}")
+                    )
 
     def _on_message(self, msg: Any) -> None:
         if self.probe is not None:
@@ -166,6 +290,7 @@ class Service:
             "received": tr.received if tr is not None else 0,
             "sent": tr.sent if tr is not None else 0,
             "signing": self.signing is not None,
+            "late_ticks": self.late_ticks,
         }
 
     # ----------------------------------------------------------------- run
@@ -202,22 +327,65 @@ class Service:
 
     async def _control_loop(self, stop: asyncio.Event) -> None:
         h = self.session.h
-        deadline = self.clock.now()
+        notifier = self.notifier if self.notifier.enabled else None
+        deadline = due = self.clock.now()  # due: this tick's deadline before any catch-up
         while not stop.is_set():
             now = self.clock.now()
+            late = now - due > WATCHDOG_LATE_PERIODS * h
+            if late:
+                self.late_ticks += 1
+            if notifier is not None:
+                self._keepalive(notifier, late)
             if self.probe is not None:
                 self.probe.tick()
             self._dispatch(self.session.tick(now))
             if self.on_tick is not None:
                 self.on_tick(self.session, now)
+            if notifier is not None:
+                self._report(notifier)
             deadline += h
+            due = deadline
             if deadline < self.clock.now() - h:  # fell behind by more than a period: skip
                 deadline = h * math.ceil(self.clock.now() / h)
             with contextlib.suppress(asyncio.TimeoutError):
                 await asyncio.wait_for(stop.wait(), self.clock.wall_delay(deadline))
 
+    def _keepalive(self, notifier: Notifier, late: bool) -> None:
+        """WATCHDOG=1 (and EXTEND_TIMEOUT_USEC until READY) when due, from a punctual tick;
+        without a watchdog, only EXTEND_TIMEOUT_USEC until READY."""
+        if late:
+            return
+        t = time.monotonic()  # systemd's timers run on wall time, whatever the time scale
+        if t < self._next_keepalive:
+            return
+        interval, usec = notifier.watchdog_interval_s, notifier.watchdog_usec
+        fields = []
+        if interval is not None and usec is not None:
+            fields.append("WATCHDOG=1")
+        elif self._ready_sent:
+            return
+        else:
+            interval, usec = EXTEND_INTERVAL_S, int(3e6 * EXTEND_INTERVAL_S)
+        if not self._ready_sent:
+            fields.append(f"EXTEND_TIMEOUT_USEC={usec}")
+        if notifier.notify(*fields):
+            self._next_keepalive = t + interval
+
+    def _report(self, notifier: Notifier) -> None:
+        """READY=1 once, STATUS= on change; a datagram that could not go is tried next tick."""
+        s = self.session
+        if not self._ready_sent and s.sysid is not None and s.preflight.state == "passed":
+            self._ready_sent = notifier.ready()
+            if self._ready_sent:
+                log.info("systemd: ready")
+        text = engagement_status(s, self.endpoint)
+        if text != self._status_sent and notifier.status(text):
+            self._status_sent = text
+
     def _shutdown(self) -> None:
         s = self.session
+        if self.notifier.enabled:
+            self.notifier.notify("STOPPING=1", "STATUS=stopping: neutral, release, flush")
         self._dispatch(s.shutdown())
         rej = ", ".join(f"{k}: {v}" for k, v in s.counters.rejected.items())
         tr = self.transport
@@ -227,6 +395,10 @@ class Service:
             tr.close()
         if self.signing is not None:
             self.signing.close()
+        if self.late_ticks:
+            log.info("control ticks more than %g periods late: %d", WATCHDOG_LATE_PERIODS,
+                     self.late_ticks)  # fmt: skip
         if self.out_dir is not None:
             (self.out_dir / "status.json").write_text(json.dumps(self.status(), indent=1))
         self._close_logs()
+        self.notifier.close()

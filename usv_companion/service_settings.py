@@ -226,3 +226,43 @@ class TrackingConfig:
                     f"sources[{i}]",
                     f"expected [system 1..255, component 0..255], got [{system}, {component}]",
                 )
+
+
+@dataclass(frozen=True)
+class LogsConfig:
+    """Bounded run logs on the companion's SD card: run folders kept, free space, file sizes."""
+
+    keep_runs: int = spec(
+        50,
+        doc="at start, `run` keeps at most this many run folders under its runs root "
+        "(`run --runs`, default `runs/`), the new one included, deleting the oldest",
+        ge=1,
+    )
+    min_free_mb: float = spec(
+        2048.0,
+        doc="at start, `run` deletes the oldest run folders under its runs root (never the new "
+        "one) until this much space is free on that filesystem (0: no limit)",
+        unit="MB",
+        ge=0,
+    )
+    service_log_mb: float = spec(
+        10.0,
+        doc="`service.log` is rotated at this size (to `service.log.1` ... "
+        "`service.log.<service_log_backups>`, the oldest dropped)",
+        unit="MB",
+        gt=0,
+    )
+    service_log_backups: int = spec(3, doc="rotated copies of `service.log` kept", ge=1, le=100)
+    tlog_max_mb: float = spec(
+        512.0,
+        doc="`mavlink.tlog` stops growing at this size: later packets of the run are not "
+        "logged (one warning in `service.log`); the start of the run is kept",
+        unit="MB",
+        gt=0,
+    )
+    csv_max_mb: float = spec(
+        512.0,
+        doc="`controller.csv` stops growing at this size, as `tlog_max_mb`",
+        unit="MB",
+        gt=0,
+    )

@@ -42,12 +42,26 @@ each kind of rejection is one notice (log line and STATUSTEXT); `status()` has t
 Commands. MAV_CMD_DO_PAUSE_CONTINUE: param1 0 stops driving (outputs released) and keeps
 the service from engaging; 1 lets it engage again (the trajectory clock restarts). Any
 other command is answered MAV_RESULT_UNSUPPORTED.
+
+Parameters (`SessionSettings.fields`, `mavlink.params`): PARAM_REQUEST_LIST (to component
+191 or to every component), PARAM_REQUEST_READ and PARAM_SET (to component 191) of the
+service's own parameters are answered with PARAM_VALUE from component 191; reads from
+anyone. A write is taken only from `link.gcs_sysids` (others: counted and ignored, as
+commands), and not while engaged (USV_ENGAGE excepted: 0 stops driving at once, as a
+pause); a refused write (range, whole number, engaged) is echoed with the value in force and
+one WARNING notice naming the parameter, the value and the range. An accepted one is a
+PARAM_VALUE of each parameter it changed, one INFO notice, and a `ParamsChanged` event with
+every value that differs from the mission's, for the shell to persist. The values apply at
+once to the session's settings (telemetry rate, failsafe policies, targets' r_min: the
+mission's r_min, the target of interest's replaced by USV_STANDOFF, plus USV_RMIN_MARGIN)
+and, for USV_SPEED_MAX, to the controller rebuilt with the new SafetyConfig at the next
+engagement. `load_params` applies persisted values at start (before the first message).
 """
 
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import Any, Literal
 
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
@@ -70,6 +84,16 @@ from usv_companion.mavlink.events import (
     statustext,
 )
 from usv_companion.mavlink.output import OutputEncoder
+from usv_companion.mavlink.params import (
+    ENGAGE,
+    REQUESTS,
+    FieldParams,
+    FieldValues,
+    ParamsChanged,
+    addressed,
+    number,
+    read,
+)
 from usv_companion.mavlink.preflight import Preflight, PreflightSettings
 from usv_companion.mavlink.protocol import AIS_VELOCITY_CM_S, ROVER_MODE_NAMES, ROVER_MODES
 from usv_companion.mavlink.target_feed import AIS_UNIT_UNKNOWN, TargetFeed
@@ -82,6 +106,8 @@ AUTOPILOT_KINDS = frozenset(
         "AUTOPILOT_VERSION",
     )
 )
+#: What the session answers with: `Event`s, and `ParamsChanged` for the shell to persist.
+SessionEvent = Event | ParamsChanged
 
 
 @dataclass(frozen=True)
@@ -109,6 +135,8 @@ class SessionSettings:
     preflight: PreflightSettings = PreflightSettings()
     gcs_timeout_s: float = 5.0
     gcs_lost: Literal["neutral", "release", "continue"] = "neutral"
+    #: The service's own parameters (None: it serves none).
+    fields: FieldParams | None = None
 
 
 class Session:
@@ -160,6 +188,24 @@ class Session:
         self._t_gcs: float | None = None  # last ground-station heartbeat
         self._gcs_lost = False  # its loss has been reported
         self.last_sample: dict[str, float] | None = None
+        #: The operator's settings in force (None without `settings.fields`).
+        self.field: FieldValues | None = (
+            None if settings.fields is None else settings.fields.defaults
+        )
+        self._queued: list[Event] = []  # notices of `load_params`, given at the first tick
+
+    def load_params(self, values: dict[str, float]) -> None:
+        """Apply persisted parameter values over the mission's (at start, before the first
+        message); a value refused or unknown is left at the mission's, with a notice."""
+        fp = self.settings.fields
+        if fp is None or not values:
+            return
+        fv, problems = fp.load(values)
+        self._queued += [Notice(WARNING, f"parameter file: {p}") for p in problems]
+        applied = ", ".join(f"{n} {number(v)}" for n, v in fp.overrides(fv).items())
+        if applied:
+            self._queued.append(Notice(NOTICE, f"parameters from file: {applied}"))
+        self._queued += self._apply_field(fv)
 
     @property
     def sysid(self) -> int | None:
@@ -168,7 +214,7 @@ class Session:
 
     # ----------------------------------------------------------------- inputs
 
-    def receive(self, msg: Any, now: float) -> list[Event]:
+    def receive(self, msg: Any, now: float) -> list[SessionEvent]:
         """Take one decoded message received at `now`."""
         if self._t0 is None:
             self._t0 = now
@@ -198,6 +244,8 @@ class Session:
             return self._reject(self.feed.radar(msg, src, now))
         if kind == "COMMAND_LONG":
             return self._command(msg, src)
+        if kind in REQUESTS:
+            return self._param(msg, src)
         if kind not in AUTOPILOT_KINDS:
             return []
         if self.sysid is None:
@@ -268,7 +316,7 @@ class Session:
     def _reject(self, reason: str | None) -> list[Event]:
         return [] if reason is None else self.rejected(reason)
 
-    def _command(self, msg: Any, src: tuple[int, int]) -> list[Event]:
+    def _command(self, msg: Any, src: tuple[int, int]) -> list[SessionEvent]:
         if self.sysid is None or (msg.target_system, msg.target_component) != (
             self.sysid,
             COMPONENT_ID,
@@ -277,15 +325,98 @@ class Session:
         if src[0] not in self.settings.gcs_sysids:
             return self.rejected("command not from a ground station")
         result = mavlink.MAV_RESULT_UNSUPPORTED
-        events: list[Event] = []
+        events: list[SessionEvent] = []
         if msg.command == mavlink.MAV_CMD_DO_PAUSE_CONTINUE:
             result = mavlink.MAV_RESULT_DENIED
             if msg.param1 in (0.0, 1.0):
                 result = mavlink.MAV_RESULT_ACCEPTED
                 self.commands_accepted += 1
-                events = self._pause() if msg.param1 == 0.0 else self._continue()
+                events = [*(self._pause() if msg.param1 == 0.0 else self._continue())]
+                if self.field is not None and self.field.engage == self.paused:  # USV_ENGAGE
+                    old, self.field = self.field, replace(self.field, engage=not self.paused)
+                    events += self._changed(old)
         ack = mavlink.MAVLink_command_ack_message(msg.command, result, 0, 0, *src)
         return [Send(ack), *events]
+
+    # ------------------------------------------------------------- parameters
+
+    def _param(self, msg: Any, src: tuple[int, int]) -> list[SessionEvent]:
+        """PARAM_REQUEST_LIST / PARAM_REQUEST_READ / PARAM_SET (see the module docstring)."""
+        fp, fv = self.settings.fields, self.field
+        if fp is None or fv is None or self.sysid is None:
+            return []
+        if not addressed(msg, self.sysid, COMPONENT_ID):
+            return []  # for someone else
+        if msg.get_type() != "PARAM_SET":
+            return [Send(m) for m in read(fp, fv, msg)]
+        name = msg.param_id
+        if fp.param(name) is None:
+            return []  # not ours: no answer, as ArduPilot
+        echo: list[SessionEvent] = [Send(fp.message(fv, name))]
+        if src[0] not in self.settings.gcs_sysids:
+            return echo + self.rejected("parameter set not from a ground station")
+        if self.phase == "engaged" and name != ENGAGE:
+            return echo + self._notice(WARNING, f"{name} not changed while driving")
+        new = fp.write(fv, name, float(msg.param_value))
+        if isinstance(new, str):
+            return echo + self._notice(WARNING, new)
+        if new == fv:
+            return echo
+        toi = fp.target_named(new.target)
+        if new.target != fv.target and toi is not None:
+            text = f"target of interest {toi.name} (MMSI {toi.mmsi})"
+        else:
+            text = f"{name} set to {number(fp.values(new)[name])}"
+        applied = self._apply_field(new)
+        return self._changed(fv) + self._notice(INFO, text) + applied
+
+    def _changed(self, old: FieldValues) -> list[SessionEvent]:
+        """PARAM_VALUE of each parameter whose value `self.field` changed from `old`, and the
+        values to persist."""
+        fp, new = self.settings.fields, self.field
+        assert fp is not None and new is not None
+        before, after = fp.values(old), fp.values(new)
+        events: list[SessionEvent] = [
+            Send(fp.message(new, n)) for n in fp.names() if before[n] != after[n]
+        ]
+        return [*events, ParamsChanged(fp.overrides(new))]
+
+    def _apply_field(self, fv: FieldValues) -> list[Event]:
+        """Make `fv` the settings in force: the session's settings and targets at once, the
+        pause as USV_ENGAGE says (the controller: at the next engagement)."""
+        fp, old = self.settings.fields, self.field
+        assert fp is not None and old is not None
+        self.field = fv
+        base = {t.name: t.r_min_m for t in fp.targets}
+
+        def r_min(name: str, r: float) -> float:
+            if name not in base:
+                return r
+            own = fv.standoff_m if name == fv.target and fv.standoff_m is not None else base[name]
+            return own + fv.rmin_margin_m
+
+        table, feed = self.targets, self.feed
+        table.interests[:] = [replace(i, r_min_m=r_min(i.name, i.r_min_m)) for i in table.interests]
+        feed.planned[:] = [replace(t, r_min=r_min(t.name, t.r_min)) for t in feed.planned]
+        self.settings = replace(
+            self.settings, interests=tuple(table.interests), planned=tuple(feed.planned),
+            telemetry_rate_hz=fv.telemetry_rate_hz, target_lost=fv.target_lost,
+            gcs_lost=fv.gcs_lost,
+        )  # fmt: skip
+        if fv.engage == old.engage:
+            return []
+        return self._continue() if fv.engage else self._pause()
+
+    def _refresh_controller(self) -> None:
+        """At engagement: the controller rebuilt if USV_SPEED_MAX changed its SafetyConfig."""
+        fv, c = self.field, self.controller
+        if fv is None or fv.max_speed_mps is None or not isinstance(c, Controller):
+            return
+        if c.safety.max_speed_mps == fv.max_speed_mps:
+            return
+        safety = replace(c.safety, max_speed_mps=fv.max_speed_mps)
+        self.controller = type(c)(c.params, c.gains, c.trajectory, safety)
+        self.stepper = ControlStep(self.controller, self.encoder, self.h)
 
     def _pause(self) -> list[Event]:
         self.paused = True
@@ -304,8 +435,9 @@ class Session:
 
     def status(self) -> dict[str, Any]:
         """Phase, autopilot, preflight (state, failure, table), ground-station watch,
-        commands obeyed and rejected messages by reason."""
+        commands obeyed, rejected messages by reason and the parameters' values."""
         gcs = "unheard" if self._t_gcs is None else ("lost" if self._gcs_lost else "heard")
+        fp = self.settings.fields
         return {
             "phase": self.phase,
             "fault": self.fault,
@@ -315,6 +447,7 @@ class Session:
             "ground_station": gcs,
             "commands_accepted": self.commands_accepted,
             "rejected": dict(self.counters.rejected),
+            "params": {} if fp is None or self.field is None else fp.values(self.field),
         }
 
     # ------------------------------------------------------------------ ticks
@@ -323,9 +456,10 @@ class Session:
         """One control period at `now`: housekeeping, engagement, and one controller step."""
         if self._t0 is None:
             self._t0 = now
+        queued, self._queued = self._queued, []
         if self.sysid is None:
-            return []
-        events = self.link.watch(now)
+            return queued
+        events = queued + self.link.watch(now)
         events += self.link.send_requests(now)
         if self.link.link_ok:
             events += self._preflight_events(self.preflight.tick(now, self.sysid))
@@ -333,6 +467,11 @@ class Session:
         if self.phase != "faulted":
             events += self.link.own_heartbeat(now, self.phase == "engaged")
         return events
+
+    def announce(self, severity: int, text: str) -> list[Event]:
+        """One notice from the shell (e.g. the parameter file could not be written): a log
+        line, and a STATUSTEXT once the autopilot is known."""
+        return self._notice(severity, text)
 
     def _notice(self, severity: int, text: str) -> list[Event]:
         events: list[Event] = [Notice(severity, text)]
@@ -409,6 +548,7 @@ class Session:
         )
         self._release_left = 0
         self._lost_warned.clear()
+        self._refresh_controller()
         self.controller.reset()
         events += self._notice(INFO, f"engaged in {self.mode_name}")
         return events + self._control(now)
