@@ -8,6 +8,7 @@
 4. `service_loop`: the service's state → setpoint latency and CPU over loopback against
    the SITL.
 5. `campaign`: campaign throughput (scenarios per minute).
+6. `pi`: the step and the service loop on an emulated Raspberry Pi 4 core (not in quick runs).
 
 `machine` says what they ran on; `report` renders the figures as Markdown and writes the
 benchmarks document. `run()` returns the figures as a JSON-ready dict; `main()` is the
@@ -27,6 +28,7 @@ from usv_companion.benchmarks.campaign import campaign
 from usv_companion.benchmarks.cases import cases
 from usv_companion.benchmarks.machine import machine
 from usv_companion.benchmarks.missions import CONFIG_DIR
+from usv_companion.benchmarks.pi import pi_figures
 from usv_companion.benchmarks.report import TARGETS, document, report
 from usv_companion.benchmarks.service_loop import service_loop
 from usv_companion.benchmarks.simulator import offline_speed
@@ -59,6 +61,9 @@ def run(
     results["service_loop"] = service_loop(config_dir, 2.0 if quick else 10.0)
     say("campaign throughput")
     results["campaign"] = campaign(config_dir, 4 if quick else 40)
+    if not quick:
+        say("step and service loop on an emulated Raspberry Pi 4 core")
+        results["pi"] = pi_figures(config_dir)
     results["bench_wall_s"] = round(time.perf_counter() - t0, 1)
     return results
 

@@ -112,7 +112,42 @@ def report(r: dict[str, Any]) -> str:
         *_campaign_lines(r["campaign"]),
         "",
     ]
+    if "pi" in r:
+        lines += ["### 6. On a Raspberry Pi 4 core (emulated)", "", *_pi_lines(r["pi"]), ""]
     return "\n".join(lines)
+
+
+def _pi_lines(pi: dict[str, Any]) -> list[str]:
+    if not pi["measured"]:
+        return [pi["note"]]
+    lines = [
+        f"The companion in a CPU cgroup of {pi['core_fraction']:g} of one core (quota enforced "
+        f"every {pi['period_us'] / 1000:g} ms), the SITL outside it "
+        "(`usv_companion/benchmarks/pi.py` says why that fraction). One step, µs mean / p99:",
+        "",
+        "| controller | " + " | ".join(f"{n} target(s)" for n in (1, 3, 10, 20)) + " |",
+        "|---|---|---|---|---|",
+    ]
+    for label, row in pi["step_vs_targets"].items():
+        cells = [
+            "n/a" if row is None or row.get(str(n)) is None
+            else f"{row[str(n)]['mean']:.1f} / {row[str(n)]['p99']:.1f}"
+            for n in (1, 3, 10, 20)
+        ]  # fmt: skip
+        lines.append(f"| {label} | " + " | ".join(cells) + " |")
+    loop = pi["service_loop"]
+    lines += ["", "Service loop:", "", *_service_lines(loop), ""]
+    if loop["measured"]:
+        k = 1.0 / pi["core_fraction"]
+        lines.append(
+            "A quota limits throughput, not speed: a burst shorter than the 1 ms quota runs at "
+            "this machine's speed, so the loop's latencies above are this machine's under a "
+            "Pi's CPU budget, and a step's p99 above includes the waits for the next quota. "
+            f"Scaled by 1 / {pi['core_fraction']:g}: control tick -> setpoint p99 "
+            f"{loop['processing_ms']['p99'] * k:.2f} ms, service CPU "
+            f"{loop['cpu_percent'] * k:.0f} % of a Pi 4 core."
+        )
+    return lines
 
 
 def _campaign_lines(c: dict[str, Any]) -> list[str]:

@@ -76,9 +76,14 @@ async def engage(svc: Service, pilot: Pilot) -> None:
             pilot.transport.close()
 
 
-def service_loop(config_dir: Path = CONFIG_DIR, seconds: float = 10.0) -> dict[str, Any]:
+def service_loop(
+    config_dir: Path = CONFIG_DIR,
+    seconds: float = 10.0,
+    on_sitl: Callable[[subprocess.Popen], None] | None = None,
+) -> dict[str, Any]:
     """Latency, processing (ms, p50 / p99) and CPU of the service over `seconds` engaged;
-    `measured` is False, with a note, where the run could not be made."""
+    `measured` is False, with a note, where the run could not be made. `on_sitl` is called
+    with the SITL's process once it runs."""
     path = config_dir / "case_b.yaml"
     m = mission_variant(path, {})
     assert m is not None
@@ -102,6 +107,8 @@ def service_loop(config_dir: Path = CONFIG_DIR, seconds: float = 10.0) -> dict[s
                 stderr=subprocess.DEVNULL,
             )
         )
+        if on_sitl is not None:
+            on_sitl(procs[-1])
         try:
             await engage(svc, pilot)
             await asyncio.sleep(0.5)  # settle the streams
