@@ -547,28 +547,26 @@ def test_ground_station_heartbeat_lost(action: str, phase: str) -> None:
         assert s.phase == "engaged"
 
 
-def test_ground_station_lost_while_idle_blocks_engaging() -> None:
-    s = make_session(failsafe={"gcs_timeout_s": 2.0})
+def arm_after_the_ground_station_fell_silent(**failsafe: Any) -> tuple[Session, Driver, list]:
+    """A ground station heard for 1.5 s then silent for 3 s; then the pilot arms for 1 s."""
+    s = make_session(failsafe={"gcs_timeout_s": 2.0, **failsafe})
     d = Driver(s)
     d.gcs_on = True
     d.run(1.5)
     d.gcs_on = False
     d.run(3.0)
     d.armed = True
-    events = d.run(1.0)
+    return s, d, d.run(1.0)
+
+
+def test_ground_station_lost_while_idle_blocks_engaging() -> None:
+    s, d, events = arm_after_the_ground_station_fell_silent()
     assert s.phase == "idle" and s.waiting == "no ground station heartbeat"
     assert not sent(events, "RC_CHANNELS_OVERRIDE")
     d.gcs_on = True
     d.run(1.0)
     assert s.phase == "engaged"
-    s = make_session(failsafe={"gcs_timeout_s": 2.0, "gcs_lost": "continue"})
-    d = Driver(s)
-    d.gcs_on = True
-    d.run(1.5)
-    d.gcs_on = False
-    d.run(3.0)
-    d.armed = True
-    events = d.run(1.0)
+    s, _, events = arm_after_the_ground_station_fell_silent(gcs_lost="continue")
     assert s.phase == "engaged"
     assert gcs_texts(events) == [(mavlink.MAV_SEVERITY_WARNING,
                                   "ground station heartbeat lost: continuing")]  # fmt: skip
