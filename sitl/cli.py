@@ -14,9 +14,9 @@ import sys
 from collections.abc import Sequence
 
 from sitl.links import DEFAULT_OUT, parse_udp_endpoint
-from sitl.rover.params import read_param_file
 from sitl.server import banner, serve
 from usv_companion.mission import load_mission
+from usv_companion.param_file import read_param_file
 from usv_companion.schema import SetupError
 
 

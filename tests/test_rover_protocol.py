@@ -13,6 +13,7 @@ from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
 from sitl.rover import ais, overrides, params, streams
 from sitl.rover.overrides import UINT16_MAX, OverrideConfig, Overrides
+from usv_companion import param_file
 
 # --------------------------------------------------------------------------------------
 # RC_CHANNELS_OVERRIDE (GCS_Common.cpp handle_rc_channels_override, RC_Channel.cpp)
@@ -269,13 +270,13 @@ QGC = (
 
 
 def test_param_files_three_formats():
-    assert params.parse_param_file(MAVPROXY) == {
+    assert param_file.parse_param_file(MAVPROXY) == {
         "FRAME_CLASS": 2.0, "RC_OVERRIDE_TIME": 3.0, "SYSID_MYGCS": 255.0, "RC_OPTIONS": 34.0}
-    assert params.parse_param_file(MISSION_PLANNER) == {
+    assert param_file.parse_param_file(MISSION_PLANNER) == {
         "FRAME_CLASS": 2.0, "RC_OVERRIDE_TIME": 3.0, "SERVO1_FUNCTION": 73.0}
-    assert params.parse_param_file(QGC) == {
+    assert param_file.parse_param_file(QGC) == {
         "FRAME_CLASS": 2.0, "RC_OVERRIDE_TIME": 3.0, "SERVO3_FUNCTION": 74.0}
-    assert params.parse_param_file("A 1\nA 2\n") == {"A": 2.0}  # the later line wins
+    assert param_file.parse_param_file("A 1\nA 2\n") == {"A": 2.0}  # the later line wins
 
 
 @pytest.mark.parametrize(("text", "message"), [
@@ -288,7 +289,7 @@ def test_param_files_three_formats():
 ])
 def test_param_file_errors_name_the_line(text, message):
     with pytest.raises(ValueError, match=message):
-        params.parse_param_file(text)
+        param_file.parse_param_file(text)
 
 
 # --------------------------------------------------------------------------------------

@@ -23,6 +23,7 @@ from usv_companion.mavlink.output import OutputEncoder
 from usv_companion.mavlink.protocol import ROVER_MODES, ais_vessel_fields
 from usv_companion.mavlink.session import Session
 from usv_companion.mission import MissionError, parse_mission
+from usv_companion.param_file import read_param_file
 
 ORIGIN = (50.0, -4.0)
 MISSION = {
@@ -61,17 +62,6 @@ ROVER_DEFAULTS: dict[str, float] = {
 GCS_IDS = {"4.5": {"SYSID_MYGCS": 255.0},
            "4.7": {"MAV_GCS_SYSID": 255.0, "MAV_GCS_SYSID_HI": 0.0}}  # fmt: skip
 REAL32 = {"MANUAL_STR_EXPO", "MOT_THST_EXPO", "MOT_THST_ASYM", "RC_OVERRIDE_TIME"}
-
-
-def read_param_file(path: Path) -> dict[str, float]:
-    """A Mission Planner parameter file (NAME,VALUE lines, # comments)."""
-    out = {}
-    for line in path.read_text().splitlines():
-        line = line.split("#", 1)[0].strip()
-        if line:
-            name, value = line.split(",")
-            out[name.strip()] = float(value)
-    return out
 
 
 def rover_params(firmware: str = "4.5", param_file: bool = True) -> dict[str, float]:

@@ -10,13 +10,12 @@ new one). Deleting it puts every parameter back at the mission's value.
 
 from __future__ import annotations
 
-import math
 import os
 from collections.abc import Mapping
 from pathlib import Path
 
 from usv_companion.mavlink.params import number
-from usv_companion.schema import SetupError
+from usv_companion.param_file import read_param_file
 
 #: The file's first line.
 HEADER = (
@@ -34,33 +33,9 @@ def path_for(mission: str | Path, directory: str | Path | None = None) -> Path:
 
 
 def load(path: str | Path) -> dict[str, float]:
-    """The values in a parameter file ({} if there is none); `NAME VALUE` or `NAME,VALUE`
-    lines, `#` comments. A line that is not one raises SetupError("PATH: line N: ...")."""
-    p = Path(path)
-    try:
-        text = p.read_text(encoding="utf-8")
-    except FileNotFoundError:
-        return {}
-    except (OSError, UnicodeDecodeError) as e:
-        raise SetupError(f"{p}: cannot read the parameter file ({e})") from None
-    out: dict[str, float] = {}
-    for n, line in enumerate(text.splitlines(), 1):
-        line = line.split("#", 1)[0].strip()
-        if not line:
-            continue
-        parts = line.replace(",", " ").split()
-        try:
-            if len(parts) != 2:
-                raise ValueError
-            value = float(parts[1])
-            if not math.isfinite(value):
-                raise ValueError
-        except ValueError:
-            raise SetupError(
-                f"{p}: line {n}: expected NAME VALUE, got {line!r} (fix or delete the file)"
-            ) from None
-        out[parts[0]] = value
-    return out
+    """The values in a parameter file ({} if there is none), read as any parameter file
+    (`param_file`); a line that is not one raises SetupError("PATH: line N: ...")."""
+    return read_param_file(path, missing_ok=True)
 
 
 def save(path: str | Path, values: Mapping[str, float]) -> None:

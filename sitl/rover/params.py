@@ -8,16 +8,13 @@ Mission Planner (``NAME,VALUE``) and QGroundControl (``ParameterManager``: tab s
 
 from __future__ import annotations
 
-import math
-import re
 import struct
 from dataclasses import dataclass
-from pathlib import Path
 
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
 from sitl.rover.overrides import RC_OPTIONS_DEFAULT, check_firmware
-from usv_companion.schema import SetupError
+from usv_companion.param_file import MAX_NAME_LEN
 
 INT8 = mavlink.MAV_PARAM_TYPE_INT8
 INT16 = mavlink.MAV_PARAM_TYPE_INT16
@@ -26,8 +23,6 @@ REAL32 = mavlink.MAV_PARAM_TYPE_REAL32
 
 #: FRAME_CLASS value of a boat (Rover/Parameters.cpp, @Values 2:Boat); the firmware default is 1.
 BOAT_FRAME_CLASS = 2
-#: AP_MAX_NAME_SIZE: PARAM_VALUE.param_id holds 16 characters.
-MAX_NAME_LEN = 16
 
 #: Rover's stream groups in GCS_MAVLINK::streams order and their default rates in Hz:
 #: Rover/GCS_Mavlink.cpp GCS_MAVLINK_Parameters::var_info (4.5) and
@@ -195,63 +190,3 @@ def param_value_fields(name: str, value: float, mav_type: int, *, count: int,
         "param_count": count,
         "param_index": index,
     }
-
-
-_NAME = re.compile(r"[A-Za-z0-9_]{1,16}")
-
-
-def _number(text: str, lineno: int) -> float:
-    try:
-        value = int(text[2:], 16) if text.lower().startswith("0x") else float(text)
-    except ValueError:
-        raise ValueError(f"line {lineno}: value {text!r} is not a number") from None
-    if not math.isfinite(value):
-        raise ValueError(f"line {lineno}: value {text!r} is not finite")
-    return float(value)
-
-
-def parse_param_file(text: str) -> dict[str, float]:
-    """Parameters from a MAVProxy, Mission Planner or QGroundControl parameter file.
-
-    MAVProxy ``param save``: ``NAME  VALUE`` (``%-16.16s %f``), ``#`` comments anywhere.
-    Mission Planner ``.param``: ``NAME,VALUE`` with ``#`` comment lines. QGC ``.params``:
-    ``sysid<TAB>compid<TAB>NAME<TAB>VALUE<TAB>type`` (the type column may be absent).
-    A later line for the same name wins. Malformed lines raise ValueError naming the line.
-    """
-    out: dict[str, float] = {}
-    for lineno, raw in enumerate(text.splitlines(), start=1):
-        line = raw.split("#", 1)[0].strip()
-        if not line:
-            continue
-        fields = [f.strip() for f in line.split(",")] if "," in line else line.split()
-        if len(fields) in (4, 5):  # QGC: sysid compid name value [type]
-            if not (fields[0].isdigit() and fields[1].isdigit()):
-                raise ValueError(f"line {lineno}: expected 'sysid compid NAME VALUE [type]'")
-            if len(fields) == 5 and not fields[4].isdigit():
-                raise ValueError(f"line {lineno}: type {fields[4]!r} is not a MAV_PARAM_TYPE")
-            name, value = fields[2], fields[3]
-        elif len(fields) == 2:
-            name, value = fields
-        else:
-            raise ValueError(f"line {lineno}: expected 'NAME VALUE', 'NAME,VALUE' or a "
-                             f"QGC row, got {raw.strip()!r}")
-        if not _NAME.fullmatch(name):
-            raise ValueError(f"line {lineno}: {name!r} is not a parameter name "
-                             f"(1-{MAX_NAME_LEN} of A-Z, 0-9, _)")
-        out[name] = _number(value, lineno)
-    return out
-
-
-def read_param_file(path: str | Path) -> dict[str, float]:
-    """`parse_param_file` of a file; SetupError("PATH: line N: reason") if it cannot be used."""
-    p = Path(path)
-    try:
-        text = p.read_bytes().decode("utf-8")
-    except OSError as e:
-        raise SetupError(f"{p}: cannot read the parameter file ({e.strerror})") from None
-    except UnicodeDecodeError:
-        raise SetupError(f"{p}: not a parameter file (not UTF-8 text)") from None
-    try:
-        return parse_param_file(text)
-    except ValueError as e:
-        raise SetupError(f"{p}: {e}") from None

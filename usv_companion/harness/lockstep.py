@@ -38,7 +38,6 @@ from pymavlink.dialects.v20 import ardupilotmega as mavlink
 from sitl.autopilot import COMPID, SYSID
 from sitl.faults import Shaper
 from sitl.launch import shipped_params
-from sitl.rover.params import read_param_file
 from sitl.simulation import RADAR_COMPID, Simulation
 from usv_companion import assemble
 from usv_companion.mavlink.events import COMPONENT_ID, Notice, Send
@@ -46,6 +45,7 @@ from usv_companion.mavlink.protocol import ROVER_MODES
 from usv_companion.mavlink.signing import Signing
 from usv_companion.mavlink.wire import Wire
 from usv_companion.mission import Mission
+from usv_companion.param_file import read_param_file
 
 #: A fixed signing key for the harness (not a secret).
 FUZZ_KEY = bytes(range(32))
@@ -58,7 +58,7 @@ def shipped(mission: Mission) -> dict[str, float]:
     """The parameter file shipped for the mission's output mode ({} if there is none): what
     the e2e rig, the demo and the soak load into the SITL."""
     path = shipped_params(mission.output.mode)
-    return read_param_file(path) if path.exists() else {}
+    return read_param_file(path, missing_ok=True)
 
 
 class Seen(NamedTuple):
