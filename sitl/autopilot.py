@@ -33,7 +33,7 @@ from typing import Any
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
 from sitl.rover import motors, rc_input
-from sitl.rover.overrides import OverrideConfig, Overrides
+from sitl.rover.overrides import OverrideConfig, Overrides, millis
 from sitl.rover.params import cast_to_type, param_specs, param_value_fields, rover_defaults
 from sitl.rover.streams import StreamSchedule
 from usv_companion.mavlink.protocol import ROVER_MODE_NAMES, ROVER_MODES
@@ -138,11 +138,6 @@ def _ack(command: int, result: int, msg: Message) -> Message:
 
 def _statustext(severity: int, text: str) -> Message:
     return mavlink.MAVLink_statustext_message(severity, text.encode()[:50], 0, 0)
-
-
-def _ms(t: float) -> int:
-    """A time in whole milliseconds, as AP_HAL::millis() counts."""
-    return round(t * 1000.0)
 
 
 def _param_name(raw: bytes | str) -> str:
@@ -378,7 +373,7 @@ class Autopilot:
         events = set()
         if p["FS_THR_ENABLE"] != 0:
             pwm = self.radio_in.get(int(p["RCMAP_THROTTLE"]), 0)
-            stale = self.last_valid_rc is None or _ms(t) - _ms(self.last_valid_rc) > _ms(
+            stale = self.last_valid_rc is None or millis(t) - millis(self.last_valid_rc) > millis(
                 RADIO_FAILSAFE_S
             )
             if pwm < p["FS_THR_VALUE"] or stale:
@@ -386,7 +381,7 @@ class Autopilot:
         if (
             p["FS_GCS_ENABLE"] != 0
             and self.gcs_seen is not None
-            and _ms(t) - _ms(self.gcs_seen) > _ms(p["FS_GCS_TIMEOUT"])
+            and millis(t) - millis(self.gcs_seen) > millis(p["FS_GCS_TIMEOUT"])
         ):
             events.add("GCS")
         if events and not self.failsafe:
@@ -400,7 +395,7 @@ class Autopilot:
         if (
             self.triggered
             or not events
-            or _ms(t) - _ms(self.failsafe_since) <= _ms(p["FS_TIMEOUT"])
+            or millis(t) - millis(self.failsafe_since) <= millis(p["FS_TIMEOUT"])
             or self.mode_name in ("RTL", "HOLD")
         ):
             return

@@ -14,12 +14,12 @@ the turn rate is (ROT/4.733)^2/6 without sign, an unavailable COG stays 36000.
 from __future__ import annotations
 
 import math
-import struct
 from dataclasses import dataclass
 
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
 from sitl.rover.overrides import check_firmware
+from usv_companion.mavlink.protocol import f32
 
 #: Re-send an unchanged vessel after this long (AP_AIS::send, 30000 ms).
 RESEND_MS = 30000
@@ -34,12 +34,9 @@ LAT_NOT_AVAILABLE = 91 * 600000
 LON_NOT_AVAILABLE = 181 * 600000
 
 
-def _f32(x: float) -> float:
-    return struct.unpack("<f", struct.pack("<f", x))[0]
-
 
 #: KNOTS_TO_M_PER_SEC = 1/M_PER_SEC_TO_KNOTS, M_PER_SEC_TO_KNOTS = 1.94384449f (AP_Math).
-KNOTS_TO_M_PER_SEC = _f32(1.0 / _f32(1.94384449))
+KNOTS_TO_M_PER_SEC = f32(1.0 / f32(1.94384449))
 
 
 def ais_position(deg: float) -> int:
@@ -78,7 +75,7 @@ class AisVessel:
 def _scale_lat_lon(raw: int, firmware: str) -> int:
     """1/10000 min -> degE7: 4.5 float constant, 4.7 ``AP_AIS::scale_lat_lon`` (double)."""
     if firmware == "4.5":
-        return int(raw * (_f32(1.0 / 600000.0) * 1e7))
+        return int(raw * (f32(1.0 / 600000.0) * 1e7))
     ret = raw * ((1.0 / 600000.0) * 1e7)
     return 0x7FFFFFFF if not -(2**31) <= ret <= 2**31 - 1 else int(ret)
 
@@ -91,7 +88,7 @@ def _turn_rate(rot: int, firmware: str) -> tuple[int, int]:
             flags |= mavlink.AIS_FLAGS_VALID_TURN_RATE
         if rot in (127, -127):
             return rot, flags | mavlink.AIS_FLAGS_TURN_RATE_SIGN_ONLY
-        return int(_f32(_f32(_f32(rot / _f32(4.733)) ** 2) / 6.0)), flags
+        return int(f32(f32(f32(rot / f32(4.733)) ** 2) / 6.0)), flags
     if rot <= -128:
         return 0, flags
     flags |= mavlink.AIS_FLAGS_VALID_TURN_RATE
@@ -99,7 +96,7 @@ def _turn_rate(rot: int, firmware: str) -> tuple[int, int]:
     if rot in (127, -127):
         return sign, flags | mavlink.AIS_FLAGS_TURN_RATE_SIGN_ONLY
     # deg/min = (ROT/4.733)^2, to cdeg/s (x 100/60), below INT8_MAX
-    return int(sign * min(_f32((rot / 4.733) ** 2) * (100.0 / 60.0), 126)), flags
+    return int(sign * min(f32((rot / 4.733) ** 2) * (100.0 / 60.0), 126)), flags
 
 
 def ais_vessel_fields(vessel: AisVessel, now: float, firmware: str = "4.5") -> dict[str, object]:

@@ -32,12 +32,13 @@ from dataclasses import dataclass
 
 from sitl.rover.rc_input import (
     PilotSteerType,
-    f32,
+    constrain,
     is_negative,
     is_positive,
     is_zero,
     manual_steering_expo,
 )
+from usv_companion.mavlink.protocol import f32
 
 #: SERVOn_FUNCTION values (`SRV_Channel.h` Function / `SRV_Channel.cpp` var_info).
 GROUND_STEERING = 26
@@ -53,10 +54,6 @@ SAIL_MAST_ROTATION = 137
 SKID_OUTPUT_RANGE = 1000
 
 _F001 = f32(0.01)  # the 0.01f literal
-
-
-def _constrain(x: float, lo: float, hi: float) -> float:
-    return lo if x < lo else hi if x > hi else x
 
 
 def _linear_interpolate(
@@ -104,7 +101,7 @@ class ServoChannel:
         scaled = f32(scaled)
         if self.reversed:
             scaled = -scaled
-        scaled = _constrain(scaled, -high_out, high_out)
+        scaled = constrain(scaled, -high_out, high_out)
         if scaled > 0:
             return self.trim + int(f32(f32(scaled * (self.max - self.trim)) / high_out))
         return self.trim - int(f32(f32(-scaled * (self.trim - self.min)) / high_out))
@@ -143,8 +140,8 @@ class SkidMotors:
 
     def _limits(self) -> tuple[int, int]:
         """`AP_MotorsUGV::sanity_check_parameters`: THR_MAX in 5..100, THR_MIN 0..min(20, max)."""
-        thr_max = int(_constrain(self.thr_max, 5, 100))
-        thr_min = int(_constrain(self.thr_min, 0, min(20, thr_max)))
+        thr_max = int(constrain(self.thr_max, 5, 100))
+        thr_min = int(constrain(self.thr_min, 0, min(20, thr_max)))
         return thr_min, thr_max
 
     def slew_limited_throttle(self, throttle: float, dt: float) -> float:
@@ -154,7 +151,7 @@ class SkidMotors:
         step = f32(float(self.slewrate) * f32(dt))
         lo = f32(self.throttle_prev - step)
         hi = f32(self.throttle_prev + step)
-        return _constrain(throttle, lo, hi)
+        return constrain(throttle, lo, hi)
 
     def scaled_throttle(self, throttle: float) -> float:
         """`AP_MotorsUGV::get_scaled_throttle`: MOT_THR_MIN offset, then MOT_THST_EXPO curve."""
@@ -169,7 +166,7 @@ class SkidMotors:
         if is_zero(e) or e > 1.0 or e < -1.0:
             return throttle
         sign = -1.0 if throttle < 0.0 else 1.0
-        pct = f32(_constrain(throttle, -100.0, 100.0) * _F001)
+        pct = f32(constrain(throttle, -100.0, 100.0) * _F001)
         one_minus = f32(1.0 - e)
         radicand = f32(f32(one_minus * one_minus) + f32(f32(4.0 * e) * abs(pct)))
         root = f32(math.sqrt(radicand)) if radicand >= 0.0 else 0.0  # safe_sqrt
@@ -181,20 +178,20 @@ class SkidMotors:
         steering is -4500..4500, throttle -100..100. With MOT_THST_ASYM = a, reverse runs to
         -1/a before the asymmetry correction multiplies negative motor outputs by a.
         """
-        steering = _constrain(f32(steering), -4500.0, 4500.0)
+        steering = constrain(f32(steering), -4500.0, 4500.0)
         s = f32(steering / 4500.0)
         t = f32(f32(throttle) * _F001)
         asym = f32(max(f32(self.thst_asym), 1.0))
         lower = f32(-1.0 / asym)  # double arithmetic stored to float, as in the C++
         best = f32((1.0 + lower) * 0.5)  # throttle at which the most steering is available
         steering_range = f32(max(t, 0.0) - lower) if t < best else f32(1.0 - best)
-        s = _constrain(s, -steering_range, steering_range)
-        t = _constrain(t, lower, 1.0)
+        s = constrain(s, -steering_range, steering_range)
+        t = constrain(t, lower, 1.0)
         max_output = f32(t + abs(s))
         min_output = f32(t - abs(s))
         saturation = max(max_output, f32(min_output / lower))
         if saturation > 1.0:
-            mix = _constrain(f32(self.str_thr_mix), 0.0, 1.0)
+            mix = constrain(f32(self.str_thr_mix), 0.0, 1.0)
             fair = f32(1.0 / saturation)
             if mix >= 0.5:  # prioritise steering
                 s = f32(s * _linear_interpolate(fair, 1.0, mix, 0.5, 1.0))
@@ -222,7 +219,7 @@ class SkidMotors:
         """
         _, thr_max = self._limits()
         # set_throttle ignores the request while disarmed and output() zeroes _throttle
-        t = _constrain(f32(throttle), -thr_max, thr_max) if armed else 0.0
+        t = constrain(f32(throttle), -thr_max, thr_max) if armed else 0.0
         t = self.slew_limited_throttle(t, dt)  # slew_limit_throttle
         self.throttle_prev = t
         if not armed:
@@ -273,8 +270,8 @@ def manual_update(
     stick. `ModeManual::update` then applies MANUAL_STR_EXPO (`steering_expo`).
     """
     steering, throttle = f32(steering), f32(throttle)
-    s_norm = _constrain(f32(steering / 4500.0), -1.0, 1.0)
-    t_norm = _constrain(f32(throttle / 100.0), -1.0, 1.0)
+    s_norm = constrain(f32(steering / 4500.0), -1.0, 1.0)
+    t_norm = constrain(f32(throttle / 100.0), -1.0, 1.0)
     saturation = f32(abs(s_norm) + abs(t_norm))
     if saturation > 1.0:
         steering = f32(steering / saturation)

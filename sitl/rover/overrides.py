@@ -35,7 +35,7 @@ def check_firmware(firmware: str) -> str:
     return firmware
 
 
-def _ms(t: float) -> int:
+def millis(t: float) -> int:
     """Seconds to ArduPilot milliseconds (AP_HAL::millis)."""
     return round(t * 1000.0)
 
@@ -160,7 +160,7 @@ class Overrides:
         if cfg.overrides_enabled:  # RC_Channel::set_override returns early otherwise
             for channel, value in decoded.items():
                 self._value[channel - 1] = value
-                self._time_ms[channel - 1] = _ms(now)
+                self._time_ms[channel - 1] = millis(now)
                 applied[channel] = value
         self.last_gcs_seen = now
         return OverrideResult(True, applied, True, bool(applied) and self.rc_input_valid(now))
@@ -174,7 +174,7 @@ class Overrides:
             return True
         if timeout == 0:
             return False
-        return _ms(now) - self._time_ms[index] < timeout
+        return millis(now) - self._time_ms[index] < timeout
 
     def value(self, channel: int, now: float) -> int | None:
         """PWM the override puts into ``radio_in`` of ``channel`` (1-18), or None.

@@ -8,12 +8,12 @@ Mission Planner (``NAME,VALUE``) and QGroundControl (``ParameterManager``: tab s
 
 from __future__ import annotations
 
-import struct
 from dataclasses import dataclass
 
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
 from sitl.rover.overrides import RC_OPTIONS_DEFAULT, check_firmware
+from usv_companion.mavlink.protocol import f32
 from usv_companion.param_file import MAX_NAME_LEN
 
 INT8 = mavlink.MAV_PARAM_TYPE_INT8
@@ -152,9 +152,6 @@ def param_type(name: str, firmware: str) -> int:
     raise KeyError(name)
 
 
-def _f32(value: float) -> float:
-    return struct.unpack("<f", struct.pack("<f", value))[0]
-
 
 def cast_to_type(value: float, mav_type: int) -> float:
     """The value an AP_Param of ``mav_type`` holds after ``AP_Param::set_float``.
@@ -163,10 +160,10 @@ def cast_to_type(value: float, mav_type: int) -> float:
     are constrained to the type's range, then truncated; floats are stored as float32.
     """
     if mav_type == REAL32:
-        return _f32(value)
+        return f32(value)
     bits = {INT8: 8, INT16: 16, INT32: 32}[mav_type]
     lo, hi = -(1 << (bits - 1)), (1 << (bits - 1)) - 1
-    v = _f32(_f32(value) + _f32(-0.01 if value < 0 else 0.01))
+    v = f32(f32(value) + f32(-0.01 if value < 0 else 0.01))
     return float(int(min(max(v, lo), hi)))
 
 
@@ -185,7 +182,7 @@ def param_value_fields(name: str, value: float, mav_type: int, *, count: int,
         raise ValueError(f"parameter name longer than {MAX_NAME_LEN}: {name!r}")
     return {
         "param_id": name,
-        "param_value": _f32(cast_to_type(value, mav_type)),
+        "param_value": f32(cast_to_type(value, mav_type)),
         "param_type": mav_type,
         "param_count": count,
         "param_index": index,

@@ -19,9 +19,10 @@ of explicit arguments; nothing here reads a clock or does I/O.
 
 from __future__ import annotations
 
-import struct
 from dataclasses import dataclass
 from enum import IntEnum
+
+from usv_companion.mavlink.protocol import f32
 
 #: `Rover/defines.h` SERVO_MAX: the steering channel's angle range (`set_angle(SERVO_MAX)`).
 STEERING_ANGLE = 4500
@@ -43,21 +44,14 @@ class PilotSteerType(IntEnum):
     DIR_UNCHANGED_WHEN_REVERSING = 3
 
 
-def f32(x: float) -> float:
-    """x rounded to IEEE single precision, as a C `float` stores it (overflow gives ±inf)."""
-    try:
-        return struct.unpack("f", struct.pack("f", x))[0]
-    except OverflowError:
-        return float("inf") if x > 0 else float("-inf")
-
-
 def _cdiv(a: int, b: int) -> int:
     """C integer division: the quotient truncated toward zero."""
     q = abs(a) // abs(b)
     return q if (a >= 0) == (b >= 0) else -q
 
 
-def _constrain(x: float, lo: float, hi: float) -> float:
+def constrain(x: float, lo: float, hi: float) -> float:
+    """`AP_Math` constrain_float: x clamped to [lo, hi]."""
     return lo if x < lo else hi if x > hi else x
 
 
@@ -105,7 +99,7 @@ class RcChannel:
         trim_high = self.trim + dz
         trim_low = self.trim - dz
         reverse_mul = -1 if self.reversed else 1
-        r_in = int(_constrain(int(pwm), self.min, self.max))
+        r_in = int(constrain(int(pwm), self.min, self.max))
         if r_in > trim_high and self.max != trim_high:
             return _cdiv(reverse_mul * high_in * (r_in - trim_high), self.max - trim_high)
         if r_in < trim_low and trim_low != self.min:
@@ -115,7 +109,7 @@ class RcChannel:
     def range(self, pwm: int, high_in: int, dead_zone: int | None = None) -> int:
         """`RC_Channel::pwm_to_range_dz(dz)`: control_in of a RANGE channel (0..high_in)."""
         dz = self.dz if dead_zone is None else dead_zone
-        r_in = int(_constrain(int(pwm), self.min, self.max))
+        r_in = int(constrain(int(pwm), self.min, self.max))
         if self.reversed:
             r_in = self.max - (r_in - self.min)
         trim_low = self.min + dz
@@ -134,7 +128,7 @@ class RcChannel:
             if self.max <= self.trim:
                 return 0.0
             ret = f32(reverse_mul * (pwm - self.trim) / (self.max - self.trim))
-        return _constrain(ret, -1.0, 1.0)
+        return constrain(ret, -1.0, 1.0)
 
     def norm_input_dz(self, pwm: int) -> float:
         """`RC_Channel::norm_input_dz`: -1..1 about trim, zero within trim ± DZ."""
@@ -147,7 +141,7 @@ class RcChannel:
             ret = f32(reverse_mul * (pwm - dz_max) / (self.max - dz_max))
         else:
             ret = 0.0
-        return _constrain(ret, -1.0, 1.0)
+        return constrain(ret, -1.0, 1.0)
 
     def in_trim_dz(self, pwm: int) -> bool:
         """`RC_Channel::in_trim_dz`: PWM within trim ± DZ (inclusive)."""
@@ -202,7 +196,7 @@ def input_expo(value: float, expo: float) -> float:
 
     The input is clamped to ±1; expo >= 0.95 leaves it linear.
     """
-    value = _constrain(f32(value), -1.0, 1.0)
+    value = constrain(f32(value), -1.0, 1.0)
     expo = f32(expo)
     if expo < 0.95:
         return f32(f32(f32(1.0 - expo) * value) / f32(1.0 - f32(expo * abs(value))))

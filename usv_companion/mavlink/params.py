@@ -28,7 +28,6 @@ from __future__ import annotations
 
 import dataclasses
 import math
-import struct
 import typing
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
@@ -36,6 +35,7 @@ from typing import Any, Literal, NamedTuple, get_args, get_origin
 
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
+from usv_companion.mavlink.protocol import f32
 from usv_companion.schema import spec
 
 ENGAGE = "USV_ENGAGE"
@@ -56,11 +56,6 @@ Policy = Literal["neutral", "release", "continue"]
 FLOAT32_MAX = 3.4028234663852886e38
 REAL32 = mavlink.MAV_PARAM_TYPE_REAL32
 INT32 = mavlink.MAV_PARAM_TYPE_INT32
-
-
-def f32(v: float) -> float:
-    """`v` as the float32 the wire carries."""
-    return float(struct.unpack("<f", struct.pack("<f", v))[0])
 
 
 def number(v: float) -> str:

@@ -31,6 +31,7 @@ decoder (`parse_ais_vessel`) allows for:
 from __future__ import annotations
 
 import math
+import struct
 from typing import Any, NamedTuple
 
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
@@ -61,6 +62,15 @@ AIS_VELOCITY_DECIKNOT = 0.1 * 1852.0 / 3600.0
 AIS_HIGH_VELOCITY_MPS = 102.2 * 1852.0 / 3600.0
 #: The first ArduPilot release whose AIS_VESSEL.velocity is in cm/s (major, minor).
 AIS_VELOCITY_CM_S_SINCE = (4, 7)
+
+
+def f32(x: float) -> float:
+    """x rounded to IEEE single precision, as a C `float` (and MAVLink's float fields) hold it;
+    beyond the float range it is +-inf."""
+    try:
+        return float(struct.unpack("<f", struct.pack("<f", x))[0])
+    except OverflowError:
+        return math.inf if x > 0 else -math.inf
 
 
 def deg_e7(value_deg: float) -> int:
