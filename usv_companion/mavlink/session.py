@@ -99,6 +99,9 @@ from usv_companion.mavlink.protocol import AIS_VELOCITY_CM_S, ROVER_MODE_NAMES, 
 from usv_companion.mavlink.target_feed import AIS_UNIT_UNKNOWN, TargetFeed
 from usv_companion.targets import Interest, PlannedTarget, TargetTable, TrackingRule
 
+#: Rejections that are a wait at every start, not bad data: positions before the EKF has an
+#: origin, AIS before the autopilot's version gives the unit of its speeds.
+WAITS = frozenset((NO_POSITION_YET, AIS_UNIT_UNKNOWN))
 #: Messages only the autopilot may send us.
 AUTOPILOT_KINDS = frozenset(
     (
@@ -236,11 +239,7 @@ class Session:
             if not self.feed.from_source(src, self.sysid, kind):
                 return self.rejected("target report from an unconfigured source")
             if kind == "AIS_VESSEL":
-                reason = self.feed.ais(msg, now)
-                if reason == AIS_UNIT_UNKNOWN:  # until AUTOPILOT_VERSION: counted, no notice
-                    self.counters.count(reason)
-                    return []
-                return self._reject(reason)
+                return self._reject(self.feed.ais(msg, now))
             return self._reject(self.feed.radar(msg, src, now))
         if kind == "COMMAND_LONG":
             return self._command(msg, src)
@@ -275,9 +274,6 @@ class Session:
             events += self._preflight_events(self.preflight.start())
         decode = self.decoder.position if kind == "GLOBAL_POSITION_INT" else self.decoder.attitude
         r = decode(msg, now)
-        if r is not None and r.reason == NO_POSITION_YET:  # every boot: a wait, not a fault
-            self.counters.count(r.reason)
-            return events
         return events + ([] if r is None else self.rejected(r.reason))
 
     def _gcs_heartbeat(self, src: tuple[int, int], now: float) -> list[Event]:
@@ -308,8 +304,9 @@ class Session:
         return out
 
     def rejected(self, reason: str) -> list[Event]:
-        """Count one rejected message; the first of each reason is a warning notice."""
-        if self.counters.count(reason):
+        """Count one rejected message; the first of each reason is a warning notice, but for
+        the `WAITS` (counted only: a normal start, not bad data)."""
+        if self.counters.count(reason) and reason not in WAITS:
             return self._notice(WARNING, f"rejected: {reason}")
         return []
 
