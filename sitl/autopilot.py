@@ -26,6 +26,7 @@ The boat's wiring is fixed: SERVO1 drives the port thruster, SERVO3 the starboar
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from collections.abc import Callable, Mapping
 from typing import Any
@@ -335,10 +336,10 @@ class Autopilot:
             return []
         self.params.set(name, msg.param_value)
         self.overrides.config = self._override_config()
-        self.motors = motors.SkidMotors(
-            **{**vars(motors.SkidMotors.from_params(self.params.values)),
-               "throttle_prev": self.motors.throttle_prev}
-        )  # fmt: skip
+        self.motors = dataclasses.replace(
+            motors.SkidMotors.from_params(self.params.values),
+            throttle_prev=self.motors.throttle_prev,
+        )
         return [self.params.value_message(name)]
 
     # -- the loop ----------------------------------------------------------------------
@@ -410,6 +411,12 @@ class Autopilot:
             self.mode = ROVER_MODES[FS_ACTION_MODES[action]]
 
     def _compute_outputs(self, t: float, dt: float) -> None:
+        """One loop's outputs: MANUAL's `ModeManual::update` (Rover/mode_manual.cpp) into
+        `AP_MotorsUGV::output`, then each SERVOn by its function (`SRV_Channel::output_ch`:
+        RCINn passes the RC input through). GroundSteering and Throttle (26, 70: a factory-
+        fresh boat's wiring) are approximated as angle outputs of steering and throttle, not
+        ported from `AP_MotorsUGV::output_regular`: they exist so that a wrongly wired boat
+        moves wrongly, as the preflight says it would."""
         p = self.params.values
         steering = throttle = 0.0
         if self.mode_name == "MANUAL":
@@ -448,7 +455,8 @@ class Autopilot:
         self._outputs = out
 
     def _radio(self, ch: int) -> int:
-        """radio_in of a channel; trim before any input (control_in starts at 0)."""
+        """radio_in of a channel (`RC_Channel::update`); trim before any input, since
+        control_in starts at 0 until `RC_Channels::read_input` first succeeds."""
         return self.radio_in.get(ch, int(self.params[f"RC{ch}_TRIM"]) if ch <= 4 else 1500)
 
     def _rc_channel(self, ch: int) -> rc_input.RcChannel:
