@@ -26,6 +26,10 @@ session steps; `sent(msg_id)` right after each message has been handed to the tr
 reads its own clock and must return quickly. Without a probe (the default) the service
 neither computes the ids nor makes a call.
 
+`observers` (callables, for a live view) are given every session event (`Send`, `Notice`,
+`Sample`, `ParamsChanged`) in order, before the service acts on it; they run on the event
+loop and must return quickly.
+
 Under systemd (`Type=notify`, `usv_companion.systemd`; the notifier defaults to the one
 `$NOTIFY_SOCKET` describes; disabled when unset, and then costs a test per tick):
 `READY=1` once the autopilot's heartbeat has been heard and the preflight has passed;
@@ -50,7 +54,7 @@ import logging.handlers
 import math
 import signal
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any, Protocol, TextIO
 
@@ -187,6 +191,7 @@ class Service:
         notifier: Notifier | None = None,
         logs: LogsConfig | None = None,
         params_path: Path | None = None,
+        observers: Sequence[Callable[[Any], None]] = (),
     ) -> None:
         self.endpoint = endpoint
         self.session = session
@@ -199,6 +204,7 @@ class Service:
         self.probe = probe
         self.logs = logs or LogsConfig()
         self.params_path = params_path
+        self.observers = tuple(observers)
         self.notifier = notifier if notifier is not None else Notifier.from_environment()
         self.late_ticks = 0  # ticks that started > WATCHDOG_LATE_PERIODS periods late
         self._ready_sent = False
@@ -253,6 +259,8 @@ class Service:
     def _dispatch(self, events: list[Any]) -> None:
         tr, probe = self.transport, self.probe
         for ev in events:
+            for observe in self.observers:
+                observe(ev)
             if isinstance(ev, Send):
                 if tr is not None and self.session.sysid is not None:
                     tr.set_identity(ev.system or self.session.sysid, COMPONENT_ID)
