@@ -13,11 +13,12 @@ from pathlib import Path
 from typing import TYPE_CHECKING
 
 import pytest
+import yaml
 
-from usv_companion import assemble
+from usv_companion import assemble, schema
 from usv_companion.commands.check import END, START, reference_table
 from usv_companion.control.gains import Gains
-from usv_companion.mission import Mission, MissionError, load_mission
+from usv_companion.mission import Mission, MissionError, load_mission, parse_mission
 from usv_companion.schema import reference
 
 if TYPE_CHECKING:
@@ -352,3 +353,11 @@ def test_every_key_the_loader_accepts_is_documented(repo_root: Path) -> None:
     keys = {row.key for row in rows}
     for key in ("sim.rate_hz", "gains.t_d", "targets[].r_min_m", "trajectory.segments[].kind"):
         assert key in keys
+
+
+@pytest.mark.parametrize("name", ["case_a.yaml", "case_b.yaml", "case_c.yaml"])
+def test_a_mission_written_as_a_run_folder_does_reads_back_to_the_same_mission(name: str) -> None:
+    config = Path(__file__).resolve().parents[1] / "config"
+    m = load_mission(config / name).with_safety_mode("paper")
+    text = yaml.safe_dump(schema.dump(m), sort_keys=False)
+    assert parse_mission(yaml.safe_load(text)) == m

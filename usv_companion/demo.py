@@ -138,9 +138,11 @@ async def fly_demo(
     timeout_s: float = 60.0,
     before_stop: Callable[[], None] | None = None,
     params_files: Sequence[Path] = (),
+    mission: Mission | None = None,
 ) -> tuple[Service, float]:
     """Run SITL (on `mission_path`) + service (`session`) + pilot until `duration` s of the
-    trajectory are flown; (service, wall s). `params_files` are loaded into the SITL at boot.
+    trajectory are flown; (service, wall s). `params_files` are loaded into the SITL at boot;
+    `mission` (the one in force) is written into the service's run folder.
 
     `before_stop` runs before the SITL is stopped (and prints its last line)."""
     svc_port, pilot_port = free_udp_port(), free_udp_port()
@@ -154,7 +156,8 @@ async def fly_demo(
             stop.set()
 
     service = Service(
-        session, f"udpin:127.0.0.1:{svc_port}", out / "service", speedup, tick, signing=signing
+        session, f"udpin:127.0.0.1:{svc_port}", out / "service", speedup, tick, signing=signing,
+        mission=mission,
     )
     pilot = await Pilot.listen(service.session.mode, pilot_port)
     pilot_stop = asyncio.Event()
@@ -205,4 +208,5 @@ async def fly_mission(
         on_tick,
         before_stop=before_stop,
         params_files=[shipped_params(mission.output.mode)],
+        mission=mission,
     )

@@ -11,7 +11,9 @@ moves messages, keeps time and writes the run directory:
   `logs.csv_max_mb` likewise;
 - `service.log`: the log lines (each session notice is one line), rotated at
   `logs.service_log_mb` into `logs.service_log_backups` copies;
-- `status.json`: at the end, the session's `status()` and the packet counts.
+- `status.json`: at the end, the session's `status()` and the packet counts;
+- `mission.yaml`: at the start, the mission in force (`mission`, when given), which
+  `load_mission` reads back to the same mission.
 
 With `link.signing` set, every packet sent is signed and every packet received is checked
 (`mavlink.signing`); rejected packets are counted in the status by reason.
@@ -58,7 +60,9 @@ from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any, Protocol, TextIO
 
-from usv_companion import param_store
+import yaml
+
+from usv_companion import param_store, schema
 from usv_companion.mavlink.control_step import SAMPLE_COLUMNS
 from usv_companion.mavlink.events import COMPONENT_ID, CRITICAL, WARNING, Notice, Sample, Send
 from usv_companion.mavlink.params import ParamsChanged
@@ -66,6 +70,7 @@ from usv_companion.mavlink.session import Session
 from usv_companion.mavlink.signing import Signing, SigningConfig, open_signing
 from usv_companion.mavlink.transport import TlogWriter, Transport, open_transport
 from usv_companion.mavlink.wire import Wire
+from usv_companion.mission import Mission
 from usv_companion.retention import MB
 from usv_companion.service_settings import LogsConfig
 from usv_companion.systemd import Notifier
@@ -192,6 +197,7 @@ class Service:
         logs: LogsConfig | None = None,
         params_path: Path | None = None,
         observers: Sequence[Callable[[Any], None]] = (),
+        mission: Mission | None = None,
     ) -> None:
         self.endpoint = endpoint
         self.session = session
@@ -205,6 +211,7 @@ class Service:
         self.logs = logs or LogsConfig()
         self.params_path = params_path
         self.observers = tuple(observers)
+        self.mission = mission
         self.notifier = notifier if notifier is not None else Notifier.from_environment()
         self.late_ticks = 0  # ticks that started > WATCHDOG_LATE_PERIODS periods late
         self._ready_sent = False
@@ -232,6 +239,11 @@ class Service:
         log.addHandler(handler)
         log.setLevel(logging.INFO)
         self._log_handler = handler
+        if self.mission is not None:
+            (self.out_dir / "mission.yaml").write_text(
+                "# the mission in force for this run (after command-line overrides)\n"
+                + yaml.safe_dump(schema.dump(self.mission), sort_keys=False)
+            )
 
         def full(name: str, limit_mb: float, key: str) -> Callable[[], None]:
             return lambda: log.warning(

@@ -101,5 +101,6 @@ def main(args: argparse.Namespace) -> int:
         notifier=Notifier.from_environment(),
         logs=mission.logs,
         params_path=params_path,
+        mission=mission,
     )
     return asyncio.run(service.run())
