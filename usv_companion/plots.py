@@ -39,12 +39,15 @@ def plot_trajectory(
         ax.plot(s["y"][sw], s["x"][sw], "o", color="C2", ms=5, label="filter on/off")
     t = s["t"]
     for name, path in target_paths.items():
-        moving = np.ptp(path[:, 0]) + np.ptp(path[:, 1]) > 0.1
+        seen = np.flatnonzero(np.isfinite(path).all(axis=1))  # NaN: not known at that sample
+        if len(seen) == 0:
+            continue
+        moving = np.ptp(path[seen, 0]) + np.ptp(path[seen, 1]) > 0.1
         if moving:
             ax.plot(path[:, 1], path[:, 0], ":", color="C3", lw=1, label=f"{name} track")
-            picks = np.unique(np.linspace(0, len(t) - 1, 5).astype(int))
+            picks = seen[np.unique(np.linspace(0, len(seen) - 1, 5).astype(int))]
         else:
-            picks = np.array([0])
+            picks = seen[:1]
         for j, i in enumerate(picks):
             c = plt_circle(
                 path[i, 1], path[i, 0], r_min[name], alpha=0.35 + 0.65 * j / max(1, len(picks) - 1)
@@ -108,11 +111,16 @@ def write_figures(
     plt.close(fig)
 
     t = s["t"]
-    fig, axes = plt.subplots(6, 1, figsize=(9, 14), sharex=True)
+    fig, axes = plt.subplots(
+        6, 1, figsize=(9, 13), sharex=True, gridspec_kw={"height_ratios": [2, 2, 1, 2, 2, 2]}
+    )
     radii = sorted(set(r_min.values()))
     _timeplot(
         axes[0], t, [(s["nearest_distance"], "distance")], "distance to\nnearest target [m]", radii
     )
+    for r in radii:
+        axes[0].annotate(f"r_min {r:g} m", (0.005, r), xycoords=("axes fraction", "data"),
+                         xytext=(0, 2), textcoords="offset points", fontsize=8)  # fmt: skip
     axes[0].set_ylim(0, max(3 * max(radii, default=5.0), 1.0))
     _timeplot(axes[1], t, [(s["tracking_error"], "||x - x_d||")], "tracking\nerror [m]")
     axes[2].step(t, s["filter_active"], where="post", lw=1.2)

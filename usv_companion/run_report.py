@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import sys
+from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
 
@@ -21,11 +22,18 @@ def write_csv(path: Path, series: dict[str, np.ndarray]) -> None:
     np.savetxt(path, data, delimiter=",", header=",".join(names), comments="", fmt="%.6g")
 
 
-def write_run(out: Path, mission: Mission, result: SimResult, plots: bool = True) -> dict[str, Any]:
-    """Write the run folder and return the summary (the `--json` object)."""
+def write_run(
+    out: Path,
+    mission: Mission,
+    result: SimResult,
+    plots: bool = True,
+    facts: Mapping[str, Any] | None = None,
+) -> dict[str, Any]:
+    """Write the run folder and return the summary (the `--json` object); `facts` are set
+    over the summary's keys (e.g. what a service run's report knows of its source)."""
     out.mkdir(parents=True, exist_ok=True)
     write_csv(out / "timeseries.csv", result.series)
-    summary = summarise(result, mission.name)
+    summary = {**summarise(result, mission.name), **(facts or {})}
     summary["out_dir"] = str(out)
     if plots:
         try:
@@ -66,10 +74,13 @@ def print_summary(summary: dict[str, Any], out: Path) -> None:
         f"  saturated        tau_x {100 * sat['tau_x']:.1f} %, tau_psi {100 * sat['tau_psi']:.1f} %"
     )
     st = summary["controller_step_us"]
+    wall = summary["wall_time_s"]
     print(
-        f"  controller step  {st['mean']:.1f} us mean, {st['p99']:.1f} us p99; "
-        f"wall time {summary['wall_time_s']:.2f} s"
+        f"  controller step  {st['mean']:.1f} us mean, {st['p99']:.1f} us p99"
+        + ("" if wall is None else f"; wall time {wall:.2f} s")
     )
     if not summary["finite"]:
         print("  the run DIVERGED (non-finite state)")
+    for note in summary.get("notes", ()):
+        print(f"  note: {note}")
     print(f"  written to       {out}/")

@@ -1,0 +1,229 @@
+"""A service run folder read back: the mission in force, the controller log and the tlog.
+
+`usv-companion run` (and `demo`, in its `service/` sub-folder) leaves `mission.yaml`,
+`controller.csv` (one row of `SAMPLE_COLUMNS` per engaged control period) and
+`mavlink.tlog` (pymavlink's format: an 8-byte big-endian microsecond stamp, then one packet,
+both directions) beside `service.log` and `status.json` (see `usv_companion.service`).
+
+Cut files. A process killed mid-write, or a full disk, leaves a tlog cut inside a record or
+a CSV cut inside a row: both are read up to the last whole record or row, and a note says
+so. A missing file, or a folder that is not a run, is a `RunFolderError` (one line).
+
+Direction. A tlog does not say which way a packet went. The service sends every packet from
+its own component (`mavlink.events.COMPONENT_ID`, 191), so a packet from that component is
+"from service", every other one "to service".
+
+Time. The tlog's stamps are read as they are (they are not assumed to be UNIX time). The
+CSV's `t` is trajectory time and `vehicle_time_s` the autopilot's time_boot at the sample;
+`RunClock` maps tlog stamps to trajectory time through the time_boot_ms of the autopilot's
+GLOBAL_POSITION_INT and ATTITUDE in the tlog (a straight-line fit, so a SITL run with
+`--speedup` maps too), over the longest stretch without an autopilot reboot.
+"""
+
+from __future__ import annotations
+
+import csv
+import math
+import struct
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from pymavlink.dialects.v20 import ardupilotmega as mavlink
+
+from usv_companion.mavlink.control_step import SAMPLE_COLUMNS
+from usv_companion.mavlink.decode import REBOOT_BACKSTEP_S
+from usv_companion.mavlink.events import COMPONENT_ID
+from usv_companion.mission import Mission, MissionError, load_mission
+from usv_companion.schema import SetupError
+
+TLOG_NAME, CSV_NAME, MISSION_NAME = "mavlink.tlog", "controller.csv", "mission.yaml"
+#: Directions of a tlog record (see the module docstring).
+TO_SERVICE, FROM_SERVICE = "to_service", "from_service"
+#: Messages whose time_boot_ms is the autopilot's clock (used by `RunClock`).
+_CLOCK_KINDS = ("GLOBAL_POSITION_INT", "ATTITUDE")
+
+
+class RunFolderError(SetupError):
+    """A folder that is not a usable run; the message is one line for the user."""
+
+
+@dataclass(frozen=True)
+class TlogRecord:
+    """One decoded packet of a tlog: its stamp (µs, as written) and the pymavlink message."""
+
+    stamp_us: int
+    msg: Any
+
+    @property
+    def direction(self) -> str:
+        """`FROM_SERVICE` for the service's own component, else `TO_SERVICE`."""
+        return FROM_SERVICE if self.msg.get_srcComponent() == COMPONENT_ID else TO_SERVICE
+
+
+@dataclass
+class Tlog:
+    """A tlog read back: the decoded records in file order, and what could not be used."""
+
+    records: list[TlogRecord]
+    undecodable: int = 0
+    cut_bytes: int = 0
+    notes: list[str] = field(default_factory=list)
+
+
+def _packet_length(data: bytes, i: int) -> int | None:
+    """Length of the MAVLink packet starting at data[i] (None: not a packet start)."""
+    if data[i] == mavlink.PROTOCOL_MARKER_V2:
+        signed = i + 2 < len(data) and data[i + 2] & mavlink.MAVLINK_IFLAG_SIGNED
+        length = data[i + 1] if i + 1 < len(data) else 0
+        signature = mavlink.MAVLINK_SIGNATURE_BLOCK_LEN if signed else 0
+        return mavlink.HEADER_LEN_V2 + length + 2 + signature
+    if data[i] == mavlink.PROTOCOL_MARKER_V1:
+        length = data[i + 1] if i + 1 < len(data) else 0
+        return mavlink.HEADER_LEN_V1 + length + 2
+    return None
+
+
+def parse_tlog(data: bytes, name: str = TLOG_NAME) -> Tlog:
+    """The records of tlog bytes; a cut last record is left out, with a note."""
+    parser = mavlink.MAVLink(None)
+    parser.robust_parsing = True
+    out = Tlog([])
+    i = 0
+    while i < len(data):
+        n = _packet_length(data, i + 8) if i + 8 < len(data) else 0
+        if n is None:
+            out.cut_bytes = len(data) - i
+            out.notes.append(f"{name}: no packet at byte {i + 8}, read the {len(out.records)} "
+                             f"records before it")  # fmt: skip
+            break
+        if n == 0 or i + 8 + n > len(data):
+            out.cut_bytes = len(data) - i
+            out.notes.append(f"{name}: the last record is cut ({out.cut_bytes} bytes), read the "
+                             f"{len(out.records)} whole records before it")  # fmt: skip
+            break
+        (stamp,) = struct.unpack(">Q", data[i : i + 8])
+        for msg in parser.parse_buffer(data[i + 8 : i + 8 + n]) or []:
+            if msg.get_type() == "BAD_DATA":
+                out.undecodable += 1
+            else:
+                out.records.append(TlogRecord(stamp, msg))
+        i += 8 + n
+    if out.undecodable:
+        out.notes.append(f"{name}: {out.undecodable} packets could not be decoded")
+    return out
+
+
+def read_tlog(path: Path) -> Tlog:
+    """`parse_tlog` of a file."""
+    return parse_tlog(path.read_bytes(), path.name)
+
+
+def read_controller_csv(path: Path) -> tuple[dict[str, np.ndarray], list[str]]:
+    """The controller log as one array per column, and notes; a cut last row is left out."""
+    text = path.read_text()
+    lines = text.split("\n")
+    rows = list(csv.reader(lines[:-1] if lines[-1] == "" else lines))
+    if not rows:
+        raise RunFolderError(f"{path}: empty file (no header line)")
+    header, body = rows[0], [r for r in rows[1:] if r]
+    notes = []
+    if body and (not text.endswith("\n") or len(body[-1]) != len(header)):
+        body = body[:-1]
+        notes.append(f"{path.name}: the last row is cut, read the {len(body)} whole rows")
+    missing = [c for c in SAMPLE_COLUMNS if c not in header]
+    if missing:
+        raise RunFolderError(f"{path}: not a controller log (no column {', '.join(missing)})")
+    try:
+        data = np.array(body, dtype=float).reshape(len(body), len(header))
+    except ValueError as e:
+        raise RunFolderError(f"{path}: a row that is not numbers ({e})") from None
+    return {name: data[:, i].copy() for i, name in enumerate(header)}, notes
+
+
+def service_dir(path: Path) -> Path:
+    """The service folder of a run: `path` itself, or a demo run's `service/`."""
+    if not path.is_dir():
+        raise RunFolderError(f"{path}: no such folder")
+    for d in (path, path / "service"):
+        if any((d / n).exists() for n in (TLOG_NAME, CSV_NAME, MISSION_NAME)):
+            return d
+    raise RunFolderError(
+        f"{path} is not a service or demo run folder (no {CSV_NAME}, {TLOG_NAME} or "
+        f"{MISSION_NAME}, here or in service/)"
+    )
+
+
+def _need(d: Path, name: str) -> Path:
+    p = d / name
+    if not p.is_file():
+        raise RunFolderError(f"{d}: no {name} (a service run folder holds {TLOG_NAME}, "
+                             f"{CSV_NAME} and {MISSION_NAME})")  # fmt: skip
+    return p
+
+
+class RunClock:
+    """Tlog stamps to trajectory time: t = slope * (stamp_s - ref_s) + intercept (see the
+    module docstring)."""
+
+    def __init__(self, slope: float, intercept: float, ref_s: float = 0.0) -> None:
+        self.slope = slope
+        self.intercept = intercept
+        self.ref_s = ref_s
+
+    def plan_time(self, stamp_us: float) -> float:
+        """Trajectory time (s) of a tlog stamp."""
+        return self.slope * (stamp_us * 1e-6 - self.ref_s) + self.intercept
+
+    def stamp_us(self, t: float) -> int:
+        """The tlog stamp (µs) of trajectory time t."""
+        return round(((t - self.intercept) / self.slope + self.ref_s) * 1e6)
+
+    @classmethod
+    def fit(cls, tlog: Tlog, samples: dict[str, np.ndarray]) -> RunClock | None:
+        """The clock of a run, or None when the tlog or the CSV has too little to fit it."""
+        pairs = [(r.stamp_us * 1e-6, r.msg.time_boot_ms / 1000.0) for r in tlog.records
+                 if r.msg.get_type() in _CLOCK_KINDS and r.direction == TO_SERVICE]  # fmt: skip
+        if len(pairs) < 2 or len(samples["t"]) == 0:
+            return None
+        stamp, boot = np.array(pairs).T
+        cuts = np.flatnonzero(np.diff(boot) < -REBOOT_BACKSTEP_S) + 1
+        longest = max(np.split(np.arange(len(boot)), cuts), key=len)
+        ref = float(stamp[longest[0]])
+        if len(longest) < 2 or np.ptp(stamp[longest]) <= 0:
+            return None
+        slope, b = np.polyfit(stamp[longest] - ref, boot[longest], 1)
+        offset = float(np.median(samples["vehicle_time_s"] - samples["t"]))  # boot at t = 0
+        if not (math.isfinite(slope) and slope > 0):
+            return None
+        return cls(float(slope), float(b) - offset, ref)
+
+
+@dataclass
+class RunFolder:
+    """A service run read back (see the module docstring)."""
+
+    path: Path
+    mission: Mission
+    samples: dict[str, np.ndarray]
+    tlog: Tlog
+    notes: list[str]
+    clock: RunClock | None
+
+    @property
+    def engaged(self) -> bool:
+        """Whether the service ever drove (the controller log has a row)."""
+        return len(self.samples["t"]) > 0
+
+
+def open_run(path: str | Path) -> RunFolder:
+    """Read a service run folder, or a demo run's top folder."""
+    d = service_dir(Path(path))
+    try:
+        mission = load_mission(_need(d, MISSION_NAME))
+    except MissionError as e:
+        raise RunFolderError(str(e)) from None
+    samples, notes = read_controller_csv(_need(d, CSV_NAME))
+    tlog = read_tlog(_need(d, TLOG_NAME))
+    return RunFolder(d, mission, samples, tlog, notes + tlog.notes, RunClock.fit(tlog, samples))
