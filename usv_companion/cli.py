@@ -27,6 +27,8 @@ COMMANDS: tuple[tuple[str, str, str], ...] = (
     ("soak", "usv_companion.commands.soak", "two simulated hours: memory and loop drift"),
     ("key", "usv_companion.commands.key", "create a MAVLink 2 signing key file"),
     ("install", "usv_companion.commands.install", "install the service on a Raspberry Pi"),
+    ("report", "usv_companion.commands.report", "figures and summary of a service or demo run"),
+    ("export", "usv_companion.commands.export", "a service run's tlog and controller log as MCAP"),
 )
 
 
