@@ -34,6 +34,7 @@ LAYERS: tuple[tuple[str, ...], ...] = (
     ("usv_companion.systemd", "usv_companion.retention"),
     ("usv_companion.service", "usv_companion.run_report", "sitl", "usv_companion.service_run",
      "usv_companion.mcap_export"),
+    ("usv_companion.live",),
     ("usv_companion.harness", "usv_companion.demo", "usv_companion.benchmarks"),
     ("usv_companion.commands",),
     ("usv_companion.cli", "usv_companion.__main__"),

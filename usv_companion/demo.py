@@ -27,12 +27,14 @@ from sitl.launch import shipped_params, start_sitl, stop_sitl
 from usv_companion import assemble
 from usv_companion.control.trajectory import Trajectory
 from usv_companion.harness.pilot import Pilot, free_udp_port, until_bound
+from usv_companion.live.view import LiveView, serve_with
 from usv_companion.mavlink.session import Session
 from usv_companion.mavlink.signing import SigningConfig
 from usv_companion.mission import Mission
 from usv_companion.model import VesselParams, VesselState, derivative
 from usv_companion.offline import COLUMNS, SimResult
 from usv_companion.service import Service
+from usv_companion.service_settings import LiveConfig
 
 
 class StatusLine:
@@ -139,13 +141,22 @@ async def fly_demo(
     before_stop: Callable[[], None] | None = None,
     params_files: Sequence[Path] = (),
     mission: Mission | None = None,
+    live: LiveConfig | None = None,
+    on_live: Callable[[str], None] = lambda url: None,
 ) -> tuple[Service, float]:
     """Run SITL (on `mission_path`) + service (`session`) + pilot until `duration` s of the
     trajectory are flown; (service, wall s). `params_files` are loaded into the SITL at boot;
     `mission` (the one in force) is written into the service's run folder.
 
+    With `live` (and `mission`), the live page is served while it flies; `on_live(url)` is
+    told its address before the SITL starts (LiveError if it cannot listen).
+
     `before_stop` runs before the SITL is stopped (and prints its last line)."""
     svc_port, pilot_port = free_udp_port(), free_udp_port()
+    endpoint = f"udpin:127.0.0.1:{svc_port}"
+    view = None
+    if live is not None and mission is not None:  # the live page reads the service's clock
+        view = LiveView(session, mission, lambda: service.clock.now(), endpoint, live)
     stop = asyncio.Event()
 
     def tick(session: Session, now: float) -> None:
@@ -156,36 +167,39 @@ async def fly_demo(
             stop.set()
 
     service = Service(
-        session, f"udpin:127.0.0.1:{svc_port}", out / "service", speedup, tick, signing=signing,
-        mission=mission,
+        session, endpoint, out / "service", speedup, tick, signing=signing, mission=mission,
+        observers=() if view is None else (view.feed,),
     )
-    pilot = await Pilot.listen(service.session.mode, pilot_port)
-    pilot_stop = asyncio.Event()
-    flying = asyncio.create_task(pilot.fly(pilot_stop))
-    running = asyncio.create_task(service.run(stop))
-    await until_bound(service, running)
-    proc = start_sitl(
-        mission_path,
-        outs=[f"udpout:127.0.0.1:{svc_port}", f"udpout:127.0.0.1:{pilot_port}"],
-        speedup=speedup,
-        log_dir=out / "sitl",
-        params_files=params_files,
-        stdout=asyncio.subprocess.DEVNULL,
-    )
-    wall0 = time.monotonic()
-    try:
-        await asyncio.wait_for(running, timeout_s + duration / speedup)
-    finally:
-        pilot.want_armed = False
-        pilot.command(mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 0.0)
-        await asyncio.sleep(0.1)
-        pilot_stop.set()
-        await flying
-        pilot.transport.close()
-        if before_stop is not None:
-            before_stop()
-        stop_sitl(proc)
-    return service, time.monotonic() - wall0
+    async def flight() -> tuple[Service, float]:
+        pilot = await Pilot.listen(service.session.mode, pilot_port)
+        pilot_stop = asyncio.Event()
+        flying = asyncio.create_task(pilot.fly(pilot_stop))
+        running = asyncio.create_task(service.run(stop))
+        await until_bound(service, running)
+        proc = start_sitl(
+            mission_path,
+            outs=[f"udpout:127.0.0.1:{svc_port}", f"udpout:127.0.0.1:{pilot_port}"],
+            speedup=speedup,
+            log_dir=out / "sitl",
+            params_files=params_files,
+            stdout=asyncio.subprocess.DEVNULL,
+        )
+        wall0 = time.monotonic()
+        try:
+            await asyncio.wait_for(running, timeout_s + duration / speedup)
+        finally:
+            pilot.want_armed = False
+            pilot.command(mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 0.0)
+            await asyncio.sleep(0.1)
+            pilot_stop.set()
+            await flying
+            pilot.transport.close()
+            if before_stop is not None:
+                before_stop()
+            stop_sitl(proc)
+        return service, time.monotonic() - wall0
+
+    return await serve_with(view, flight(), on_live)
 
 
 async def fly_mission(
@@ -195,9 +209,12 @@ async def fly_mission(
     speedup: float,
     on_tick: Callable[[Session, float], None] | None = None,
     before_stop: Callable[[], None] | None = None,
+    live: LiveConfig | None = None,
+    on_live: Callable[[str], None] = lambda url: None,
 ) -> tuple[Service, float]:
     """`fly_demo` of a mission as loaded: its session, its duration and signing, and the
-    shipped parameter file of its output mode loaded into the SITL."""
+    shipped parameter file of its output mode loaded into the SITL; the live page served
+    with `live`."""
     return await fly_demo(
         mission_path,
         assemble.session(mission),
@@ -209,4 +226,6 @@ async def fly_mission(
         before_stop=before_stop,
         params_files=[shipped_params(mission.output.mode)],
         mission=mission,
+        live=live,
+        on_live=on_live,
     )

@@ -34,6 +34,7 @@ from usv_companion.service_settings import (
     EngagementConfig,
     FailsafeConfig,
     LinkConfig,
+    LiveConfig,
     LogsConfig,
     TrackingConfig,
 )
@@ -281,6 +282,9 @@ class Mission:
     )
     logs: LogsConfig = spec(
         LogsConfig(), doc="service: run folders kept, free space left, log file sizes"
+    )
+    live: LiveConfig = spec(
+        LiveConfig(), doc="service: the live page (map, charts) served to a browser"
     )
 
     def check(self) -> None:

@@ -6,6 +6,7 @@ default, and the README's config reference is generated from these declarations.
 
 from __future__ import annotations
 
+import ipaddress
 from dataclasses import dataclass
 from datetime import datetime
 from typing import Literal
@@ -266,3 +267,39 @@ class LogsConfig:
         unit="MB",
         gt=0,
     )
+
+
+@dataclass(frozen=True)
+class LiveConfig:
+    """The live page (`usv_companion.live`): a map and strip charts in the browser."""
+
+    enabled: bool = spec(False, doc="`run` serves the live page (`demo` always does)")
+    address: str = spec(
+        "127.0.0.1",
+        doc="IP address the page is served on; `0.0.0.0` to reach it from the network (and "
+        "for BlueOS, whose helper lists only servers on 0.0.0.0)",
+    )
+    port: int = spec(8470, doc="TCP port of the page (0: any free port)", ge=0, le=65535)
+    rate_hz: float = spec(10.0, doc="updates pushed to the page", unit="Hz", ge=4, le=50)
+    history_s: float = spec(
+        120.0, doc="the page's charts and trail keep this much of the run", unit="s", gt=0,
+        le=3600,
+    )  # fmt: skip
+    token: str | None = spec(
+        None,
+        doc="operator token: who gives it may pause and continue from the page (as "
+        "MAV_CMD_DO_PAUSE_CONTINUE); unset (and no `token_file`): the page is read-only",
+    )
+    token_file: str | None = spec(
+        None, doc="file holding the operator token (first line), instead of `token`"
+    )
+
+    def check(self) -> None:
+        try:
+            ipaddress.ip_address(self.address)
+        except ValueError:
+            raise ConfigError("address", f"not an IP address: {self.address!r}") from None
+        if self.token is not None and self.token_file is not None:
+            raise ConfigError("token_file", "give either token or token_file, not both")
+        if self.token is not None and len(self.token.strip()) < 8:
+            raise ConfigError("token", "an operator token has at least 8 characters")

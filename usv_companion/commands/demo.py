@@ -4,12 +4,17 @@ Starts the SITL as a child process, the service and a pilot (a ground station th
 and switches mode) in this process, shows one live status line, then prints the summary
 (`sim`'s JSON keys, from the SITL's ground truth) and writes the figures into --out
 (default runs/<mission>-demo-<time>/). Everything it started is stopped before it exits.
+
+While it flies it serves the live page (map and charts, `usv_companion.live`) on the
+mission's `live.address`, on --live-port (default: any free port), and prints its URL on
+stderr first ("live page: http://..."); --no-live serves none.
 """
 
 from __future__ import annotations
 
 import argparse
 import asyncio
+import dataclasses
 import json
 import sys
 import time
@@ -18,6 +23,7 @@ from pathlib import Path
 from usv_companion.demo import StatusLine, fly_mission, ground_truth_result, read_controller_csv
 from usv_companion.mission import load_mission
 from usv_companion.run_report import print_summary, write_run
+from usv_companion.schema import SetupError
 
 DEFAULT_MISSION = Path(__file__).resolve().parents[2] / "config" / "case_b.yaml"
 
@@ -35,6 +41,11 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--json", action="store_true", help="print one JSON object as the summary")
     p.add_argument("--no-plots", action="store_true", help="skip the PNG figures")
     p.add_argument("--safety", choices=("robust", "paper"), help="override safety.mode")
+    p.add_argument(
+        "--live-port", type=int, default=0, metavar="PORT",
+        help="TCP port of the live page (default 0: any free port)",
+    )  # fmt: skip
+    p.add_argument("--no-live", action="store_true", help="do not serve the live page")
 
 
 def main(args: argparse.Namespace) -> int:
@@ -47,10 +58,16 @@ def main(args: argparse.Namespace) -> int:
         else Path("runs") / (f"{mission.name}-demo-{time.strftime('%Y%m%d-%H%M%S')}")
     )
     status = StatusLine()
+    if not 0 <= args.live_port <= 65535:
+        raise SetupError(f"--live-port: a TCP port is 0..65535, got {args.live_port}")
+    live = None if args.no_live else dataclasses.replace(mission.live, port=args.live_port)
     try:
         service, wall = asyncio.run(
-            fly_mission(path, mission, out, args.speedup, status, before_stop=status.end)
-        )
+            fly_mission(
+                path, mission, out, args.speedup, status, before_stop=status.end, live=live,
+                on_live=lambda url: print(f"live page: {url}", file=sys.stderr, flush=True),
+            )
+        )  # fmt: skip
     except TimeoutError:
         status.end()
         print("error: the service did not fly the mission in time", file=sys.stderr)

@@ -13,11 +13,13 @@ from __future__ import annotations
 
 import argparse
 import asyncio
+import functools
 import logging
 import time
 from pathlib import Path
 
 from usv_companion import assemble, param_store, retention
+from usv_companion.live.view import LiveView, serve_with
 from usv_companion.mission import Mission, load_mission
 from usv_companion.service import Service
 from usv_companion.systemd import Notifier
@@ -91,9 +93,14 @@ def main(args: argparse.Namespace) -> int:
     logging.basicConfig(level=logging.INFO, format="%(asctime)s %(levelname)s %(message)s")
     out = run_dir(args, mission)
     params_path = param_store.path_for(args.mission, args.params_dir)
+    session = assemble.session(mission, params=param_store.load(params_path))
+    endpoint = args.connect or mission.link.connect
+    live = None
+    if mission.live.enabled:  # the live page reads the service's clock
+        live = LiveView(session, mission, lambda: service.clock.now(), endpoint)
     service = Service(
-        assemble.session(mission, params=param_store.load(params_path)),
-        args.connect or mission.link.connect,
+        session,
+        endpoint,
         out,
         time_scale=args.time_scale,
         baud=args.baud or mission.link.baud,
@@ -102,5 +109,7 @@ def main(args: argparse.Namespace) -> int:
         logs=mission.logs,
         params_path=params_path,
         mission=mission,
+        observers=() if live is None else (live.feed,),
     )
-    return asyncio.run(service.run())
+    announce = functools.partial(logging.info, "live page: %s")
+    return asyncio.run(serve_with(live, service.run(), announce))

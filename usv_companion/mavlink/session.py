@@ -195,7 +195,7 @@ class Session:
         self.field: FieldValues | None = (
             None if settings.fields is None else settings.fields.defaults
         )
-        self._queued: list[Event] = []  # notices of `load_params`, given at the first tick
+        self._queued: list[SessionEvent] = []  # of `load_params`, `operator_pause`: next tick
 
     def load_params(self, values: dict[str, float]) -> None:
         """Apply persisted parameter values over the mission's (at start, before the first
@@ -328,10 +328,7 @@ class Session:
             if msg.param1 in (0.0, 1.0):
                 result = mavlink.MAV_RESULT_ACCEPTED
                 self.commands_accepted += 1
-                events = [*(self._pause() if msg.param1 == 0.0 else self._continue())]
-                if self.field is not None and self.field.engage == self.paused:  # USV_ENGAGE
-                    old, self.field = self.field, replace(self.field, engage=not self.paused)
-                    events += self._changed(old)
+                events = self._pause_or_continue(msg.param1 == 0.0)
         ack = mavlink.MAVLink_command_ack_message(msg.command, result, 0, 0, *src)
         return [Send(ack), *events]
 
@@ -430,6 +427,19 @@ class Session:
         self.waiting = ""
         return self._notice(NOTICE, "continue: engaging when armed in the mode")
 
+    def operator_pause(self, pause: bool) -> None:
+        """Pause (True) or continue (False) as MAV_CMD_DO_PAUSE_CONTINUE does, for an operator
+        outside MAVLink (the live page); the events come with the next step."""
+        self._queued += self._pause_or_continue(pause)
+
+    def _pause_or_continue(self, pause: bool) -> list[SessionEvent]:
+        """Pause or continue, and USV_ENGAGE set to match (its PARAM_VALUE, persisted)."""
+        events: list[SessionEvent] = [*(self._pause() if pause else self._continue())]
+        if self.field is not None and self.field.engage == self.paused:  # USV_ENGAGE
+            old, self.field = self.field, replace(self.field, engage=not self.paused)
+            events += self._changed(old)
+        return events
+
     def status(self) -> dict[str, Any]:
         """Phase, autopilot, preflight (state, failure, table), ground-station watch,
         commands obeyed, rejected messages by reason and the parameters' values."""
@@ -449,7 +459,7 @@ class Session:
 
     # ------------------------------------------------------------------ ticks
 
-    def tick(self, now: float) -> list[Event]:
+    def tick(self, now: float) -> list[SessionEvent]:
         """One control period at `now`: housekeeping, engagement, and one controller step."""
         if self._t0 is None:
             self._t0 = now
