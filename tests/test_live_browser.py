@@ -152,6 +152,7 @@ READ = """(() => { const r = document.getElementById('readout').dataset;
     tau_x: JSON.parse(document.getElementById('c-tau_x').dataset.last || 'null'),
     dist_chart: JSON.parse(document.getElementById('c-distance').dataset.last || 'null'),
     phase: document.getElementById('phase').textContent,
+    targets: S.targets.map((t) => t.name + ':' + t.kind),
     filter_seen: S.rows.some((row) => row[S.cols.filter_active] === 1),
     notices: document.getElementById('notices').children.length}; })()"""
 
@@ -187,6 +188,7 @@ def test_live_page_shows_the_run_in_chromium(chromium: Path, tmp_path: Path) -> 
     assert second["count"] > first["count"] + 100
     assert second["frames"] > first["frames"]
     assert second["filter_seen"]  # the switching chart has had the filter on
+    assert second["targets"] == ["vessel:interest"]  # case B's target, reported by AIS
     assert first["phase"].startswith("engaged") and second["notices"] >= 1
     ctrl = read_controller_csv(out / "service" / "controller.csv")
     for r in readings:  # the page's sample is a row of the run's controller.csv
