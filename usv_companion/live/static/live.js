@@ -188,10 +188,12 @@ const CHARTS = [
     range: [-0.1, 1.1], limits: () => [] },
   { id: "c-tau_x", title: "surge force tau_x", unit: "N",
     series: [["tau_x", "tau_x applied", "#00838f"], ["tau_x_cmd", "commanded", "#90a4ae"]],
-    limits: () => S.info ? [[S.info.tau_x_max_n, "+limit"], [-S.info.tau_x_max_n, "-limit"]] : [] },
+    limits: () => S.info ? [[S.info.tau_x_max_n, "limit +" + S.info.tau_x_max_n + " N"],
+      [-S.info.tau_x_max_n, "limit -" + S.info.tau_x_max_n + " N"]] : [] },
   { id: "c-tau_psi", title: "yaw moment tau_psi", unit: "N m",
     series: [["tau_psi", "tau_psi applied", "#ad1457"], ["tau_psi_cmd", "commanded", "#90a4ae"]],
-    limits: () => S.info ? [[S.info.tau_psi_max_nm, "+limit"], [-S.info.tau_psi_max_nm, "-limit"]] : [] },
+    limits: () => S.info ? [[S.info.tau_psi_max_nm, "limit +" + S.info.tau_psi_max_nm + " N m"],
+      [-S.info.tau_psi_max_nm, "limit -" + S.info.tau_psi_max_nm + " N m"]] : [] },
 ];
 
 function drawCharts() {
@@ -220,7 +222,7 @@ function drawChart(ch, rows, t0, t1) {
   const X = (t) => L + (t - t0) / (t1 - t0) * (W - L - R);
   const Y = (v) => T + (hi - v) / (hi - lo) * (H - T - B);
   g.font = "11px system-ui"; g.lineWidth = 1;
-  const step = niceStep(hi - lo, 4);
+  const step = niceStep(hi - lo, 5);
   for (let v = Math.ceil(lo / step) * step; v <= hi; v += step) {
     g.strokeStyle = COLORS.grid; g.beginPath(); g.moveTo(L, Y(v)); g.lineTo(W - R, Y(v)); g.stroke();
     g.fillStyle = COLORS.axis; g.textAlign = "right";
