@@ -6,8 +6,9 @@ sub-package stands for the sub-package. Each node has a layer; a node imports on
 its own layer or below, and the graph between nodes has no cycle. From the bottom: the typed
 configuration sections, the functional core, the protocol core and the offline simulator,
 the mission file, the one place that assembles the parts, the shells' operating-system
-helpers (sd_notify, log retention), the shells (service, SITL), the harnesses and the demo,
-the commands. Every module must have a layer, so a new module is placed deliberately.
+helpers (sd_notify, log retention), the shells (service, SITL), the live page (a view of
+the service), the harnesses and the demo, the commands. Every module must have a layer, so
+a new module is placed deliberately.
 """
 
 from __future__ import annotations

@@ -174,16 +174,17 @@ def test_live_page_shows_the_run_in_chromium(chromium: Path, tmp_path: Path) -> 
     out, profile = tmp_path / "run", tmp_path / "profile"
     demo = [sys.executable, "-m", "usv_companion", "demo", "--no-plots", "--speedup", "2",
             "--out", str(out), "--live-port", "0"]  # fmt: skip
-    with running(demo, stderr=subprocess.PIPE, stdout=subprocess.DEVNULL, cwd=REPO) as proc:
-        assert proc.stderr is not None
-        url = read_url(proc.stderr)
-        browser = [str(chromium), *FLAGS, f"--user-data-dir={profile}",
-                   "--remote-debugging-port=0", "about:blank"]  # fmt: skip
-        with running(browser, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL) as chrome:
-            port = devtools_port(profile, chrome)
+    browser = [str(chromium), *FLAGS, f"--user-data-dir={profile}",
+               "--remote-debugging-port=0", "about:blank"]  # fmt: skip
+    # the browser first: its start-up (slow on a loaded machine) is not raced with the flight
+    with running(browser, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL) as chrome:
+        port = devtools_port(profile, chrome)
+        with running(demo, stderr=subprocess.PIPE, stdout=subprocess.DEVNULL, cwd=REPO) as proc:
+            assert proc.stderr is not None
+            url = read_url(proc.stderr)
             readings = asyncio.run(watch(port, url, tmp_path / "live.png"))
-        tail = proc.stderr.read()[-2000:]  # the status line, until the demo ends
-        assert proc.wait(WAIT_S) == 0, tail
+            tail = proc.stderr.read()[-2000:]  # the status line, until the demo ends
+            assert proc.wait(WAIT_S) == 0, tail
     first, second = readings
     assert second["count"] > first["count"] + 100
     assert second["frames"] > first["frames"]

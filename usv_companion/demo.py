@@ -5,7 +5,8 @@ Over 127.0.0.1 on free ports: the SITL serves the service and a ground station (
 hears the autopilot, the service engages, flies `sim.duration_s` of trajectory and the
 pilot disarms. The summary is `sim`'s JSON computed from the SITL's ground truth, sampled at
 the service's control instants (mapped to SITL time through the autopilot's time_boot_ms);
-the filter switching and commands come from the service's controller log.
+the filter switching and commands come from the service's controller log. With a `live`
+section, the live page (`usv_companion.live`) is served while it flies.
 """
 
 from __future__ import annotations
@@ -170,6 +171,7 @@ async def fly_demo(
         session, endpoint, out / "service", speedup, tick, signing=signing, mission=mission,
         observers=() if view is None else (view.feed,),
     )
+
     async def flight() -> tuple[Service, float]:
         pilot = await Pilot.listen(service.session.mode, pilot_port)
         pilot_stop = asyncio.Event()
