@@ -123,6 +123,19 @@ def test_feed_names_the_targets_and_draws_the_robust_circles() -> None:
     assert "waiting for the autopilot" in snap["engagement"]["status"]
 
 
+def test_an_error_in_the_feed_stops_the_feed_not_the_service(
+    caplog: pytest.LogCaptureFixture,
+) -> None:
+    st = LiveState({}, max_samples=10)
+    feed = LiveFeed(assemble.session(planned_case_b()), st, clock=lambda: 0.0)
+    broken = row(0.0)
+    del broken["x"]
+    feed(Sample(broken))  # does not raise into the service's dispatch
+    feed(Sample(row(0.1)))
+    assert feed.failed and st.count == 0
+    assert "live page: the feed failed" in caplog.text
+
+
 def test_feed_without_robust_mode_draws_r_min_only() -> None:
     mission = planned_case_b().with_safety_mode("paper")
     assert robust_safety(mission) is None

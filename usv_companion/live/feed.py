@@ -6,11 +6,13 @@
 read from the session (`Session.current_targets`, the same call the control step makes)
 with their names, and in the robust mode the guard and plan radii `robust.radii` widens
 them to. `refresh()` (the server calls it before each push) reads the engagement.
-`page_info` is the static part of the page: mission, limits, the planned path.
+`page_info` is the static part of the page: mission, limits, the planned path. An error
+in the feed stops the feed, logged once, and never the service it observes.
 """
 
 from __future__ import annotations
 
+import logging
 from collections.abc import Callable
 from typing import Any
 
@@ -22,6 +24,8 @@ from usv_companion.mavlink.session import Session
 from usv_companion.mission import Mission
 from usv_companion.model import VesselState
 from usv_companion.service import engagement_status
+
+log = logging.getLogger("usv_companion.live")
 
 #: Points of the planned path sent to the page, at most.
 PATH_POINTS = 400
@@ -74,8 +78,19 @@ class LiveFeed:
         self.endpoint = endpoint
         self._next_targets = float("-inf")
         self._t: float | None = None  # trajectory time of the last sample while engaged
+        self.failed = False
 
     def __call__(self, event: Any) -> None:
+        """Take one session event; an error stops the feed (logged once), never the service."""
+        if self.failed:
+            return
+        try:
+            self._take(event)
+        except Exception:  # the page must never stop the controller
+            self.failed = True
+            log.exception("live page: the feed failed and stops; the service goes on")
+
+    def _take(self, event: Any) -> None:
         if isinstance(event, Sample):
             row = event.row
             self._t = row["t"]

@@ -106,8 +106,9 @@ class LiveServer:
 
     @property
     def url(self) -> str:
-        """The page's address (for 0.0.0.0: on this machine)."""
-        host = "127.0.0.1" if self.cfg.address == "0.0.0.0" else self.cfg.address
+        """The page's address (for 0.0.0.0 or ::, on this machine)."""
+        wildcard = {"0.0.0.0": "127.0.0.1", "::": "::1"}
+        host = wildcard.get(self.cfg.address, self.cfg.address)
         host = f"[{host}]" if ":" in host else host
         return f"http://{host}:{self.port}/"
 
