@@ -15,15 +15,15 @@ its own component (`mavlink.events.COMPONENT_ID`, 191), so a packet from that co
 
 Time. The tlog's stamps are read as they are (they are not assumed to be UNIX time). The
 CSV's `t` is trajectory time and `vehicle_time_s` the autopilot's time_boot at the sample;
-`RunClock` maps tlog stamps to trajectory time through the time_boot_ms of the autopilot's
-GLOBAL_POSITION_INT and ATTITUDE in the tlog (a straight-line fit, so a SITL run with
-`--speedup` maps too), over the longest stretch without an autopilot reboot.
+`RunClock` finds each sample's stamp: that of the setpoint the service sent for it (found in
+the tlog by its values), on the service's side of the link, so a run with `--speedup`, or a
+SITL that lags, maps too, whatever clock the stamps are on; the service's clock is the
+stamps times the run's time scale.
 """
 
 from __future__ import annotations
 
 import csv
-import math
 import struct
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -33,16 +33,16 @@ import numpy as np
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
 from usv_companion.mavlink.control_step import SAMPLE_COLUMNS
-from usv_companion.mavlink.decode import REBOOT_BACKSTEP_S
 from usv_companion.mavlink.events import COMPONENT_ID
+from usv_companion.mavlink.output import OutputEncoder
 from usv_companion.mission import Mission, MissionError, load_mission
 from usv_companion.schema import SetupError
 
 TLOG_NAME, CSV_NAME, MISSION_NAME = "mavlink.tlog", "controller.csv", "mission.yaml"
+#: How many setpoint messages a sample's own is looked for among (see `RunClock.fit`).
+_LOOKAHEAD = 8
 #: Directions of a tlog record (see the module docstring).
 TO_SERVICE, FROM_SERVICE = "to_service", "from_service"
-#: Messages whose time_boot_ms is the autopilot's clock (used by `RunClock`).
-_CLOCK_KINDS = ("GLOBAL_POSITION_INT", "ATTITUDE")
 
 
 class RunFolderError(SetupError):
@@ -88,7 +88,6 @@ def _packet_length(data: bytes, i: int) -> int | None:
 def parse_tlog(data: bytes, name: str = TLOG_NAME) -> Tlog:
     """The records of tlog bytes; a cut last record is left out, with a note."""
     parser = mavlink.MAVLink(None)
-    parser.robust_parsing = True
     out = Tlog([])
     i = 0
     while i < len(data):
@@ -104,11 +103,10 @@ def parse_tlog(data: bytes, name: str = TLOG_NAME) -> Tlog:
                              f"{len(out.records)} whole records before it")  # fmt: skip
             break
         (stamp,) = struct.unpack(">Q", data[i : i + 8])
-        for msg in parser.parse_buffer(data[i + 8 : i + 8 + n]) or []:
-            if msg.get_type() == "BAD_DATA":
-                out.undecodable += 1
-            else:
-                out.records.append(TlogRecord(stamp, msg))
+        try:  # one whole packet: decoded without the byte-wise framing of parse_buffer
+            out.records.append(TlogRecord(stamp, parser.decode(bytearray(data[i + 8 : i + 8 + n]))))
+        except Exception:  # pymavlink raises more than MAVError on bad bytes
+            out.undecodable += 1
         i += 8 + n
     if out.undecodable:
         out.notes.append(f"{name}: {out.undecodable} packets could not be decoded")
@@ -164,40 +162,63 @@ def _need(d: Path, name: str) -> Path:
 
 
 class RunClock:
-    """Tlog stamps to trajectory time: t = slope * (stamp_s - ref_s) + intercept (see the
-    module docstring)."""
+    """The tlog stamps of a run's samples, and the service's clock of a stamp (see the module
+    docstring)."""
 
-    def __init__(self, slope: float, intercept: float, ref_s: float = 0.0) -> None:
-        self.slope = slope
-        self.intercept = intercept
-        self.ref_s = ref_s
-
-    def plan_time(self, stamp_us: float) -> float:
-        """Trajectory time (s) of a tlog stamp."""
-        return self.slope * (stamp_us * 1e-6 - self.ref_s) + self.intercept
+    def __init__(self, stamps_s: np.ndarray, t: np.ndarray) -> None:
+        self.stamps_s = stamps_s
+        self.t = t
+        span = stamps_s[-1] - stamps_s[0]
+        #: Service seconds per tlog second (the run's time scale when stamps are UNIX time).
+        self.scale = float((t[-1] - t[0]) / span) if span > 0 else 1.0
 
     def stamp_us(self, t: float) -> int:
-        """The tlog stamp (µs) of trajectory time t."""
-        return round(((t - self.intercept) / self.slope + self.ref_s) * 1e6)
+        """The tlog stamp (µs) of the sample at trajectory time t: its setpoint's when found,
+        else interpolated, or extrapolated at `scale`."""
+        xs, ts = self.stamps_s, self.t
+        if t < ts[0]:
+            x = xs[0] - (ts[0] - t) / self.scale
+        elif t > ts[-1]:
+            x = xs[-1] + (t - ts[-1]) / self.scale
+        else:
+            x = float(np.interp(t, ts, xs))
+        return round(x * 1e6)
+
+    def service_s(self, stamp_us: int) -> float:
+        """The service's clock (s, up to a constant) at a tlog stamp."""
+        return self.scale * stamp_us * 1e-6
 
     @classmethod
-    def fit(cls, tlog: Tlog, samples: dict[str, np.ndarray]) -> RunClock | None:
-        """The clock of a run, or None when the tlog or the CSV has too little to fit it."""
-        pairs = [(r.stamp_us * 1e-6, r.msg.time_boot_ms / 1000.0) for r in tlog.records
-                 if r.msg.get_type() in _CLOCK_KINDS and r.direction == TO_SERVICE]  # fmt: skip
-        if len(pairs) < 2 or len(samples["t"]) == 0:
+    def fit(cls, tlog: Tlog, samples: dict[str, np.ndarray], mission: Mission) -> RunClock | None:
+        """The clock of a run, or None when fewer than two samples are found in the tlog.
+
+        The service sends a sample's setpoint right after computing it: the sample's stamp
+        is that of the next RC_CHANNELS_OVERRIDE from the service whose paddle channels are
+        the sample's `n_left`, `n_right` as the mission's encoder writes them (to 1 µs of
+        PWM: the CSV keeps 6 digits). Neutral and release messages between them match no
+        sample and are passed over."""
+        enc = OutputEncoder(mission.output, mission.vehicle.thruster_max_n)
+        port, starboard = (f"chan{c}_raw" for c in enc.channels())
+        sent = [
+            (getattr(r.msg, port), getattr(r.msg, starboard), r.stamp_us * 1e-6)
+            for r in tlog.records
+            if r.msg.get_type() == "RC_CHANNELS_OVERRIDE" and r.direction == FROM_SERVICE
+        ]
+        stamps, times, k = [], [], 0
+        for t, left, right in zip(samples["t"], samples["n_left"], samples["n_right"], strict=True):
+            want = enc.setpoint(0, float(left), float(right))
+            a, b = getattr(want, port), getattr(want, starboard)
+            for j in range(k, min(k + _LOOKAHEAD, len(sent))):
+                if abs(sent[j][0] - a) <= 1 and abs(sent[j][1] - b) <= 1:
+                    stamps.append(sent[j][2])
+                    times.append(float(t))
+                    k = j + 1
+                    break
+        xs, ts = np.array(stamps), np.array(times)
+        keep = np.r_[True, np.diff(xs) > 0] if len(xs) else np.zeros(0, dtype=bool)
+        if keep.sum() < 2:
             return None
-        stamp, boot = np.array(pairs).T
-        cuts = np.flatnonzero(np.diff(boot) < -REBOOT_BACKSTEP_S) + 1
-        longest = max(np.split(np.arange(len(boot)), cuts), key=len)
-        ref = float(stamp[longest[0]])
-        if len(longest) < 2 or np.ptp(stamp[longest]) <= 0:
-            return None
-        slope, b = np.polyfit(stamp[longest] - ref, boot[longest], 1)
-        offset = float(np.median(samples["vehicle_time_s"] - samples["t"]))  # boot at t = 0
-        if not (math.isfinite(slope) and slope > 0):
-            return None
-        return cls(float(slope), float(b) - offset, ref)
+        return cls(xs[keep], ts[keep])
 
 
 @dataclass
@@ -226,4 +247,6 @@ def open_run(path: str | Path) -> RunFolder:
         raise RunFolderError(str(e)) from None
     samples, notes = read_controller_csv(_need(d, CSV_NAME))
     tlog = read_tlog(_need(d, TLOG_NAME))
-    return RunFolder(d, mission, samples, tlog, notes + tlog.notes, RunClock.fit(tlog, samples))
+    return RunFolder(
+        d, mission, samples, tlog, notes + tlog.notes, RunClock.fit(tlog, samples, mission)
+    )

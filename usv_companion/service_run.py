@@ -3,10 +3,11 @@
 From `controller.csv`: the state, the plan, the commands and the filter's internals at each
 control sample, and the controller step times. Not in the CSV, so made here:
 
-- the targets at each sample, as the service saw them: the tlog's received packets fed in
-  order, on the trajectory time of their stamps (`RunClock`), into the target table of a
-  fresh session of the run's mission (`assemble.session`), which predicts each one to the
-  sample (`TargetTable.interest_view`, `others`); planned targets from their known motion;
+- the targets at each sample, as the service saw them: the tlog's received heartbeats,
+  autopilot version and target reports fed in order, on the service's clock of their
+  stamps (`RunClock`), into the target table of a fresh session of the run's mission
+  (`assemble.session`), which predicts each one to the time of the sample's state, as the
+  session does (`TargetTable.interest_view`, `others`); planned targets from their motion;
 - the accelerations u_dot, v_dot, r_dot: the model's (`model.derivative`) at the sample's
   state and applied tau, as `sim` records them.
 
@@ -27,6 +28,9 @@ from usv_companion.model import VesselParams, VesselState, derivative
 from usv_companion.offline import COLUMNS, SimResult
 from usv_companion.run_folder import TO_SERVICE, RunFolder, RunFolderError
 
+#: What the session's target feed needs: the autopilot's id, its version (the AIS velocity
+#: unit) and the reports. Not the state, on which the session would step the controller.
+_FEED = ("HEARTBEAT", "AUTOPILOT_VERSION", "AIS_VESSEL", "FOLLOW_TARGET")
 #: Columns that must stay finite for the run to count as finite.
 _PHYSICAL = ("x", "y", "psi", "u", "v", "r", "tracking_error", "tau_x", "tau_psi")
 
@@ -56,23 +60,27 @@ def target_tracks(run: RunFolder) -> tuple[dict[str, np.ndarray], dict[str, floa
             r_min[name] = r
         paths[name][i] = (x, y)
 
+    # as `Session._control`: the targets at the time of the state, `age` before the sample
+    age = run.samples["state_age_s"] + session.settings.state_latency_s
     for tg in session.settings.planned:
         for i, ti in enumerate(t):
-            p = tg.motion.sample(float(ti))
+            p = tg.motion.sample(float(ti - age[i]))
             put(tg.name, i, p.x, p.y, tg.r_min)
-    received = [r for r in run.tlog.records if r.direction == TO_SERVICE]
+    received = [
+        r for r in run.tlog.records if r.direction == TO_SERVICE and r.msg.get_type() in _FEED
+    ]
     clock, k = run.clock, 0
     table = session.targets
     for i, ti in enumerate(t):
-        while (
-            clock is not None
-            and k < len(received)
-            and ((now := clock.plan_time(received[k].stamp_us)) <= ti)
-        ):
-            session.receive(received[k].msg, now)
+        if clock is None:
+            break
+        stamp = clock.stamp_us(float(ti))
+        while k < len(received) and received[k].stamp_us <= stamp:
+            session.receive(received[k].msg, clock.service_s(received[k].stamp_us))
             k += 1
-        views = [table.interest_view(j, float(ti)) for j in table.interests]
-        for v in [*views, *table.others(float(ti))]:
+        then = clock.service_s(stamp) - float(age[i])
+        views = [table.interest_view(j, then) for j in table.interests]
+        for v in [*views, *table.others(then)]:
             if v is not None:
                 put(v.name, i, v.state.x, v.state.y, v.state.radius)
     return paths, r_min
@@ -104,9 +112,10 @@ def run_result(run: RunFolder) -> SimResult:
     m = run.mission
     ctrl = run.samples
     acc = accelerations(m.vehicle, ctrl)
-    series = {c: ctrl[c] for c in COLUMNS if c in ctrl}
-    series.update(u_dot=acc[:, 0], v_dot=acc[:, 1], r_dot=acc[:, 2])
-    series = {c: series[c] for c in COLUMNS}
+    made = {"u_dot": acc[:, 0], "v_dot": acc[:, 1], "r_dot": acc[:, 2]}
+    # a column of `sim` that this run's CSV does not have (an older service) is NaN
+    unknown = np.full(len(ctrl["t"]), math.nan)
+    series = {c: made[c] if c in made else ctrl.get(c, unknown) for c in COLUMNS}
     paths, r_min = target_tracks(run)
     near = ctrl["nearest_distance"]
     finite_near = near[np.isfinite(near)]
