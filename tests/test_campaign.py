@@ -53,7 +53,7 @@ def test_drawn_scenarios_stay_in_the_spec_ranges(spec: CampaignSpec) -> None:
 def test_small_campaign_keeps_r_min_in_every_covered_scenario(spec: CampaignSpec) -> None:
     rows = run_campaign(spec, seed=11, n=48, workers=2)
     assert [r["id"] for r in rows] == list(range(48))
-    covered = [r for r in rows if r["claimed"]]
+    covered = [r for r in rows if r["covered"]]
     assert len(covered) > 30
     assert all(r["finite"] for r in rows)
     assert min(r["min_clearance_m"] for r in covered) >= 0.0
@@ -70,7 +70,7 @@ def test_scenarios_that_once_got_in_keep_r_min(spec: CampaignSpec, seed: int, in
     targets squeezing the boat between them, 0.19-0.29 s of thruster lag, a guard that
     spun the boat up while it fled astern or fast ahead."""
     row = scenario_row(spec, seed, index)
-    assert row["claimed"]
+    assert row["covered"]
     assert row["min_clearance_m"] >= 0.0
 
 
@@ -85,8 +85,8 @@ def test_cli_summary_and_rerun_by_id(run_cli, tmp_path: Path) -> None:
                   "1", "--json", "--no-plots", "--out", str(tmp_path / "c"))  # fmt: skip
     assert res.code == 0
     summary = json.loads(res.out)
-    keys = ("scenarios", "claimed_scenarios", "violations", "clearance_m",
-            "max_tracking_error_m", "non_finite", "outpaced", "scenarios_per_minute")  # fmt: skip
+    keys = ("scenarios", "covered_scenarios", "violations", "clearance_m",
+            "max_tracking_error_m", "non_finite", "uncovered", "scenarios_per_minute")  # fmt: skip
     assert set(keys) <= set(summary)
     assert summary["scenarios"] == 4
     csv_rows = (tmp_path / "c" / "scenarios.csv").read_text().splitlines()

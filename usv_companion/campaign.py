@@ -16,6 +16,7 @@ from typing import Any, NamedTuple
 
 import numpy as np
 
+from usv_companion.control.backup import escape_exists
 from usv_companion.control.controller import Controller
 from usv_companion.control.gains import Gains
 from usv_companion.control.robust import SafetyConfig
@@ -216,6 +217,18 @@ def run_scenario(spec_: CampaignSpec, sc: Scenario, seed: int) -> SimResult:
     )  # fmt: skip
 
 
+def is_covered(spec_: CampaignSpec, sc: Scenario) -> bool:
+    """The coverage condition, before the scenario runs: from the start, with the targets
+    as first reported and their declared accuracy, a backup manoeuvre is checked
+    (`backup.escape_exists`; docs/SAFETY.md). The paper's law claims nothing: never."""
+    if not spec_.safety.robust:
+        return False
+    safety = replace(spec_.safety, nav_accuracy_m=sc.nav_sigma_m)
+    declared = replace(spec_.vehicle, thruster_time_constant_s=sc.realism.thruster_lag_s)
+    reported = [tg.reported(0.0) for tg in sc.targets]
+    return escape_exists(declared, safety, sc.initial, reported)
+
+
 def scenario_row(spec_: CampaignSpec, seed: int, index: int) -> dict[str, Any]:
     """Draw, run and summarise scenario `index`: one row of the campaign table."""
     sc = draw(spec_, seed, index)
@@ -229,9 +242,7 @@ def scenario_row(spec_: CampaignSpec, seed: int, index: int) -> dict[str, Any]:
         else 0
     )
     r = sc.realism
-    plan_speed = sc.description["plan_speed_mps"]
-    claimed = all(t["speed_mps"] <= plan_speed for t in sc.description["targets"])
-    flagged = np.flatnonzero(res.series["outpaced"] > 0)
+    flagged = np.flatnonzero((res.series["outpaced"] > 0) | (res.series["trapped"] > 0))
     entered_s = res.first_inside_s
     reported_s = float(res.series["t"][flagged[0]]) if len(flagged) else None
     return {
@@ -251,9 +262,9 @@ def scenario_row(spec_: CampaignSpec, seed: int, index: int) -> dict[str, Any]:
         "min_distance_m": round(res.min_distance, 4),
         "min_clearance_m": round(res.min_clearance, 4),
         "violation": bool(res.min_clearance < 0),
-        "claimed": claimed,
+        "covered": is_covered(spec_, sc),
         "entered_s": entered_s,
-        "outpaced_reported_s": reported_s,
+        "reported_s": reported_s,
         "max_tracking_error_m": round(float(err.max()), 3) if n else math.nan,
         "final_tracking_error_m": round(float(err[-1]), 3) if n else math.nan,
         "saturation_tau_x": round(sat_x, 4),
@@ -265,19 +276,20 @@ def scenario_row(spec_: CampaignSpec, seed: int, index: int) -> dict[str, Any]:
 def aggregate(rows: list[dict[str, Any]]) -> dict[str, Any]:
     """The campaign summary (the `--json` object).
 
-    `violations` counts the scenarios the guarantee covers (no target faster than the
-    planned speed) in which the boat came inside r_min; `outpaced` reports the others.
+    `violations` counts the scenarios the guarantee covers (`is_covered`) in which the boat
+    came inside r_min; `uncovered` reports the others, and how many of their entries were
+    flagged (outpaced or trapped) before they happened.
     """
-    claimed = [r for r in rows if r["claimed"]]
-    clear = np.array([r["min_clearance_m"] for r in claimed])
+    covered = [r for r in rows if r["covered"]]
+    clear = np.array([r["min_clearance_m"] for r in covered])
     err = np.array([r["max_tracking_error_m"] for r in rows])
-    viol = [r for r in claimed if r["violation"]]
-    worst = min(claimed, key=lambda r: r["min_clearance_m"]) if claimed else None
-    other = [r for r in rows if not r["claimed"]]
+    viol = [r for r in covered if r["violation"]]
+    worst = min(covered, key=lambda r: r["min_clearance_m"]) if covered else None
+    other = [r for r in rows if not r["covered"]]
     entered = [r for r in other if r["violation"]]
     return {
         "scenarios": len(rows),
-        "claimed_scenarios": len(claimed),
+        "covered_scenarios": len(covered),
         "violations": {
             "count": len(viol),
             "ids": sorted(r["id"] for r in viol)[:50],
@@ -298,15 +310,14 @@ def aggregate(rows: list[dict[str, Any]]) -> dict[str, Any]:
             else 0,
         },
         "non_finite": sum(1 for r in rows if not r["finite"]),
-        "within_0_5_m": sum(1 for r in claimed if r["min_clearance_m"] <= 0.5),
-        "outpaced": {
+        "within_0_5_m": sum(1 for r in covered if r["min_clearance_m"] <= 0.5),
+        "uncovered": {
             "scenarios": len(other),
             "entered": len(entered),
             "reported_before_entry": sum(
                 1
                 for r in entered
-                if r["outpaced_reported_s"] is not None
-                and r["outpaced_reported_s"] <= r["entered_s"]
+                if r["reported_s"] is not None and r["reported_s"] <= r["entered_s"]
             ),
             "ids": sorted(r["id"] for r in entered)[:50],
         },

@@ -27,7 +27,7 @@ COLUMNS = (
     "t", "x", "y", "psi", "u", "v", "r", "x_d", "y_d", "tracking_error",
     "tau_x", "tau_psi", "tau_x_cmd", "tau_psi_cmd", "u_dot", "v_dot", "r_dot",
     "u_c", "v_c", "r_c", "filter_active", "B", "I", "J", "multiplier", "nearest_distance",
-    "guard_active", "guard_infeasible", "outpaced",
+    "guard_active", "guard_infeasible", "outpaced", "backup", "trapped",
 )  # fmt: skip
 
 
@@ -132,6 +132,7 @@ def simulate(
             out.tau_x, out.tau_psi, out.tau_x_cmd, out.tau_psi_cmd, acc.u, acc.v, acc.r,
             out.u_c, out.v_c, out.r_c, float(f.active), f.B, f.I, f.J, f.multiplier, nearest,
             float(out.guard_active), float(not out.guard_feasible), float(out.outpaced),
+            float(out.backup), float(out.trapped),
         )  # fmt: skip
         for tg, st in zip(targets, true_targets, strict=True):
             paths[tg.name][n] = (st.x, st.y)

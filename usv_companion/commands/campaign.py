@@ -164,10 +164,10 @@ def main(args: argparse.Namespace) -> int:
     else:
         v = summary["violations"]
         c = summary["clearance_m"]
-        o = summary["outpaced"]
+        o = summary["uncovered"]
         print(
             f"{spec.name} ({mode}): {summary['scenarios']} scenarios, "
-            f"{summary['claimed_scenarios']} covered by the guarantee: {v['count']} inside r_min, "
+            f"{summary['covered_scenarios']} covered by the guarantee: {v['count']} inside r_min, "
             f"{summary['non_finite']} non-finite"
         )
         if c:
@@ -176,8 +176,8 @@ def main(args: argparse.Namespace) -> int:
                 f"median {c['median']:.3f} m; worst scenario {v['worst']['id']}"
             )
         print(
-            f"  {o['scenarios']} with a target faster than the planned speed (not covered): "
-            f"{o['entered']} entered, {o['reported_before_entry']} of them reported before"
+            f"  {o['scenarios']} not covered (no checked escape at the start): "
+            f"{o['entered']} entered, {o['reported_before_entry']} of them flagged before"
         )
         print(f"  {summary['scenarios_per_minute']:.0f} scenarios/min; written to {out}/")
         if v["count"]:

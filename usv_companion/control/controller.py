@@ -16,7 +16,8 @@ import math
 from collections.abc import Sequence
 from typing import NamedTuple
 
-from usv_companion.control.allocation import actuate
+from usv_companion.control.allocation import Actuation, actuate
+from usv_companion.control.backup import backup_circles, best, manoeuvre_input, manoeuvres
 from usv_companion.control.barrier import FilterResult, TargetState, safety_filter, widened
 from usv_companion.control.dsc import DscFilter
 from usv_companion.control.gains import Gains
@@ -58,7 +59,9 @@ class StepResult(NamedTuple):
     Robust mode only: `guard_active` when the dynamic guard changed the input,
     `guard_feasible` false when no input could meet it (the distance cannot be promised),
     `outpaced` when a target faster than the planned speed is bearing down inside its plan
-    circle's reach: the cases the guarantee does not cover, reported.
+    circle's reach; `backup` when the command is a backup manoeuvre's (`backup.py`), the
+    nominal one having no checked escape after it; `trapped` when no manoeuvre is checked
+    at all: outside the layer's guarantee, reported.
     """
 
     tau_x: float
@@ -76,6 +79,8 @@ class StepResult(NamedTuple):
     guard_active: bool = False
     guard_feasible: bool = True
     outpaced: bool = False
+    backup: bool = False
+    trapped: bool = False
 
 
 def tracking_command(
@@ -130,6 +135,7 @@ class Controller:
         self.trajectory = trajectory
         self.safety = safety if safety is not None else SafetyConfig(mode="paper")
         self._halfplanes = actuator_halfplanes(params)
+        self._family = manoeuvres(self.safety)
         self.reset()
 
     def reset(self) -> None:
@@ -139,6 +145,7 @@ class Controller:
         self._r_c = 0.0
         self._thrust = (0.0, 0.0)  # (tau_x, tau_psi) the thrusters give, through their lag
         self._astern = False
+        self._backup: int | None = None  # the manoeuvre checked to follow the last command
 
     def _start_filters(self, h: float, s: VesselState, first: float, second: float) -> None:
         """DSC channels: (u_c, v_c) for the paper's stage, (u_d, psi_d) for the robust one."""
@@ -168,6 +175,7 @@ class Controller:
         if robust:
             if cfg.predict_delay:
                 s, targets = predict(p, s, targets, self._thrust, age)
+            circles = backup_circles(cfg, targets)
             guard_targets, targets = radii(cfg, s, targets)
         d = self.trajectory.sample(t)
         ex, ey, cmd_vx, cmd_vy = tracking_command(g, s.x, s.y, d)
@@ -224,11 +232,33 @@ class Controller:
                 if gr.active:
                     act = actuate(p, gr.tau_x, gr.tau_psi)
             outpaced = is_outpaced(s, targets, math.hypot(d.vx, d.vy))
+        backup = trapped = False
+        if robust and cfg.backup and circles:
+            act, backup, trapped = self._gatekeeper(s, circles, act, h)
         self._thrust = (  # the exact first-order lag over one period, in (tau_x, tau_psi)
             act.tau_x + (self._thrust[0] - act.tau_x) * (1.0 - lag_weight),
             act.tau_psi + (self._thrust[1] - act.tau_psi) * (1.0 - lag_weight),
         )
         return StepResult(
             act.tau_x, act.tau_psi, tau_x_cmd, tau_psi_cmd, act.t_left, act.t_right,
-            u_c, v_c, r_c, ex, ey, filt, guard_active, feasible, outpaced,
+            u_c, v_c, r_c, ex, ey, filt, guard_active, feasible, outpaced, backup, trapped,
         )  # fmt: skip
+
+    def _gatekeeper(
+        self, s: VesselState, circles: Sequence[TargetState], act: Actuation, h: float
+    ) -> tuple[Actuation, bool, bool]:
+        """(actuation, backup, trapped): `act` if a manoeuvre is checked after holding it for
+        h; else the manoeuvre committed to at the last step, or one checked from here if
+        that one no longer is (`trapped` when none is: the committed one is flown)."""
+        p, cfg, fam = self.params, self.safety, self._family
+        lead = (act.tau_x, act.tau_psi, h)
+        found = best(p, cfg, s, self._thrust, circles, fam, lead)
+        if found.margin >= 0.0:
+            self._backup = found.index
+            return act, False, False
+        again = best(p, cfg, s, self._thrust, circles, fam)
+        trapped = again.margin < 0.0
+        if self._backup is None or not trapped:
+            self._backup = again.index
+        tau = manoeuvre_input(p, cfg, fam[self._backup], s)
+        return actuate(p, *tau), True, trapped

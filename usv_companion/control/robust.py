@@ -127,6 +127,28 @@ class SafetyConfig:
         0.1, doc="robust: below this commanded speed the heading demand is held", unit="m/s",
         gt=0,
     )  # fmt: skip
+    backup: bool = spec(
+        True, doc="robust: send a command only while a checked backup manoeuvre follows it "
+        "(docs/SAFETY.md, `control/backup.py`)",
+    )  # fmt: skip
+    backup_margin_m: float = spec(
+        0.05, doc="robust: backup radius = r_min + uncertainty + this", unit="m", ge=0
+    )
+    backup_speed_mps: float = spec(
+        2.5, doc="robust: speed of the escape manoeuvres", unit="m/s", gt=0, le=10
+    )
+    backup_speed_gain: float = spec(
+        2.0, doc="robust: surge speed gain of the backup manoeuvres", unit="1/s", gt=0, le=5
+    )
+    backup_directions: int = spec(
+        8, doc="robust: escape courses tried (each bow first and stern first)", ge=1, le=64
+    )
+    backup_horizon_s: float = spec(
+        12.0, doc="robust: a manoeuvre must settle within this", unit="s", gt=0, le=60
+    )
+    backup_step_s: float = spec(
+        0.2, doc="robust: step of the manoeuvre simulation", unit="s", gt=0, le=1
+    )
 
     @property
     def robust(self) -> bool:

@@ -1,0 +1,243 @@
+"""The backup layer: the last word on every command, a gatekeeper over checked escapes.
+
+A command is sent only if, from the state it leads to one period later, one of a small set
+of backup manoeuvres is *checked*: simulated with the vessel model (eq. 15, the one copy in
+`model.py`), the thrusters' declared lag and the actuator limits, against every target's
+constant-velocity prediction, it keeps each target's backup circle for the whole transient
+and then ends holding a constant velocity whose closest approach to every target lies
+outside that circle. Otherwise the command of the manoeuvre checked at the previous step
+is sent instead. (The backup-set idea of Gurriet et al., "Towards a framework for
+realizable safety critical control through active set invariance", ICCPS 2018; the
+committed-trajectory form of Agrawal and Panagou's gatekeeper, 2023; a predictive safety
+filter in the sense of Wabersich and Zeilinger, 2021, with a horizon that ends in an
+invariant set.)
+
+Why it holds, with any number of targets: with targets at constant velocity and the boat
+holding a constant velocity, the distance to each target is a convex function of time
+whose minimum is the closest approach. A checked manoeuvre is therefore safe for all
+future time, not only over the horizon. The command sent at step k either is one whose
+continuation by a checked manoeuvre was found, or is the continuation itself; so at
+every step the boat is on a trajectory (what it was sent, then a checked manoeuvre) that
+keeps every circle forever. By induction, a boat that starts where a checked manoeuvre
+exists never enters a circle: that start condition is the coverage condition
+(`escape_exists`), evaluated before a scenario runs. The argument is exact for the model;
+the circles add the declared uncertainty (r_min + k sigma) and the margins cover what the
+model is not (sampling of the check, mass and drag mismatch).
+
+Manoeuvres (`manoeuvres`): brake and hold heading; and, for each of `backup_directions`
+courses, make `backup_speed_mps` along it, bow first or stern first (the WAM-V brakes and
+reverses faster than it turns). Each is flown by the robust mode's heading stage
+(`robust.heading_stage`) with a fixed heading and speed demand.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from dataclasses import replace
+from functools import lru_cache
+from typing import NamedTuple
+
+from usv_companion.control.allocation import actuate
+from usv_companion.control.barrier import TargetState
+from usv_companion.control.robust import SafetyConfig, heading_stage
+from usv_companion.model import VesselParams, VesselState, derivative, wrap_angle
+
+#: A manoeuvre has settled when its speed is within this of the demand (m/s) and its yaw
+#: rate below `_SETTLED_RATE` (rad/s); the remaining transient is bounded by the speed
+#: residual times `_SETTLE_TIME_S` (the slowest of the model's velocity time constants).
+_SETTLED_SPEED = 0.15
+_SETTLED_RATE = 0.03
+_SETTLE_TIME_S = 2.0
+
+
+class Manoeuvre(NamedTuple):
+    """A backup manoeuvre: hold `course` (rad, NED) at signed bow speed `speed` (m/s, < 0
+    stern first); `course` None is a brake (speed 0, yaw rate damped)."""
+
+    course: float | None
+    speed: float
+
+
+class Check(NamedTuple):
+    """How a manoeuvre fared: the least margin (m, >= 0: checked) to any backup circle
+    over the transient and at the closest approach that follows, and the index."""
+
+    margin: float
+    index: int
+
+
+def manoeuvres(cfg: SafetyConfig) -> tuple[Manoeuvre, ...]:
+    """Brake, then each of `backup_directions` courses bow first and stern first."""
+    n = cfg.backup_directions
+    out = [Manoeuvre(None, 0.0)]
+    for k in range(n):
+        course = -math.pi + 2.0 * math.pi * k / n
+        out += [Manoeuvre(course, cfg.backup_speed_mps), Manoeuvre(course, -cfg.backup_speed_mps)]
+    return tuple(out)
+
+
+def backup_circles(
+    cfg: SafetyConfig, targets: Sequence[TargetState]
+) -> list[TargetState]:
+    """Each target with its backup radius r_min + k sqrt(sigma_nav^2 + sigma^2) + margin:
+    the guard's circle less the guard's own margin, so the backup is a backstop to it."""
+    k, nav2 = cfg.confidence_sigmas, cfg.nav_accuracy_m**2
+    return [
+        tg._replace(radius=tg.radius + k * math.sqrt(nav2 + tg.sigma**2) + cfg.backup_margin_m)
+        for tg in targets
+    ]
+
+
+def manoeuvre_input(
+    p: VesselParams, cfg: SafetyConfig, m: Manoeuvre, s: VesselState
+) -> tuple[float, float]:
+    """(tau_x, tau_psi) of manoeuvre `m` at state `s`, within the actuator limits (a
+    brake demands the present heading: it damps the yaw rate)."""
+    psi_d = s.psi if m.course is None else m.course + (0.0 if m.speed >= 0 else math.pi)
+    tau_x, tau_psi = heading_stage(p, _flying(cfg), s, m.speed, 0.0, psi_d, 0.0)
+    act = actuate(p, tau_x, tau_psi)
+    return act.tau_x, act.tau_psi
+
+
+def _closest_approach(px: float, py: float, vx: float, vy: float) -> float:
+    """The least future distance of a point at relative position p moving at relative
+    velocity v (both constant): |p| if it is opening, else the miss distance."""
+    along = px * vx + py * vy
+    if along >= 0.0:
+        return math.hypot(px, py)
+    return abs(px * vy - py * vx) / math.hypot(vx, vy)
+
+
+@lru_cache(maxsize=64)
+def _flying(cfg: SafetyConfig) -> SafetyConfig:
+    """The heading stage's settings for a manoeuvre: its speed gain `backup_speed_gain`
+    (a brake brakes at the thrusters' limit, not at the tracking's gentle rate)."""
+    return replace(cfg, speed_gain=cfg.backup_speed_gain)
+
+
+@lru_cache(maxsize=64)
+def _input_response(p: VesselParams) -> tuple[tuple[float, float, float], ...]:
+    """(u-dot, v-dot, r-dot) per unit tau_x and per unit tau_psi: eq. (15) is affine in the
+    input, so the model's own rates at rest under a unit input are its input columns."""
+    return tuple(
+        tuple(derivative(p, VesselState(0, 0, 0, 0, 0, 0), *unit)[3:])
+        for unit in ((1.0, 0.0), (0.0, 1.0))
+    )
+
+
+def check(
+    p: VesselParams,
+    cfg: SafetyConfig,
+    s: VesselState,
+    thrust: tuple[float, float],
+    circles: Sequence[TargetState],
+    m: Manoeuvre,
+    lead: tuple[float, float, float] | None = None,
+) -> float:
+    """The least margin (m) to any circle of manoeuvre `m` flown from `s`, the thrusters
+    making `thrust` (tau_x, tau_psi) now; with `lead` = (tau_x, tau_psi, t) that command is
+    held for t seconds first. Negative: not checked (it enters a circle, or does not
+    settle within `backup_horizon_s`).
+
+    Euler steps of `backup_step_s` (the lead in one step); the distance between two
+    samples can dip below the sampled ones by at most (relative speed x step)^2 / (8 r),
+    which is charged to the margin.
+    """
+    lag = p.thruster_time_constant_s
+    dt = cfg.backup_step_s
+    fly = _flying(cfg)
+    (gxu, gxv, gxr), (gpu, gpv, gpr) = _input_response(p)
+    x, y, psi, u, v, r = s
+    zx, zp = thrust
+    t = 0.0
+    worst = math.inf
+    steps = math.ceil(cfg.backup_horizon_s / dt)
+    psi_d = None if m.course is None else m.course + (0.0 if m.speed >= 0 else math.pi)
+    settled = False
+    for i in range(-1 if lead is not None else 0, steps):
+        free = derivative(p, VesselState(x, y, psi, u, v, r), 0.0, 0.0)
+        if i < 0:
+            assert lead is not None
+            cx, cp, step = lead
+        else:
+            here = VesselState(x, y, psi, u, v, r)
+            tx, tp = heading_stage(
+                p, fly, here, m.speed, 0.0, psi if psi_d is None else psi_d, 0.0, free[3:]
+            )
+            act = actuate(p, tx, tp)
+            cx, cp, step = act.tau_x, act.tau_psi, dt
+        w = 1.0 - math.exp(-step / lag) if lag > 0 else 1.0
+        zx += (cx - zx) * w
+        zp += (cp - zp) * w
+        vn, ve = free.x, free.y
+        x, y, psi = x + step * vn, y + step * ve, psi + step * r
+        u += step * (free.u + gxu * zx + gpu * zp)
+        v += step * (free.v + gxv * zx + gpv * zp)
+        r += step * (free.r + gxr * zx + gpr * zp)
+        t += step
+        for tg in circles:
+            rx, ry = x - (tg.x + tg.vx * t), y - (tg.y + tg.vy * t)
+            rel = math.hypot(vn - tg.vx, ve - tg.vy) * step
+            gap = math.hypot(rx, ry) - tg.radius - rel * rel / (8.0 * tg.radius)
+            if gap < worst:
+                worst = gap
+        if worst < 0.0:
+            return worst
+        if i >= 0 and abs(u - m.speed) < _SETTLED_SPEED and abs(r) < _SETTLED_RATE:
+            settled = True
+            break
+    if not settled:
+        return -math.inf
+    if m.course is None:
+        hx = hy = 0.0
+    else:
+        hx, hy = m.speed * math.cos(psi), m.speed * math.sin(psi)  # the held velocity, NED
+    slack = _SETTLE_TIME_S * math.hypot(u - m.speed, v)
+    for tg in circles:
+        rx, ry = x - (tg.x + tg.vx * t), y - (tg.y + tg.vy * t)
+        cpa = _closest_approach(rx, ry, hx - tg.vx, hy - tg.vy)
+        worst = min(worst, cpa - tg.radius - slack)
+    return worst
+
+
+def best(
+    p: VesselParams,
+    cfg: SafetyConfig,
+    s: VesselState,
+    thrust: tuple[float, float],
+    circles: Sequence[TargetState],
+    family: Sequence[Manoeuvre],
+    lead: tuple[float, float, float] | None = None,
+) -> Check:
+    """The first checked manoeuvre, the brake first and then by the turn each needs (the
+    cheapest to check, and the least disruptive); when none is checked, the one with the
+    largest margin."""
+
+    def turn(m: Manoeuvre) -> float:
+        if m.course is None:
+            return -1.0
+        return abs(wrap_angle(m.course + (0.0 if m.speed >= 0 else math.pi) - s.psi))
+
+    order = sorted(range(len(family)), key=lambda i: turn(family[i]))
+    top = Check(-math.inf, order[0])
+    for i in order:
+        margin = check(p, cfg, s, thrust, circles, family[i], lead)
+        if margin >= 0.0:
+            return Check(margin, i)
+        if margin > top.margin:
+            top = Check(margin, i)
+    return top
+
+
+def escape_exists(
+    p: VesselParams,
+    cfg: SafetyConfig,
+    s: VesselState,
+    targets: Sequence[TargetState],
+) -> bool:
+    """The coverage condition: from `s` (thrust at rest) some manoeuvre is checked against
+    `targets` (their r_min and declared sigma). Checkable before a scenario runs; the
+    layer's guarantee starts from it."""
+    circles = backup_circles(cfg, targets)
+    return best(p, cfg, s, (0.0, 0.0), circles, manoeuvres(cfg)).margin >= 0.0
