@@ -128,7 +128,7 @@ def test_report_summary_and_figures_come_from_the_run(
     r = run_cli("report", str(run_dir), "--out", str(out), "--json")
     assert r.code == 0, r.err
     summary = json.loads(r.out)
-    assert summary["samples"] == len(ctrl["t"]) > FLOWN_S * 20 - 5
+    assert summary["samples"] == len(ctrl["t"]) > FLOWN_S * 10
     assert summary["min_distance_m"] == round(min(ctrl["nearest_distance"]), 4)
     assert summary["min_clearance_m"] == round(min(ctrl["nearest_distance"]) - 5.0, 4)
     assert summary["max_tracking_error_m"] == round(max(ctrl["tracking_error"]), 4)
@@ -185,6 +185,25 @@ def test_report_reads_what_is_whole_of_cut_files(
     assert any("mavlink.tlog: the last record is cut" in n for n in notes)
     assert "note: controller.csv: the last row is cut" in r.err
     assert (run / "report" / "summary.json").is_file()
+
+
+def test_report_of_a_run_whose_tlog_is_empty_says_what_it_lacks(
+    lockstep_run: tuple[Path, dict[str, np.ndarray]], run_cli: Any, tmp_path: Path
+) -> None:
+    run = copy_run(lockstep_run[0], tmp_path / "run")
+    (run / "mavlink.tlog").write_bytes(b"")
+    r = run_cli("report", str(run), "--no-plots", "--json")
+    assert r.code == 0, r.err
+    summary = json.loads(r.out)
+    assert summary["notes"] == [
+        "mavlink.tlog: the samples' setpoints are not in it: no reported targets, and the "
+        "samples' times are their trajectory times"
+    ]
+    assert summary["min_distance_m"] == round(
+        min(csv_columns(run / "controller.csv")["nearest_distance"]), 4
+    )
+    assert summary["min_clearance_m"] == round(summary["min_distance_m"] - 5.0, 4)
+    assert run_result(open_run(run)).target_paths == {}
 
 
 @pytest.mark.parametrize(

@@ -247,6 +247,9 @@ def open_run(path: str | Path) -> RunFolder:
         raise RunFolderError(str(e)) from None
     samples, notes = read_controller_csv(_need(d, CSV_NAME))
     tlog = read_tlog(_need(d, TLOG_NAME))
-    return RunFolder(
-        d, mission, samples, tlog, notes + tlog.notes, RunClock.fit(tlog, samples, mission)
-    )
+    clock = RunClock.fit(tlog, samples, mission)
+    notes += tlog.notes
+    if clock is None and len(samples["t"]):
+        notes.append(f"{TLOG_NAME}: the samples' setpoints are not in it: no reported targets, "
+                     "and the samples' times are their trajectory times")  # fmt: skip
+    return RunFolder(d, mission, samples, tlog, notes, clock)

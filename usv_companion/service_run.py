@@ -87,16 +87,16 @@ def target_tracks(run: RunFolder) -> tuple[dict[str, np.ndarray], dict[str, floa
 
 
 def _min_clearance(near: np.ndarray, paths: dict[str, np.ndarray], r_min: dict[str, float],
-                   s: dict[str, np.ndarray]) -> float:  # fmt: skip
-    """Smallest nearest_distance minus the r_min of the target nearest at that sample."""
-    if not paths:
-        return math.inf
-    names = list(paths)
-    d = np.array([np.hypot(s["x"] - paths[n][:, 0], s["y"] - paths[n][:, 1]) for n in names])
-    radii = np.array([r_min[n] for n in names])
-    known = np.isfinite(d).any(axis=0)
-    nearest = np.where(known, np.argmin(np.where(np.isfinite(d), d, np.inf), axis=0), 0)
-    r = np.where(known, radii[nearest], radii.min())
+                   s: dict[str, np.ndarray], fallback_r: float) -> float:  # fmt: skip
+    """Smallest nearest_distance minus the r_min of the target nearest at that sample
+    (`fallback_r` where no target's position is known)."""
+    r = np.full(len(near), fallback_r)
+    if paths:
+        names = list(paths)
+        d = np.array([np.hypot(s["x"] - paths[n][:, 0], s["y"] - paths[n][:, 1]) for n in names])
+        known = np.isfinite(d).any(axis=0)
+        nearest = np.argmin(np.where(np.isfinite(d), d, np.inf), axis=0)
+        r = np.where(known, np.array([r_min[n] for n in names])[nearest], r)
     c = near - r
     c = c[np.isfinite(c)]
     return float(c.min()) if len(c) else math.inf
@@ -125,7 +125,9 @@ def run_result(run: RunFolder) -> SimResult:
         target_paths=paths,
         r_min=r_min,
         min_distance=float(finite_near.min()) if len(finite_near) else math.inf,
-        min_clearance=_min_clearance(near, paths, r_min, ctrl),
+        min_clearance=_min_clearance(
+            near, paths, r_min, ctrl, min((tg.r_min_m for tg in m.targets), default=math.inf)
+        ),
         rate_hz=rate,
         physics_hz=math.nan,
         duration_s=float(ctrl["t"][-1]) + 1.0 / rate,
