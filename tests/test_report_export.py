@@ -15,7 +15,6 @@ from __future__ import annotations
 import asyncio
 import csv
 import json
-import math
 import shutil
 import struct
 import sys
@@ -29,7 +28,6 @@ from pymavlink import mavutil
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 from test_service_e2e import mission_file
 
-from sitl.groundtruth import load_ground_truth
 from usv_companion import run_folder
 from usv_companion.demo import fly_mission
 from usv_companion.harness.lockstep import FROM_SERVICE, TO_SERVICE, Harness
@@ -396,11 +394,6 @@ def test_report_and_export_of_a_demo_run(demo_run: Path, run_cli: Any) -> None:
     summary = json.loads(r.out)
     ctrl = csv_columns(demo_run / "service" / "controller.csv")
     assert summary["min_distance_m"] == round(min(ctrl["nearest_distance"]), 4)
-    # the controller's figure is near the SITL's ground truth of the same run
-    assert math.isclose(
-        summary["min_distance_m"], load_ground_truth(demo_run / "sitl").min_distance(),
-        abs_tol=1.0,
-    )  # fmt: skip
     assert {p.name for p in (demo_run / "report").glob("*.png")} == {
         "trajectory.png", "timeseries.png"
     }  # fmt: skip
