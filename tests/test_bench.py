@@ -81,23 +81,27 @@ def test_report_marks_missed_targets_and_missing_rows() -> None:
     assert "first 4 scenarios: 1 worker(s): 300, 2 worker(s): 550 scenarios/min" in text
 
 
-def test_setpoint_timer_times_setpoints_from_state_and_tick_while_recording() -> None:
+def test_setpoint_timer_times_setpoints_from_state_and_call_while_recording() -> None:
     from usv_companion.benchmarks.service_loop import SETPOINT_ID, STATE_IDS, SetpointTimer
+    from usv_companion.mavlink.events import Sample
 
-    now = iter([100, 130, 150, 400, 420, 460])
+    now = iter([100, 150, 400, 420, 460, 500])
     timer = SetpointTimer(clock=lambda: next(now))
     state, other = next(iter(STATE_IDS)), 0  # 0: HEARTBEAT, not a state message
     timer.sent(SETPOINT_ID)  # no state yet, not recording: ignored, no clock read
     timer.recording = True
-    timer.received(state)  # 100
+    timer.received(state)  # 100: the state arrives, the session steps on it
     timer.received(other)  # ignored
-    timer.tick()  # 130
     timer.sent(SETPOINT_ID)  # 150
+    timer.observe(Sample({"step_ns": 30.0}))
     timer.sent(other)  # not a setpoint: ignored
-    timer.tick()  # 400
+    timer.tick()  # 400: the timer's step (a late state)
     timer.sent(SETPOINT_ID)  # 420
+    timer.observe(Sample({"step_ns": 10.0}))
+    timer.observe(Sample({"step_ns": 99.0}))  # a sample without a setpoint timed: ignored
     timer.recording = False
     timer.tick()  # 460
     timer.sent(SETPOINT_ID)  # not recording: ignored
     assert timer.latency_ns == [50, 320]
-    assert timer.processing_ns == [20, 20]
+    assert timer.processing_ns == [50, 20]
+    assert timer.controller_ns == [30, 10]

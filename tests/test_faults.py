@@ -276,8 +276,10 @@ def test_loss_burst_and_gps_glitch_give_neutral_within_the_timeout(
         assert 12.0 <= first.t < 12.0 + stream + 1.0 / PHYSICS_HZ  # the first one after 12 s
         assert h.log[sent_text(h, "rejected: position jump")].t == first.t
         assert h.session.counters.rejected["position jump"] > 0
-    assert np.all(n[(t > t_engaged(h)) & (t < 12.0)] > 0.0)  # it was driving
-    assert np.all(n[t >= t_neutral] == 0.0)
+    # it was driving (from the control period after the first setpoint: Rover reads its RC
+    # input in its own loop)
+    assert np.all(n[(t > t_engaged(h) + h.h) & (t < 12.0)] > 0.0)
+    assert np.all(n[t >= t_neutral + h.h] == 0.0)  # Rover's loop applies it within a period
     assert distances(h).min() >= SHIP["r_min_m"]
 
 

@@ -29,6 +29,7 @@ COMMANDS: tuple[tuple[str, str, str], ...] = (
     ("install", "usv_companion.commands.install", "install the service on a Raspberry Pi"),
     ("report", "usv_companion.commands.report", "figures and summary of a service or demo run"),
     ("export", "usv_companion.commands.export", "a service run's tlog and controller log as MCAP"),
+    ("replay", "usv_companion.commands.replay", "a service run fed again, setpoints compared"),
 )
 
 

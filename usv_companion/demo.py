@@ -144,10 +144,12 @@ async def fly_demo(
     mission: Mission | None = None,
     live: LiveConfig | None = None,
     on_live: Callable[[str], None] = lambda url: None,
+    follow_clock: bool = False,
 ) -> tuple[Service, float]:
     """Run SITL (on `mission_path`) + service (`session`) + pilot until `duration` s of the
     trajectory are flown; (service, wall s). `params_files` are loaded into the SITL at boot;
-    `mission` (the one in force) is written into the service's run folder.
+    `mission` (the one in force) is written into the service's run folder; `follow_clock`:
+    the service's clock keeps the SITL's simulated time (`service_clock`, for the soak).
 
     With `live` (and `mission`), the live page is served while it flies; `on_live(url)` is
     told its address before the SITL starts (LiveError if it cannot listen).
@@ -169,7 +171,7 @@ async def fly_demo(
 
     service = Service(
         session, endpoint, out / "service", speedup, tick, signing=signing, mission=mission,
-        observers=() if view is None else (view.feed,),
+        observers=() if view is None else (view.feed,), follow_clock=follow_clock,
     )
 
     async def flight() -> tuple[Service, float]:
@@ -213,6 +215,7 @@ async def fly_mission(
     before_stop: Callable[[], None] | None = None,
     live: LiveConfig | None = None,
     on_live: Callable[[str], None] = lambda url: None,
+    follow_clock: bool = False,
 ) -> tuple[Service, float]:
     """`fly_demo` of a mission as loaded: its session, its duration and signing, and the
     shipped parameter file of its output mode loaded into the SITL; the live page served
@@ -230,4 +233,5 @@ async def fly_mission(
         mission=mission,
         live=live,
         on_live=on_live,
+        follow_clock=follow_clock,
     )

@@ -1,12 +1,23 @@
 """The companion service: the asyncio shell around `mavlink.session.Session`.
 
-Tasks: the transport's receive path (feeds the session), the control loop at the control
-rate on the monotonic clock (drift-free: deadlines are k * h from the start), and the
-shutdown path (neutral, release, flush). All decisions are the session's; this module only
-moves messages, keeps time and writes the run directory:
+The receive path feeds the session each message as it is decoded; the session steps there
+as soon as a complete new vehicle state has arrived. One timer (an event-loop callback, no
+task per period) calls `Session.timer` when `Session.next_step_s()` says, on the service's
+clock (`service_clock.ServiceClock`: whole microseconds, scaled by `time_scale`; with
+`follow_clock`, the SITL's simulated time): the step for a state that waited for the minimum
+spacing, or the watchdog's step for a late one. Then the shutdown path (neutral, release,
+flush). All decisions are the session's; this module only moves messages, keeps time and
+writes the run directory:
 
 - `mavlink.tlog`: every packet in both directions (pymavlink .tlog, read with mavlogdump),
-  up to `logs.tlog_max_mb` (then one warning, and the rest of the run is not logged);
+  up to `logs.tlog_max_mb` (then one warning, and the rest of the run is not logged); each
+  record is stamped with the service-clock instant of the session call it fed or came from,
+  plus the UNIX time of the clock's start;
+- `inputs.csv`: every call of the session (`receive` with its tlog record, `rejected`,
+  `tick`, `shutdown`) with its instant, and the tlog record of each message sent, after a
+  start row with the parameter values in force at the start (`session_record`); with
+  `mission.yaml`, what `usv-companion replay` needs to feed a fresh session the same inputs
+  at the same instants; up to `logs.tlog_max_mb` likewise;
 - `controller.csv`: one row of controller internals per engaged control period, up to
   `logs.csv_max_mb` likewise;
 - `service.log`: the log lines (each session notice is one line), rotated at
@@ -18,15 +29,22 @@ moves messages, keeps time and writes the run directory:
 With `link.signing` set, every packet sent is signed and every packet received is checked
 (`mavlink.signing`); rejected packets are counted in the status by reason.
 
+Only the messages the session acts on (`session.RECEIVED_IDS`) are decoded from a datagram
+(`Wire` with `wanted`); the others are logged as received.
+
 `time_scale` runs the service's clock faster than real time, for a SITL run with
-`--speedup`: the controller's sample period h stays the simulated period 1 / rate_hz.
+`--speedup`: the controller's sample period h stays the simulated period 1 / rate_hz. The
+largest lateness of the timer (how long after it was due it ran, in wall time times the
+scale) is `max_late_s` in the status.
 
 `probe` (a `ServiceProbe`, for timing the service from outside, as the benchmarks do) is
 told of three moments, synchronously, on the event loop: `received(msg_id)` when a message
-arrives, before the session sees it; `tick()` at the start of each control tick, before the
-session steps; `sent(msg_id)` right after each message has been handed to the transport. It
-reads its own clock and must return quickly. Without a probe (the default) the service
-neither computes the ids nor makes a call.
+arrives, before the session sees it; `tick()` at the start of each timer callback, before
+the session's timer; `sent(msg_id)` right after each message has been handed to the
+transport. It reads its own clock and must return quickly. Without a probe (the default)
+the service neither computes the ids nor makes a call.
+
+`on_tick(session, now)` is called after every step of the session (in either path).
 
 `observers` (callables, for a live view) are given every session event (`Send`, `Notice`,
 `Sample`, `ParamsChanged`) in order, before the service acts on it; they run on the event
@@ -36,11 +54,13 @@ Under systemd (`Type=notify`, `usv_companion.systemd`; the notifier defaults to 
 `$NOTIFY_SOCKET` describes; disabled when unset, and then costs a test per tick):
 `READY=1` once the autopilot's heartbeat has been heard and the preflight has passed;
 `STATUS=` the engagement state (`engagement_status`) whenever it changes; `STOPPING=1` on
-shutdown. `WATCHDOG=1` (every half `$WATCHDOG_USEC`) is sent from the control loop only, at
-the start of a tick, and only by a tick that keeps the period: a tick that starts more than
-`WATCHDOG_LATE_PERIODS` periods after its deadline (the previous tick's deadline + h, on the
-service's clock, before any catch-up) sends none, so a hung or starved loop stops the
-keep-alives and systemd restarts the process. Until READY the same ticks also send
+shutdown. `WATCHDOG=1` (every half `$WATCHDOG_USEC`) is sent from the timer only, at the
+start of its callback, and only by a punctual one: a callback that runs more than
+`WATCHDOG_LATE_PERIODS` periods after it was due, or after the previous callback and the
+`WATCHDOG_PERIODS` it may wait (wall time times the scale), sends none, so a
+hung or starved loop stops the keep-alives and systemd restarts the process. The timer
+runs at least every `WATCHDOG_PERIODS` periods (`mavlink.session`). Until READY the same
+callbacks also send
 `EXTEND_TIMEOUT_USEC=$WATCHDOG_USEC` (without a watchdog: 15 s every `EXTEND_INTERVAL_S`):
 waiting for the autopilot is not a start-up timeout, a hung loop is.
 """
@@ -48,7 +68,6 @@ waiting for the autopilot is not a start-up timeout, a hung loop is.
 from __future__ import annotations
 
 import asyncio
-import contextlib
 import csv
 import json
 import logging
@@ -61,17 +80,19 @@ from pathlib import Path
 from typing import Any, Protocol, TextIO
 
 import yaml
+from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
-from usv_companion import param_store, schema
+from usv_companion import param_store, schema, session_record
 from usv_companion.mavlink.control_step import SAMPLE_COLUMNS
 from usv_companion.mavlink.events import COMPONENT_ID, CRITICAL, WARNING, Notice, Sample, Send
 from usv_companion.mavlink.params import ParamsChanged
-from usv_companion.mavlink.session import Session
+from usv_companion.mavlink.session import DUE_SLACK_S, RECEIVED_IDS, WATCHDOG_PERIODS, Session
 from usv_companion.mavlink.signing import Signing, SigningConfig, open_signing
 from usv_companion.mavlink.transport import TlogWriter, Transport, open_transport
 from usv_companion.mavlink.wire import Wire
 from usv_companion.mission import Mission
 from usv_companion.retention import MB
+from usv_companion.service_clock import ServiceClock
 from usv_companion.service_settings import LogsConfig
 from usv_companion.systemd import Notifier
 
@@ -83,23 +104,12 @@ WATCHDOG_LATE_PERIODS = 2.0
 #: Without a watchdog (no `$WATCHDOG_USEC`), how often the start timeout is extended (by three
 #: times this) until READY.
 EXTEND_INTERVAL_S = 5.0
-
-
-class ScaledClock:
-    """Monotonic seconds since creation, times `scale`."""
-
-    def __init__(self, scale: float = 1.0) -> None:
-        if not scale > 0:
-            raise ValueError("time scale must be positive")
-        self.scale = scale
-        self._m0 = time.monotonic()
-
-    def now(self) -> float:
-        return (time.monotonic() - self._m0) * self.scale
-
-    def wall_delay(self, until: float) -> float:
-        """Wall seconds until the clock reads `until` (0 if past)."""
-        return max(0.0, (until - self.now()) / self.scale)
+#: The timer runs again not sooner than this many periods after it ran.
+IDLE_WAIT_PERIODS = 1.0
+#: Messages whose time_boot_ms is the autopilot's clock (for the simulated clock).
+BOOT_STAMPED = frozenset(
+    (mavlink.MAVLINK_MSG_ID_GLOBAL_POSITION_INT, mavlink.MAVLINK_MSG_ID_ATTITUDE)
+)
 
 
 class CappedTlog(TlogWriter):
@@ -112,7 +122,7 @@ class CappedTlog(TlogWriter):
         self._on_full: Callable[[], None] | None = on_full
         self.dropped = 0
 
-    def write(self, packet: bytes) -> None:
+    def write(self, packet: bytes, t_us: int) -> int:
         size = 8 + len(packet)
         if size > self._left:  # full: this record and every later one are dropped
             self._left = -1
@@ -120,9 +130,9 @@ class CappedTlog(TlogWriter):
             if self._on_full is not None:
                 self._on_full()
                 self._on_full = None
-            return
+            return -1
         self._left -= size
-        super().write(packet)
+        return super().write(packet, t_us)
 
 
 class CappedText:
@@ -173,7 +183,7 @@ class ServiceProbe(Protocol):
         """A message with this MAVLink id arrived; the session has not seen it yet."""
 
     def tick(self) -> None:
-        """A control tick starts: the session steps next."""
+        """A timer callback starts: the session's tick comes next."""
 
     def sent(self, msg_id: int) -> None:
         """A message with this MAVLink id has just been handed to the transport."""
@@ -198,13 +208,14 @@ class Service:
         params_path: Path | None = None,
         observers: Sequence[Callable[[Any], None]] = (),
         mission: Mission | None = None,
+        follow_clock: bool = False,
     ) -> None:
         self.endpoint = endpoint
         self.session = session
         self.rate_hz = 1.0 / session.h
         self.baud = baud
         self.signing_config = signing or SigningConfig()
-        self.clock = ScaledClock(time_scale)
+        self.clock = ServiceClock(time_scale, follow_clock)
         self.out_dir = out_dir
         self.on_tick = on_tick
         self.probe = probe
@@ -213,7 +224,8 @@ class Service:
         self.observers = tuple(observers)
         self.mission = mission
         self.notifier = notifier if notifier is not None else Notifier.from_environment()
-        self.late_ticks = 0  # ticks that started > WATCHDOG_LATE_PERIODS periods late
+        self.late_ticks = 0  # timer callbacks > WATCHDOG_LATE_PERIODS periods late
+        self.max_late_s = 0.0  # the largest lateness of the timer (wall s times the scale)
         self._ready_sent = False
         self._status_sent = ""
         self._next_keepalive = -math.inf
@@ -221,7 +233,16 @@ class Service:
         self.signing: Signing | None = None
         self._csv_file: TextIO | None = None
         self._csv: Any = None
+        self._inputs_file: TextIO | None = None
+        self._inputs: Any = None
         self._log_handler: logging.Handler | None = None
+        self._start_unix_us = int(time.time() * 1e6)
+        self._call_us = 0  # the service-clock instant of the session call being served
+        self._timer: asyncio.TimerHandle | None = None
+        self._armed_s = math.inf  # when the timer is due, service clock
+        self._armed_wall = 0.0  # and on the event loop's clock
+        self._fired_wall = math.inf  # when the timer last ran, event loop's clock
+        self._notify: Notifier | None = None
 
     # ------------------------------------------------------------ plumbing
 
@@ -256,13 +277,22 @@ class Service:
                             full("controller.csv", cfg.csv_max_mb, "csv_max_mb"))  # fmt: skip
         self._csv = csv.writer(capped)
         self._csv.writerow(SAMPLE_COLUMNS)
+        self._inputs_file = (self.out_dir / session_record.INPUTS_NAME).open("w", newline="")
+        self._inputs = csv.writer(CappedText(
+            self._inputs_file, int(cfg.tlog_max_mb * MB),
+            full(session_record.INPUTS_NAME, cfg.tlog_max_mb, "tlog_max_mb"),
+        ))  # fmt: skip
+        fp, fv = self.session.settings.fields, self.session.field
+        params = {} if fp is None or fv is None else fp.overrides(fv)
+        self._inputs.writerow(session_record.start_row(self._start_unix_us, params))
         return CappedTlog(self.out_dir / "mavlink.tlog", int(cfg.tlog_max_mb * MB),
                           full("mavlink.tlog", cfg.tlog_max_mb, "tlog_max_mb"))  # fmt: skip
 
     def _close_logs(self) -> None:
-        if self._csv_file is not None:
-            self._csv_file.close()
-            self._csv_file = None
+        for f in (self._csv_file, self._inputs_file):
+            if f is not None:
+                f.close()
+        self._csv_file = self._inputs_file = self._inputs = None
         if self._log_handler is not None:
             log.removeHandler(self._log_handler)
             self._log_handler.close()
@@ -276,9 +306,10 @@ class Service:
             if isinstance(ev, Send):
                 if tr is not None and self.session.sysid is not None:
                     tr.set_identity(ev.system or self.session.sysid, COMPONENT_ID)
-                    tr.send(ev.msg)
+                    record = tr.send(ev.msg, self._start_unix_us + self._call_us)
                     if probe is not None:
                         probe.sent(ev.msg.get_msgId())
+                    self._record(session_record.SENT, record)
             elif isinstance(ev, Notice):
                 level = logging.WARNING if ev.severity <= WARNING else logging.INFO
                 if ev.severity <= CRITICAL:
@@ -294,13 +325,49 @@ class Service:
                         self.session.announce(WARNING, f"parameters not saved: {e.strerror}")
                     )
 
+    def _record(self, call: str, arg: object = "") -> None:
+        """One row of `inputs.csv` at the current call's instant."""
+        if self._inputs is not None:
+            self._inputs.writerow((call, self._call_us, arg))
+
+    def _stamp(self, msg: Any) -> int:
+        """The tlog stamp of a packet received now (the transport's `stamp`)."""
+        boot = None
+        if msg is not None and msg.get_msgId() in BOOT_STAMPED:
+            boot = msg.time_boot_ms / 1000.0
+        return self._start_unix_us + self.clock.heard(boot)
+
     def _on_message(self, msg: Any) -> None:
+        tr = self.transport
+        assert tr is not None
         if self.probe is not None:
             self.probe.received(msg.get_msgId())
-        self._dispatch(self.session.receive(msg, self.clock.now()))
+        self._call_us = tr.last_us - self._start_unix_us
+        self._record(session_record.RECEIVE, tr.last_record)
+        now = self._call_us / 1e6
+        self._dispatch(self.session.receive(msg, now))
+        if self.session.next_step_s() <= now + DUE_SLACK_S:  # a new state: step now
+            self._timer_call()
+        elif self.session.next_step_s() < self._armed_s:
+            self._arm()
 
     def _on_reject(self, reason: str) -> None:
+        self._call_us = self.clock.now_us()
+        self._record(session_record.REJECTED, reason)
         self._dispatch(self.session.rejected(reason))
+
+    def _timer_call(self) -> None:
+        """`Session.timer` at `_call_us` (recorded); after a step, the step's hooks."""
+        self._record(session_record.TICK)
+        steps = self.session.steps
+        now = self._call_us / 1e6
+        self._dispatch(self.session.timer(now))
+        if self.session.steps == steps:
+            return
+        if self.on_tick is not None:
+            self.on_tick(self.session, now)
+        if self._notify is not None:
+            self._report(self._notify)
 
     def status(self) -> dict[str, Any]:
         """The session's status with the packet counts of the link."""
@@ -311,6 +378,7 @@ class Service:
             "sent": tr.sent if tr is not None else 0,
             "signing": self.signing is not None,
             "late_ticks": self.late_ticks,
+            "max_late_s": round(self.max_late_s, 6),
         }
 
     # ----------------------------------------------------------------- run
@@ -327,10 +395,10 @@ class Service:
             except (NotImplementedError, RuntimeError):
                 pass
         self.signing = open_signing(self.signing_config, "service")
-        wire = Wire(0, 0, self.signing, self._on_reject)
+        wire = Wire(0, 0, self.signing, self._on_reject, wanted=RECEIVED_IDS)
         tlog = self._open_logs()
         self.transport = await open_transport(
-            self.endpoint, self._on_message, tlog, self.baud, wire
+            self.endpoint, self._on_message, tlog, self.baud, wire, self._stamp
         )
         log.info(
             "listening on %s, control at %g Hz, engagement mode %s, signing %s",
@@ -346,29 +414,52 @@ class Service:
         return 0
 
     async def _control_loop(self, stop: asyncio.Event) -> None:
-        h = self.session.h
-        notifier = self.notifier if self.notifier.enabled else None
-        deadline = due = self.clock.now()  # due: this tick's deadline before any catch-up
-        while not stop.is_set():
-            now = self.clock.now()
-            late = now - due > WATCHDOG_LATE_PERIODS * h
-            if late:
-                self.late_ticks += 1
-            if notifier is not None:
-                self._keepalive(notifier, late)
-            if self.probe is not None:
-                self.probe.tick()
-            self._dispatch(self.session.tick(now))
-            if self.on_tick is not None:
-                self.on_tick(self.session, now)
-            if notifier is not None:
-                self._report(notifier)
-            deadline += h
-            due = deadline
-            if deadline < self.clock.now() - h:  # fell behind by more than a period: skip
-                deadline = h * math.ceil(self.clock.now() / h)
-            with contextlib.suppress(asyncio.TimeoutError):
-                await asyncio.wait_for(stop.wait(), self.clock.wall_delay(deadline))
+        """Run the timer until `stop` is set."""
+        self._notify = self.notifier if self.notifier.enabled else None
+        self._arm()
+        try:
+            await stop.wait()
+        finally:
+            if self._timer is not None:
+                self._timer.cancel()
+                self._timer = None
+            self._armed_s = math.inf
+
+    def _arm(self, min_wait_s: float = 0.0) -> None:
+        """(Re)schedule the timer for `Session.next_step_s()` (at least `min_wait_s` of wall
+        time away). A due time already past keeps its place on the wall clock, so that the
+        callback's lateness counts from it."""
+        loop = asyncio.get_running_loop()
+        if self._timer is not None:
+            self._timer.cancel()
+        self._armed_s = due = self.session.next_step_s()
+        ahead = (due - self.clock.now()) / self.clock.scale if math.isfinite(due) else 0.0
+        self._armed_wall = loop.time() + (max(min_wait_s, ahead) if min_wait_s else ahead)
+        self._timer = loop.call_at(self._armed_wall, self._on_timer)
+
+    def _on_timer(self) -> None:
+        self._timer = None
+        h, wall = self.session.h, asyncio.get_running_loop().time()
+        # late after its due time, or too long after the previous callback (a due time
+        # already past when armed is met at once, however long the loop was starved)
+        late_s = self.clock.scale * max(
+            wall - self._armed_wall,
+            wall - self._fired_wall - WATCHDOG_PERIODS * h / self.clock.scale,
+        )
+        self._fired_wall = wall
+        self.max_late_s = max(self.max_late_s, late_s)
+        late = late_s > WATCHDOG_LATE_PERIODS * h
+        if late:
+            self.late_ticks += 1
+        if self._notify is not None:
+            self._keepalive(self._notify, late)
+        if self.probe is not None:
+            self.probe.tick()
+        self._call_us = self.clock.now_us()
+        self._timer_call()
+        # next when due; when nothing was (the step ran on a state meanwhile, or the clock
+        # is held), not sooner than a period from now
+        self._arm(IDLE_WAIT_PERIODS * h / self.clock.scale)
 
     def _keepalive(self, notifier: Notifier, late: bool) -> None:
         """WATCHDOG=1 (and EXTEND_TIMEOUT_USEC until READY) when due, from a punctual tick;
@@ -406,6 +497,8 @@ class Service:
         s = self.session
         if self.notifier.enabled:
             self.notifier.notify("STOPPING=1", "STATUS=stopping: neutral, release, flush")
+        self._call_us = self.clock.now_us()
+        self._record(session_record.SHUTDOWN)
         self._dispatch(s.shutdown())
         rej = ", ".join(f"{k}: {v}" for k, v in s.counters.rejected.items())
         tr = self.transport

@@ -3,9 +3,12 @@ SITL (a child process, wall clock) over UDP at 50 Hz, Case B, once engaged.
 
 Latency: from the arrival of the newest state message (GLOBAL_POSITION_INT or ATTITUDE,
 before the session sees it) to the RC override handed to the transport; processing: from
-the start of the control tick to that send. Both are timed through the service's public
-`probe` hook (`usv_companion.service.ServiceProbe`). CPU: this process's CPU time over wall
-time while engaged (the service is all it runs then).
+the start of the session call that stepped (that message's, or the timer's) to that send.
+Both are timed through the service's public `probe` hook
+(`usv_companion.service.ServiceProbe`). The controller's own cost (`step_ns` of each control
+sample, through the service's `observers`) is shown apart: the latency without it, and its
+share of the CPU. CPU: this process's CPU time over wall time while engaged (the service is
+all it runs then).
 """
 
 from __future__ import annotations
@@ -24,6 +27,7 @@ from sitl.launch import shipped_params, start_sitl, stop_sitl
 from usv_companion import assemble
 from usv_companion.benchmarks.missions import CONFIG_DIR, mission_variant
 from usv_companion.harness.pilot import Pilot, free_udp_port, until_bound
+from usv_companion.mavlink.events import Sample
 from usv_companion.service import Service
 
 #: The state messages whose arrival starts the latency.
@@ -34,28 +38,39 @@ SETPOINT_ID = mav.MAVLINK_MSG_ID_RC_CHANNELS_OVERRIDE
 
 class SetpointTimer:
     """A `ServiceProbe` that times each setpoint sent while `recording`: from the newest
-    state arrival (latency) and from the start of its control tick (processing), in ns."""
+    state arrival (latency) and from the start of the session call that stepped
+    (processing), in ns; as a service observer, the controller's `step_ns` of each sample."""
 
     def __init__(self, clock: Callable[[], int] = time.perf_counter_ns) -> None:
         self.clock = clock
         self.recording = False
         self.state_ns = 0
-        self.tick_ns = 0
+        self.call_ns = 0
         self.latency_ns: list[int] = []
         self.processing_ns: list[int] = []
+        self.controller_ns: list[int] = []
 
     def received(self, msg_id: int) -> None:
         if msg_id in STATE_IDS:
-            self.state_ns = self.clock()
+            self.state_ns = self.call_ns = self.clock()
 
     def tick(self) -> None:
-        self.tick_ns = self.clock()
+        self.call_ns = self.clock()
 
     def sent(self, msg_id: int) -> None:
         if msg_id == SETPOINT_ID and self.recording and self.state_ns:
             t = self.clock()
             self.latency_ns.append(t - self.state_ns)
-            self.processing_ns.append(t - self.tick_ns)
+            self.processing_ns.append(t - self.call_ns)
+
+    def observe(self, event: Any) -> None:
+        """A service observer: the controller's time of each control sample recorded."""
+        if (
+            isinstance(event, Sample)
+            and self.recording
+            and len(self.controller_ns) < len(self.latency_ns)
+        ):
+            self.controller_ns.append(int(event.row["step_ns"]))
 
 
 async def engage(svc: Service, pilot: Pilot) -> None:
@@ -91,7 +106,8 @@ def service_loop(
     outs = [f"udpout:127.0.0.1:{p_service}", f"udpout:127.0.0.1:{p_pilot}"]
     procs: list[Any] = []
     timer = SetpointTimer()
-    svc = Service(assemble.session(m), f"udpin:127.0.0.1:{p_service}", probe=timer)
+    svc = Service(assemble.session(m), f"udpin:127.0.0.1:{p_service}", probe=timer,
+                  observers=(timer.observe,))  # fmt: skip
 
     async def serve() -> tuple[float, float, bool]:
         stop = asyncio.Event()
@@ -131,6 +147,8 @@ def service_loop(
         for proc in procs:
             stop_sitl(proc)
     lat_ms, proc_ms = np.array(timer.latency_ns) / 1e6, np.array(timer.processing_ns) / 1e6
+    n = len(timer.controller_ns)
+    ctrl_ms = np.array(timer.controller_ns) / 1e6
     return {
         "measured": bool(engaged and len(lat_ms)),
         "engaged": engaged,
@@ -139,7 +157,13 @@ def service_loop(
         "rate_hz": round(len(lat_ms) / wall, 1),
         "latency_ms": {"p50": _pct(lat_ms, 50), "p99": _pct(lat_ms, 99)},
         "processing_ms": {"p50": _pct(proc_ms, 50), "p99": _pct(proc_ms, 99)},
+        "controller_ms": {"p50": _pct(ctrl_ms, 50), "p99": _pct(ctrl_ms, 99)},
+        "latency_without_controller_ms": {
+            "p50": _pct(lat_ms[:n] - ctrl_ms, 50),
+            "p99": _pct(lat_ms[:n] - ctrl_ms, 99),
+        },
         "cpu_percent": round(100.0 * cpu / wall, 2),
+        "controller_cpu_percent": round(100.0 * float(ctrl_ms.sum()) / 1e3 / wall, 2),
         "note": "",
     }
 

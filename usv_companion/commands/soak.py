@@ -1,11 +1,16 @@
 """Soak run: the SITL and the service on loopback for two simulated hours at 50 Hz, sped up,
 sampling memory (RSS of both processes, optionally tracemalloc) and the control loop's
-period and lateness; reports growth and drift (a bench, not a test).
+period and lateness; reports growth, drift and failsafes (a bench, not a test).
 
-Per sampling window: the ticks run and expected (window / h: a deficit is ticks skipped
-because the loop fell behind), the mean, spread, 99th percentile and largest period between
-ticks in simulated time (h = 20 ms at 50 Hz). The drift is the difference of the mean period
-between the first window after warm-up and the last.
+Time is simulated time: the service's clock follows the SITL's (`service_clock`, `follow`),
+so that the failsafe timeouts are judged in it and a wall-clock hiccup of the loaded
+machine, times the speedup, is not a state timeout. Per sampling window: the steps run and
+expected (window / h: a deficit is steps missed, or a state slower than h), the mean,
+spread, 99th percentile and largest period between steps (h = 20 ms at 50 Hz), the largest
+state age at a step. The drift is the difference of the mean period
+between the first window after warm-up and the last. The summary adds the largest lateness
+of the service's timer (`max_late_s`: wall time times the speedup), the engagements lost to
+a failsafe (`failsafes`, with the notices) and the SITL's largest lag behind its schedule.
 """
 
 from __future__ import annotations
@@ -14,7 +19,6 @@ import argparse
 import asyncio
 import json
 import statistics
-import time
 import tracemalloc
 from pathlib import Path
 from typing import Any
@@ -43,7 +47,8 @@ MISSION: dict[str, Any] = {
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--hours", type=float, default=2.0, help="simulated hours (default 2)")
-    p.add_argument("--speedup", type=float, default=20.0, help="simulated s per wall s")
+    p.add_argument("--speedup", type=float, default=3.0,
+                   help="simulated s per wall s (default 3: what a loaded 2-core machine holds)")
     p.add_argument("--out", default="runs/soak", help="run directory (default runs/soak)")
     p.add_argument("--sample-s", type=float, default=60.0, help="sampling period, simulated s")
     p.add_argument("--tracemalloc", action="store_true", help="also trace Python allocations")
@@ -61,24 +66,31 @@ def rss_mb(pid: str = "self") -> float:
 class Sampler:
     """Called at every control tick: lateness, period, and memory every `sample_s`."""
 
-    def __init__(self, rate_hz: float, scale: float, sample_s: float, trace: bool) -> None:
+    def __init__(self, rate_hz: float, sample_s: float, trace: bool) -> None:
         self.h = 1.0 / rate_hz
-        self.scale = scale
         self.sample_s = sample_s
         self.trace = trace
         self.t_window: float | None = None
-        self.last_wall = 0.0
+        self.last = 0.0
         self.periods: list[float] = []
+        self.max_age_s = 0.0
         self.samples: list[dict[str, float]] = []
         self.sitl_pid: str | None = None
+        self.failsafes: list[str] = []
+        self._phase = "idle"
 
     def __call__(self, session: Session, now: float) -> None:
-        wall = time.monotonic()
+        if session.phase == "faulted" and self._phase != "faulted":
+            self.failsafes.append(f"{now:.3f} s: {session.fault}")
+        self._phase = session.phase
+        row = session.last_sample
+        if row is not None and row["t"] >= 0 and session.phase == "engaged":
+            self.max_age_s = max(self.max_age_s, row["state_age_s"])
         if self.t_window is None:
-            self.t_window, self.last_wall = now, wall
+            self.t_window, self.last = now, now
             return
-        self.periods.append((wall - self.last_wall) * self.scale)
-        self.last_wall = wall
+        self.periods.append(now - self.last)
+        self.last = now
         if now - self.t_window >= self.sample_s:
             self.samples.append(self._sample(now))
             self.t_window = now
@@ -95,7 +107,9 @@ class Sampler:
             "period_sd_ms": round(1e3 * statistics.pstdev(per), 3),
             "period_p99_ms": round(1e3 * per[int(0.99 * (len(per) - 1))], 3),
             "period_max_ms": round(1e3 * per[-1], 3),
+            "state_age_max_ms": round(1e3 * self.max_age_s, 3),
         }
+        self.max_age_s = 0.0
         if self.trace:
             row["traced_mb"] = round(tracemalloc.get_traced_memory()[0] / 2**20, 3)
         self.periods = []
@@ -125,11 +139,25 @@ def summary(samples: list[dict[str, float]]) -> dict[str, float]:
         "period_drift_ms": round(last["period_mean_ms"] - first["period_mean_ms"], 4),
         "period_p99_ms_max": max(s["period_p99_ms"] for s in samples),
         "period_max_ms": max(s["period_max_ms"] for s in samples),
+        "state_age_max_ms": max(s["state_age_max_ms"] for s in samples),
         "ticks_skipped": sum(max(0, s["ticks_expected"] - s["ticks"]) for s in samples[1:]),
     }
     if "traced_mb" in last:
         out["traced_growth_mb"] = round(last["traced_mb"] - first["traced_mb"], 3)
     return out
+
+
+def sitl_max_lag(out: Path) -> float | None:
+    """The SITL's largest lag behind its schedule (simulated s), from its ground-truth log's
+    metadata (None if it has none)."""
+    for meta in sorted((out / "sitl").glob("*.json")):
+        try:
+            value = json.loads(meta.read_text()).get("max_lag_s")
+        except (OSError, ValueError, AttributeError):
+            continue
+        if value is not None:
+            return float(value)
+    return None
 
 
 def main(args: argparse.Namespace) -> int:
@@ -139,7 +167,7 @@ def main(args: argparse.Namespace) -> int:
     path = out / "soak.yaml"
     path.write_text(yaml.safe_dump(data))
     mission = load_mission(path)
-    sampler = Sampler(mission.sim.rate_hz, args.speedup, args.sample_s, args.tracemalloc)
+    sampler = Sampler(mission.sim.rate_hz, args.sample_s, args.tracemalloc)
 
     def tick(session: Session, now: float) -> None:
         if sampler.sitl_pid is None:
@@ -148,13 +176,20 @@ def main(args: argparse.Namespace) -> int:
 
     if args.tracemalloc:
         tracemalloc.start()
-    service, wall = asyncio.run(fly_mission(path, mission, out, args.speedup, on_tick=tick))
+    service, wall = asyncio.run(
+        fly_mission(path, mission, out, args.speedup, on_tick=tick, follow_clock=True)
+    )
+    status = service.status()
     result = {
         "sim_hours": args.hours,
         "speedup": args.speedup,
         "wall_s": round(wall, 1),
         **summary(sampler.samples),
-        "status": service.status(),
+        "max_late_ms": round(1e3 * status["max_late_s"], 3),
+        "failsafes": len(sampler.failsafes),
+        "failsafe_notes": sampler.failsafes,
+        "sitl_max_lag_s": sitl_max_lag(out),
+        "status": status,
     }
     (out / "soak.json").write_text(json.dumps({**result, "series": sampler.samples}, indent=1))
     if args.json:

@@ -42,6 +42,7 @@ from sitl.simulation import RADAR_COMPID, Simulation
 from usv_companion import assemble
 from usv_companion.mavlink.events import COMPONENT_ID, Notice, Send
 from usv_companion.mavlink.protocol import ROVER_MODES
+from usv_companion.mavlink.session import DUE_SLACK_S
 from usv_companion.mavlink.signing import Signing
 from usv_companion.mavlink.wire import Wire
 from usv_companion.mission import Mission
@@ -124,6 +125,8 @@ class Harness:
             if self.record:
                 self.log.append(Seen(self.sim.t, TO_SERVICE, msg))
             self._service_events(self.session.receive(msg, self.sim.t))
+            if self.session.next_step_s() <= self.sim.t + DUE_SLACK_S:  # a new state
+                self._service_events(self.session.timer(self.sim.t))
 
     def to_sitl(self, data: bytes) -> None:
         """One datagram arriving at the SITL; its replies go back through the SITL's link."""
@@ -165,7 +168,9 @@ class Harness:
                 self.log.append(Seen(self.sim.t, NOTICE, ev))
 
     def period(self, capture: bool = False) -> None:
-        """One control period: physics, telemetry to the service, one service tick.
+        """One control period: physics, telemetry to the service (each message followed by
+        the session's timer when a step is due: the step follows the state), then the
+        session's timer (the watchdog's step, when due).
 
         After each physics step the delayed datagrams now due leave first, then the
         autopilot's telemetry due at the new time, then the radar driver's tracks
@@ -182,7 +187,7 @@ class Harness:
             tracks = self.sim.radar_tracks()
             if tracks:
                 self._sitl_send(tracks, capture, RADAR_COMPID)
-        self._service_events(self.session.tick(self.sim.t))
+        self._service_events(self.session.timer(self.sim.t))
 
     def run_until(self, t: float) -> None:
         """Control periods until the simulated time is at least t."""

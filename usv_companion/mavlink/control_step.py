@@ -2,6 +2,11 @@
 its CSV row and its NAMED_VALUE_FLOAT telemetry.
 
 Pure but for `time.perf_counter_ns`, which only times the step (the law reads no clock).
+
+The step follows the state, so the time between two steps is the state's interval (the
+SITL streams GLOBAL_POSITION_INT every 30 ms when asked for 50 Hz), not the nominal period:
+the controller is given the trajectory time since the previous step of the engagement as its
+sample period (the nominal period at the first step, and at most `MAX_DT_PERIODS` of it).
 """
 
 from __future__ import annotations
@@ -18,6 +23,8 @@ from usv_companion.control.controller import Controller
 from usv_companion.mavlink.decode import TimedState
 from usv_companion.mavlink.output import OutputEncoder
 
+#: The longest sample period given to the controller, in nominal periods.
+MAX_DT_PERIODS = 4.0
 #: Columns of a control sample's row, in order.
 SAMPLE_COLUMNS = (
     "t", "vehicle_time_s", "x", "y", "psi", "u", "v", "r", "x_d", "y_d", "tracking_error",
@@ -42,6 +49,7 @@ class ControlStep:
         self.controller = controller
         self.encoder = encoder
         self.h = period_s
+        self._t_prev: float | None = None  # trajectory time of the previous step
 
     def step(
         self,
@@ -58,8 +66,10 @@ class ControlStep:
         Raises ArithmeticError or ValueError when the law cannot be evaluated (for example a
         target reported on the boat)."""
         s = cur.state
+        prev, self._t_prev = self._t_prev, t
+        dt = self.h if prev is None or t <= prev else min(t - prev, MAX_DT_PERIODS * self.h)
         t0 = time.perf_counter_ns()
-        out = self.controller.step(t, s, targets, self.h, age)
+        out = self.controller.step(t, s, targets, dt, age)
         step_ns = time.perf_counter_ns() - t0
         left, right = self.encoder.normalised(out.t_left, out.t_right)
         f = out.safety

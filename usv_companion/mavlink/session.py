@@ -2,8 +2,19 @@
 events — messages to send, notices (each one STATUSTEXT and one log line), control samples.
 
 In the spirit of h11: the caller owns the clock and the sockets. `receive(msg, now)` takes
-one decoded message, `tick(now)` runs one control period (heartbeat, stream requests,
-watchdogs, engagement, one controller step). Times are seconds on the caller's clock. The
+one decoded message, `timer(now)` is the caller's timer, `tick(now)` one step whether due or
+not. Times are seconds on the caller's clock.
+
+The step follows the state. One step is the housekeeping (heartbeat, stream requests,
+watchdogs, engagement) and one controller step. `next_step_s()` says when the next is due,
+and `timer(now)` runs it then (and returns nothing before): as soon as a complete new
+vehicle state has arrived (a position and an attitude both received after the last step),
+but not sooner than `MIN_SPACING_PERIODS` periods after the last step; without one,
+`WATCHDOG_PERIODS` periods after the last step (a late or lost state, or no autopilot yet).
+So the caller calls `timer` after each message it gives `receive` when `next_step_s()` has
+come, and from a timer set for `next_step_s()`.
+The controller predicts over the state's true age at the step (now - the older source's
+receive time, plus `state_latency_s`). The
 session is put together from parts (`usv_companion.assemble`); its jobs live beside it:
 the autopilot's identity and streams in `autopilot_link`, target reports in `target_feed`,
 the controller's step and its row in `control_step`. This module holds the engagement.
@@ -102,11 +113,26 @@ from usv_companion.targets import Interest, PlannedTarget, TargetTable, Tracking
 #: Rejections that are a wait at every start, not bad data: positions before the EKF has an
 #: origin, AIS before the autopilot's version gives the unit of its speeds.
 WAITS = frozenset((NO_POSITION_YET, AIS_UNIT_UNKNOWN))
+#: A complete new state steps at once, but not sooner than this many periods after the last
+#: step; without one, `timer` steps this many periods after the last step.
+MIN_SPACING_PERIODS = 0.5
+WATCHDOG_PERIODS = 1.5
+#: Slack (s) of the step's due times against float rounding of the caller's clock.
+DUE_SLACK_S = 1e-6
 #: Messages only the autopilot may send us.
 AUTOPILOT_KINDS = frozenset(
     (
         "GLOBAL_POSITION_INT", "ATTITUDE", "COMMAND_ACK", "SYSTEM_TIME", "PARAM_VALUE",
         "AUTOPILOT_VERSION",
+    )
+)
+#: Every message id `receive` acts on (the shell need not decode any other), and RC_CHANNELS,
+#: which the `preflight` command's session reads.
+RECEIVED_IDS = frozenset(
+    mavlink.__dict__[f"MAVLINK_MSG_ID_{kind}"]
+    for kind in (
+        *AUTOPILOT_KINDS, *REQUESTS, "HEARTBEAT", "AIS_VESSEL", "FOLLOW_TARGET", "COMMAND_LONG",
+        "RC_CHANNELS",
     )
 )
 #: What the session answers with: `Event`s, and `ParamsChanged` for the shell to persist.
@@ -187,6 +213,9 @@ class Session:
         self._next_telemetry = -math.inf
         self._lost_warned: set[str] = set()
         self._t0: float | None = None
+        #: When the last step ran (None: none yet), and how many have.
+        self.last_step_s: float | None = None
+        self.steps = 0
         self._utc_minus_now: float | None = None
         self._t_gcs: float | None = None  # last ground-station heartbeat
         self._gcs_lost = False  # its loss has been reported
@@ -266,7 +295,7 @@ class Session:
         boot_s = msg.time_boot_ms / 1000.0
         if self.decoder.from_future(boot_s, now):
             return self.rejected("timestamp from the future")
-        events: list[Event] = []
+        events: list[SessionEvent] = []
         if self.link.rebooted(boot_s):
             self.decoder.reset()
             self.feed.reset_clocks()
@@ -459,8 +488,30 @@ class Session:
 
     # ------------------------------------------------------------------ ticks
 
+    def _fresh(self) -> bool:
+        """A complete vehicle state newer than the last step."""
+        cur = self.decoder.current()
+        return cur is not None and (self.last_step_s is None or cur.t > self.last_step_s)
+
+    def next_step_s(self) -> float:
+        """When `timer` is next due (-inf: now): the spacing's end if a fresh state waits,
+        else the watchdog's."""
+        if self.last_step_s is None:
+            return -math.inf
+        periods = MIN_SPACING_PERIODS if self._fresh() else WATCHDOG_PERIODS
+        return self.last_step_s + periods * self.h
+
+    def timer(self, now: float) -> list[SessionEvent]:
+        """The caller's timer at `now`: a step if one is due (see the module docstring),
+        else nothing."""
+        if now < self.next_step_s() - DUE_SLACK_S:
+            return []
+        return self.tick(now)
+
     def tick(self, now: float) -> list[SessionEvent]:
-        """One control period at `now`: housekeeping, engagement, and one controller step."""
+        """One step at `now`, due or not: housekeeping, engagement, one controller step."""
+        self.last_step_s = now
+        self.steps += 1
         if self._t0 is None:
             self._t0 = now
         queued, self._queued = self._queued, []

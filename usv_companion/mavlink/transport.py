@@ -3,12 +3,16 @@ through a reader thread. Nothing here blocks the event loop.
 
 Every packet in either direction is appended to a telemetry log in pymavlink's .tlog
 format (an 8-byte big-endian microsecond UNIX time, then the raw packet), so the run can be
-read back with `mavlogdump.py`.
+read back with `mavlogdump.py`. The time of each record is the transport's `stamp` (by
+default the UNIX time): for a received packet, called with its message (None for a packet
+the wire did not decode) before it is handed on, and kept as `last_us`; for a sent one, the
+`t_us` given to `send`, else `stamp(None)`.
 """
 
 from __future__ import annotations
 
 import asyncio
+import contextlib
 import os
 import socket
 import struct
@@ -21,8 +25,18 @@ from typing import Any, BinaryIO
 from usv_companion.mavlink.protocol import parse_endpoint
 from usv_companion.mavlink.wire import Wire, for_log
 
+#: The UDP receive buffer asked for (the kernel caps it at net.core.rmem_max): a loaded
+#: machine may not schedule the service for a while, and datagrams should queue, not drop.
+UDP_RECEIVE_BUFFER_BYTES = 4 * 2**20
 #: Called with each decoded message.
 OnMessage = Callable[[Any], None]
+#: The tlog time (µs) of a packet received now (its message, or None) or sent now.
+Stamp = Callable[[Any], int]
+
+
+def unix_us(msg: Any = None) -> int:
+    """The UNIX time now in whole microseconds (the default `Stamp`)."""
+    return int(time.time() * 1e6)
 
 
 class TlogWriter:
@@ -30,9 +44,13 @@ class TlogWriter:
 
     def __init__(self, path: Path) -> None:
         self._f: BinaryIO = path.open("ab")
+        self.records = 0  # written by this writer
 
-    def write(self, packet: bytes) -> None:
-        self._f.write(struct.pack(">Q", int(time.time() * 1e6)) + packet)
+    def write(self, packet: bytes, t_us: int) -> int:
+        """Append one record stamped `t_us`; its index in the file (-1: not written)."""
+        self._f.write(struct.pack(">Q", t_us) + packet)
+        self.records += 1
+        return self.records - 1
 
     def close(self) -> None:
         self._f.flush()
@@ -46,10 +64,13 @@ class Transport:
     """
 
     def __init__(self, on_message: OnMessage, tlog: TlogWriter | None,
-                 wire: Wire | None = None) -> None:  # fmt: skip
+                 wire: Wire | None = None, stamp: Stamp = unix_us) -> None:  # fmt: skip
         self.on_message = on_message
         self.tlog = tlog
         self.wire = wire or Wire(0, 0)
+        self.stamp = stamp
+        self.last_us = 0  # the stamp of the message being handed on
+        self.last_record = -1  # its tlog record (-1: none)
         self.sent = 0
         self.received = 0
 
@@ -57,20 +78,28 @@ class Transport:
         """Source system and component of the packets we send."""
         self.wire.set_identity(system, component)
 
-    def send(self, msg: Any) -> None:
-        """Pack (MAVLink 2, signed if signing is on) and send one message."""
+    def send(self, msg: Any, t_us: int | None = None) -> int:
+        """Pack (MAVLink 2, signed if signing is on) and send one message; its tlog record
+        (-1: none)."""
         buf = self.wire.encode(msg)
+        record = -1
         if self.tlog is not None:
-            self.tlog.write(for_log(buf))
+            record = self.tlog.write(for_log(buf), self.stamp(None) if t_us is None else t_us)
         self.sent += 1
         self._write(buf)
+        return record
 
     def deliver(self, msgs: list[Any]) -> None:
-        """Log and hand on accepted messages."""
+        """Log and hand on accepted messages (log only the raw packets not decoded)."""
         for msg in msgs:
             self.received += 1
+            if isinstance(msg, bytes):
+                if self.tlog is not None:
+                    self.tlog.write(for_log(msg), self.stamp(None))
+                continue
+            self.last_us = self.stamp(msg)
             if self.tlog is not None:
-                self.tlog.write(for_log(bytes(msg.get_msgbuf())))
+                self.last_record = self.tlog.write(for_log(bytes(msg.get_msgbuf())), self.last_us)
             self.on_message(msg)
 
     def feed(self, data: bytes) -> None:
@@ -93,14 +122,14 @@ class UdpTransport(Transport, asyncio.DatagramProtocol):
     sends to a fixed address."""
 
     def __init__(self, on_message: OnMessage, tlog: TlogWriter | None,
-                 wire: Wire | None = None) -> None:  # fmt: skip
-        Transport.__init__(self, on_message, tlog, wire)
+                 wire: Wire | None = None, stamp: Stamp = unix_us) -> None:  # fmt: skip
+        Transport.__init__(self, on_message, tlog, wire, stamp)
         self._udp: asyncio.DatagramTransport | None = None
         self.peer: tuple[str, int] | None = None
 
     def datagram_received(self, data: bytes, addr: tuple[str, int]) -> None:
         msgs = self.wire.decode(data, datagram=True)
-        if msgs:
+        if any(not isinstance(m, bytes) for m in msgs):  # raw ones were not checked
             self.peer = addr
         self.deliver(msgs)
 
@@ -118,8 +147,9 @@ class ThreadTransport(Transport):
     """Serial or TCP through pymavlink's mavutil, read by a daemon thread."""
 
     def __init__(self, on_message: OnMessage, tlog: TlogWriter | None, conn: Any,
-                 loop: asyncio.AbstractEventLoop, wire: Wire | None = None) -> None:  # fmt: skip
-        super().__init__(on_message, tlog, wire)
+                 loop: asyncio.AbstractEventLoop, wire: Wire | None = None,
+                 stamp: Stamp = unix_us) -> None:  # fmt: skip
+        super().__init__(on_message, tlog, wire, stamp)
         self.conn = conn
         self._loop = loop
         self._stop = threading.Event()
@@ -154,18 +184,24 @@ async def open_transport(
     tlog: TlogWriter | None = None,
     baud: int = 115200,
     wire: Wire | None = None,
+    stamp: Stamp = unix_us,
 ) -> Transport:
-    """Open the link an endpoint string names (framed by `wire`, default unsigned)."""
+    """Open the link an endpoint string names (framed by `wire`, default unsigned; its tlog
+    records timed by `stamp`)."""
     kind, host, port = parse_endpoint(endpoint)
     loop = asyncio.get_running_loop()
     if kind in ("udpin", "udpout"):
-        proto = UdpTransport(on_message, tlog, wire)
+        proto = UdpTransport(on_message, tlog, wire, stamp)
         if kind == "udpin":
             udp, _ = await loop.create_datagram_endpoint(lambda: proto, local_addr=(host, port))
         else:
             udp, _ = await loop.create_datagram_endpoint(lambda: proto, family=socket.AF_INET)
             proto.peer = (host, port)
         proto._udp = udp
+        sock = udp.get_extra_info("socket")
+        if sock is not None:
+            with contextlib.suppress(OSError):
+                sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, UDP_RECEIVE_BUFFER_BYTES)
         return proto
     os.environ.setdefault("MAVLINK20", "1")
     from pymavlink import mavutil
@@ -174,4 +210,4 @@ async def open_transport(
     conn = await asyncio.to_thread(
         mavutil.mavlink_connection, device, baud=baud, autoreconnect=True
     )
-    return ThreadTransport(on_message, tlog, conn, loop, wire)
+    return ThreadTransport(on_message, tlog, conn, loop, wire, stamp)

@@ -3,6 +3,12 @@
 `Wire.encode` packs a message (and signs it when signing is on); `Wire.decode` turns
 received bytes into messages, dropping what does not parse and, when signing is on, what
 `Signing.check` rejects. Every rejection is reported by reason to `on_reject`.
+
+With `wanted` (a set of message ids), a datagram's packets are framed here first, from
+their headers (`frames`), and only those with a wanted id go to pymavlink's decoder (which
+checks their CRC, then `Signing.check` their signature); the others are handed back as raw
+bytes, unchecked, for the log. Bytes that do not frame as a whole packet go to the decoder
+as before. A byte stream (serial, TCP) is decoded whole.
 """
 
 from __future__ import annotations
@@ -20,8 +26,39 @@ OnReject = Callable[[str], object]
 BAD_PACKET = "undecodable packet"
 
 
+#: MAVLink 2: header (magic, len, incompat, compat, seq, sys, comp, id x 3), CRC, signature.
+V2_HEADER, V1_HEADER, CRC_LEN, SIGNATURE_LEN = 10, 6, 2, 13
+
+
 def _ignore(reason: str) -> None:
     return None
+
+
+def packet_size(data: bytes, i: int) -> tuple[int, int] | None:
+    """(size, message id) of the packet whose header starts at data[i], from the header
+    alone (None: no whole header there)."""
+    n = len(data)
+    if data[i] == 0xFD and i + V2_HEADER <= n:
+        size = V2_HEADER + data[i + 1] + CRC_LEN + (SIGNATURE_LEN if data[i + 2] & 1 else 0)
+        return size, data[i + 7] | data[i + 8] << 8 | data[i + 9] << 16
+    if data[i] == 0xFE and i + V1_HEADER <= n:
+        return V1_HEADER + data[i + 1] + CRC_LEN, data[i + 5]
+    return None
+
+
+def frames(data: bytes) -> tuple[list[tuple[int, bytes]], bytes]:
+    """The whole packets at the start of `data` as (message id, packet), framed by their
+    headers only (nothing checked), and the bytes left over from the first that do not
+    frame."""
+    out = []
+    i = 0
+    while i < len(data):
+        head = packet_size(data, i)
+        if head is None or i + head[0] > len(data):
+            break
+        out.append((head[1], data[i : i + head[0]]))
+        i += head[0]
+    return out, data[i:]
 
 
 class Wire:
@@ -33,12 +70,14 @@ class Wire:
         component: int,
         signing: Signing | None = None,
         on_reject: OnReject = _ignore,
+        wanted: frozenset[int] | None = None,
     ) -> None:
         self.packer = mavlink.MAVLink(None, srcSystem=system, srcComponent=component)
         self.parser = mavlink.MAVLink(None)
         self.parser.robust_parsing = True
         self.signing = signing
         self.on_reject = on_reject
+        self.wanted = wanted
 
     def set_identity(self, system: int, component: int) -> None:
         """Source system and component of the packets encoded from now on."""
@@ -55,11 +94,21 @@ class Wire:
         p.buf, p.buf_index, p.expected_length = bytearray(), 0, mavlink.HEADER_LEN_V1 + 2
 
     def decode(self, data: bytes, datagram: bool = False) -> list[Any]:
-        """The accepted messages in received bytes.
+        """The accepted messages in received bytes (and, with `wanted`, the raw packets of a
+        datagram not wanted, as `bytes`, in their place).
 
         A `datagram` (UDP) holds whole packets: what is left of it unparsed is dropped, so
         a malformed datagram cannot swallow the packets of the next ones.
         """
+        if not datagram or self.wanted is None:
+            return self._decode(data, datagram)
+        packets, rest = frames(data)
+        out: list[Any] = []
+        for msg_id, packet in packets:
+            out += self._decode(packet, True) if msg_id in self.wanted else [packet]
+        return out + (self._decode(rest, True) if rest else [])
+
+    def _decode(self, data: bytes, datagram: bool) -> list[Any]:
         try:
             msgs = self.parser.parse_buffer(data) or []
         except Exception:  # pymavlink raises more than MAVError on hostile bytes
