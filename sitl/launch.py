@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import ctypes
 import signal
 import subprocess
 import sys
@@ -51,9 +52,18 @@ def start_sitl(
     params_files: Sequence[str | Path] = (),
     **popen: object,
 ) -> subprocess.Popen:
-    """Start `python -m sitl` in the background; stop it with `stop_sitl`."""
+    """Start `python -m sitl` in the background; stop it with `stop_sitl`. On Linux the
+    SITL is also sent SIGTERM if this process dies first (a test runner killed by its
+    timeout leaves no SITL behind)."""
     argv = sitl_argv(mission, outs, speedup, seed, log_dir, duration_s, params_files)
+    if sys.platform.startswith("linux"):
+        popen.setdefault("preexec_fn", _die_with_parent)
     return subprocess.Popen(argv, **popen)  # type: ignore[call-overload]
+
+
+def _die_with_parent() -> None:
+    """In the child before exec: prctl(PR_SET_PDEATHSIG, SIGTERM) (linux/prctl.h)."""
+    ctypes.CDLL(None, use_errno=True).prctl(1, signal.SIGTERM, 0, 0, 0)
 
 
 def stop_sitl(proc: subprocess.Popen, timeout_s: float = 5.0) -> int:

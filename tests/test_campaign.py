@@ -63,7 +63,7 @@ def test_small_campaign_keeps_r_min_in_every_covered_scenario(spec: CampaignSpec
 
 @pytest.mark.parametrize(
     ("seed", "index"),
-    [(1, 217), (2, 373), (2, 732), (2, 1886), (3, 59), (3, 1149), (4, 1546)],
+    [(1, 217), (2, 373), (2, 732), (2, 1886), (3, 59), (3, 1149), (4, 1546), (7, 1878)],
 )
 def test_scenarios_that_once_got_in_keep_r_min(spec: CampaignSpec, seed: int, index: int) -> None:
     """Covered scenarios of earlier designs that came inside r_min (docs/SAFETY.md): two

@@ -148,13 +148,21 @@ class Controller:
         self._backup: int | None = None  # the manoeuvre checked to follow the last command
 
     def _start_filters(self, h: float, s: VesselState, first: float, second: float) -> None:
-        """DSC channels: (u_c, v_c) for the paper's stage, (u_d, psi_d) for the robust one."""
+        """DSC channels: (u_c, v_c) for the paper's stage, (u_d, psi_d) for the robust one.
+
+        The robust mode starts both at the first command whatever `filter_start` says (from
+        zero, the first slope is the whole command over a period: a kick of the surge force
+        at engagement), and filters the heading demand over at least `heading_filter_s`:
+        its rate is the yaw-rate reference, and the heading of a velocity command made
+        from quantised positions jitters by milliradians at every sample."""
         t_d = self.gains.t_d
-        if self.safety.robust:
+        robust = self.safety.robust
+        if robust:
             t_d = max(t_d, self.safety.filter_periods * h)
-        start = self.gains.filter_start == "command"
+        start = self.gains.filter_start == "command" or robust
         self._u_hat = DscFilter(t_d, first if start else 0.0)
-        self._v_hat = DscFilter(t_d, second if start or self.safety.robust else 0.0)
+        t_psi = max(t_d, self.safety.heading_filter_s) if robust else t_d
+        self._v_hat = DscFilter(t_psi, second if start else 0.0)
         self._r_c = s.r
 
     def step(

@@ -74,6 +74,10 @@ class SafetyConfig:
     filter_periods: float = spec(
         2.0, doc="robust: DSC time constant at least this many sample periods", ge=0, le=50
     )
+    heading_filter_s: float = spec(
+        0.1, doc="robust: DSC time constant of the heading demand at least this (its rate "
+        "is the yaw-rate reference)", unit="s", ge=0, le=2,
+    )  # fmt: skip
     predict_delay: bool = spec(
         True, doc="robust: predict the state and targets forward over the measurement age"
     )

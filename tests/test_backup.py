@@ -1,0 +1,154 @@
+"""The backup layer (`control/backup.py`): closest approach, the checked manoeuvres against
+an independent fine simulation, the invariance a check promises, the gatekeeper, and the
+coverage condition."""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+
+import numpy as np
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+
+from usv_companion.campaign import draw, run_scenario
+from usv_companion.commands.campaign import load_spec
+from usv_companion.control import backup
+from usv_companion.control.backup import (
+    Manoeuvre,
+    backup_circles,
+    check,
+    escape_exists,
+    manoeuvre_input,
+    manoeuvres,
+)
+from usv_companion.control.barrier import TargetState
+from usv_companion.control.robust import SafetyConfig
+from usv_companion.model import VesselParams, VesselState, rk4_step
+
+P = VesselParams()
+CFG = SafetyConfig()
+
+
+def fly(
+    s: VesselState,
+    m: Manoeuvre,
+    targets: list[TargetState],
+    seconds: float,
+    lead: tuple[float, float, float] | None = None,
+    rate_hz: float = 50.0,
+    physics_hz: float = 1000.0,
+) -> float:
+    """Least distance minus radius over `seconds` of manoeuvre `m` flown at `rate_hz` on a
+    1 kHz RK4 plant (no lag), after `lead`: an independent fine simulation."""
+    sub = round(physics_hz / rate_hz)
+    h = 1.0 / physics_hz
+    t, worst = 0.0, math.inf
+    lead_left = lead[2] if lead is not None else 0.0
+    for _ in range(round(seconds * rate_hz)):
+        if lead_left > 1e-12:
+            assert lead is not None
+            tau = lead[:2]
+            lead_left -= 1.0 / rate_hz
+        else:
+            tau = manoeuvre_input(P, CFG, m, s)
+        for _ in range(sub):
+            s = rk4_step(P, s, tau[0], tau[1], h)
+            t += h
+            for tg in targets:
+                d = math.hypot(s.x - tg.x - tg.vx * t, s.y - tg.y - tg.vy * t)
+                worst = min(worst, d - tg.radius)
+    return worst
+
+
+def test_closest_approach_is_the_least_sampled_distance() -> None:
+    rng = np.random.default_rng(3)
+    t = np.linspace(0.0, 400.0, 400_001)
+    for _ in range(50):
+        px, py, vx, vy = rng.uniform(-20, 20), rng.uniform(-20, 20), *rng.uniform(-2, 2, 2)
+        sampled = np.hypot(px + vx * t, py + vy * t).min()
+        assert abs(backup._closest_approach(px, py, vx, vy) - sampled) < 2e-3
+
+
+def test_the_family_is_a_brake_and_every_course_both_ways() -> None:
+    fam = manoeuvres(CFG)
+    assert fam[0] == Manoeuvre(None, 0.0)
+    assert len(fam) == 1 + 2 * CFG.backup_directions
+    courses = sorted({round(m.course, 9) for m in fam[1:] if m.course is not None})
+    assert np.allclose(np.diff(courses), 2 * math.pi / CFG.backup_directions)
+
+
+def test_a_brake_stops_short_of_a_buoy_ahead_as_a_fine_simulation_says() -> None:
+    s = VesselState(0.0, 0.0, 0.0, 2.0, 0.0, 0.0)
+    brake = Manoeuvre(None, 0.0)
+    for x0 in (8.0, 10.0, 14.0):
+        buoy = [TargetState(x0, 0.0, 0.0, 0.0, 5.0)]
+        margin = check(P, CFG, s, (0.0, 0.0), buoy, brake)
+        fine = fly(s, brake, buoy, 8.0)
+        # the check charges its sampling to the margin: never more optimistic than the truth
+        assert margin <= fine + 0.02
+        assert margin > fine - 0.25
+    # and it says no when the stopping distance is not there
+    assert check(P, CFG, s, (0.0, 0.0), [TargetState(5.6, 0.0, 0.0, 0.0, 5.0)], brake) < 0
+
+
+def test_a_target_crossing_where_the_boat_stops_fails_the_brake_but_not_an_escape() -> None:
+    s = VesselState(0.0, 0.0, 0.0, 1.0, 0.0, 0.0)
+    ship = [TargetState(0.0, 30.0, 0.0, -1.2, 5.0)]  # heading straight at the boat, from the east
+    assert check(P, CFG, s, (0.0, 0.0), ship, Manoeuvre(None, 0.0)) < 0  # it would be run over
+    astern_west = Manoeuvre(0.0, -2.5)  # stern first... along north: sideways to the ship
+    away = Manoeuvre(-math.pi / 2, 2.5)  # bow first, due west, away from the ship
+    assert max(check(P, CFG, s, (0.0, 0.0), ship, m) for m in (astern_west, away)) >= 0
+    assert escape_exists(P, CFG, s, [TargetState(0.0, 30.0, 0.0, -1.2, 5.0)])
+
+
+@settings(max_examples=40, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(
+    u=st.floats(-1.0, 3.0),
+    psi=st.floats(-math.pi, math.pi),
+    targets=st.lists(
+        st.tuples(
+            st.floats(-30, 30), st.floats(-30, 30), st.floats(-1.5, 1.5), st.floats(-1.5, 1.5)
+        ),
+        min_size=1,
+        max_size=4,
+    ),
+)
+def test_a_checked_manoeuvre_keeps_every_circle_long_after_its_horizon(
+    u: float, psi: float, targets: list[tuple[float, float, float, float]]
+) -> None:
+    """The invariance a check promises: flown on a fine plant for 60 s (five times the
+    horizon), a checked manoeuvre stays outside every circle."""
+    s = VesselState(0.0, 0.0, psi, u, 0.0, 0.0)
+    circles = [TargetState(x, y, vx, vy, 5.0) for x, y, vx, vy in targets]
+    for m in manoeuvres(CFG):
+        if check(P, CFG, s, (0.0, 0.0), circles, m) >= 0.0:
+            assert fly(s, m, circles, 60.0, rate_hz=20.0, physics_hz=200.0) >= -0.05
+            return
+
+
+def test_a_ring_of_closing_targets_leaves_no_escape_and_one_far_target_does() -> None:
+    s = VesselState(0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
+    ring = []
+    for k in range(10):
+        a = 2 * math.pi * k / 10
+        ring.append(TargetState(14 * math.cos(a), 14 * math.sin(a), -1.5 * math.cos(a),
+                                -1.5 * math.sin(a), 5.0))  # fmt: skip
+    assert not escape_exists(P, CFG, s, ring)
+    assert escape_exists(P, CFG, s, ring[:1])
+
+
+def test_circles_add_the_declared_uncertainty_and_the_margin() -> None:
+    cfg = SafetyConfig(nav_accuracy_m=0.3, confidence_sigmas=3.0, backup_margin_m=0.05)
+    (c,) = backup_circles(cfg, [TargetState(0, 0, 0, 0, 5.0, 0.4)])
+    assert c.radius == 5.0 + 3.0 * 0.5 + 0.05
+
+
+def test_the_layer_takes_over_where_the_guard_once_let_two_targets_in() -> None:
+    """Seed 6, scenario 609 of config/campaign.yaml came 0.65 m inside r_min before this
+    layer (two targets, 50 Hz, a 1.9 m/s plan): now the backup flies part of it, and it
+    keeps r_min."""
+    spec = load_spec(str(Path(__file__).resolve().parents[1] / "config" / "campaign.yaml"))
+    res = run_scenario(spec, draw(spec, 6, 609), 6)
+    assert res.series["backup"].sum() > 0
+    assert res.min_clearance >= 0.0
