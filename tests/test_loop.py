@@ -1,16 +1,24 @@
 """The step follows the state: one setpoint per complete new vehicle state, none on a repeated
 or half one, the watchdog's step for a late one (the session alone, then the lock-step
-harness, which steps it as the service does)."""
+harness, which steps it as the service does); and only the messages the session uses are
+decoded, still checked, while every packet is logged."""
 
 from __future__ import annotations
 
 from pathlib import Path
+from typing import Any
 
+from pymavlink.dialects.v20 import ardupilotmega as mavlink
 from test_faults import harness
 from test_session import Driver, attitude, heartbeat, make_session, position, sent
 
 from usv_companion.harness.lockstep import FROM_SERVICE, TO_SERVICE
-from usv_companion.mavlink.session import MIN_SPACING_PERIODS, WATCHDOG_PERIODS
+from usv_companion.mavlink.session import MIN_SPACING_PERIODS, RECEIVED_IDS, WATCHDOG_PERIODS
+from usv_companion.mavlink.signing import Signing
+from usv_companion.mavlink.transport import TlogWriter, UdpTransport
+from usv_companion.mavlink.wire import BAD_PACKET, Wire
+from usv_companion.replay import tlog_records
+from usv_companion.service_clock import LEAD_S, ServiceClock
 
 OVERRIDE = "RC_CHANNELS_OVERRIDE"
 STATE = ("GLOBAL_POSITION_INT", "ATTITUDE")
@@ -87,3 +95,67 @@ def test_in_lock_step_each_setpoint_follows_a_complete_new_state(tmp_path: Path)
     for buf in last:
         h.to_service(buf)
     assert len(h.setpoints) == before
+
+
+# ------------------------------------------------------------- less work per message
+
+
+def _packets(signing: Signing | None = None) -> list[bytes]:
+    w = Wire(1, 1, signing)
+    return [
+        w.encode(mavlink.MAVLink_attitude_message(1000, 0.0, 0.0, 0.5, 0.0, 0.0, 0.0)),
+        w.encode(mavlink.MAVLink_sys_status_message(*[0] * 13)),  # unused by the session
+        w.encode(mavlink.MAVLink_heartbeat_message(10, 3, 0, 0, 0, 3)),
+    ]
+
+
+def test_only_used_messages_are_decoded_checked_and_every_packet_is_logged(
+    tmp_path: Path,
+) -> None:
+    assert mavlink.MAVLINK_MSG_ID_SYS_STATUS not in RECEIVED_IDS
+    att, status, hb = _packets()
+    bad = bytearray(hb)
+    bad[-1] ^= 0xFF  # a used message with a wrong CRC
+    rejected: list[str] = []
+    wire = Wire(0, 0, on_reject=rejected.append, wanted=RECEIVED_IDS)
+    out = wire.decode(att + status + bytes(bad), datagram=True)
+    assert [m.get_type() for m in out[:1]] == ["ATTITUDE"]
+    assert out[1:] == [status]  # handed back raw, not decoded
+    assert rejected == [BAD_PACKET]
+    # a UDP transport hands on the decoded ones and logs all three (a byte stream, serial or
+    # TCP, is decoded whole)
+    got: list[Any] = []
+    wire = Wire(0, 0, wanted=RECEIVED_IDS)
+    tr = UdpTransport(got.append, TlogWriter(tmp_path / "t.tlog"), wire, stamp=lambda msg: 7)
+    tr.datagram_received(att + status + hb, ("127.0.0.1", 9))
+    tr.close()
+    assert [m.get_type() for m in got] == ["ATTITUDE", "HEARTBEAT"]
+    assert len(tlog_records((tmp_path / "t.tlog").read_bytes())) == 3
+
+
+def test_a_used_message_with_a_bad_signature_is_still_refused() -> None:
+    key = bytes(range(32))
+    att, status, _ = _packets(Signing(key))
+    forged = _packets(Signing(bytes(32)))[0]  # signed with another key
+    rejected: list[str] = []
+    wire = Wire(0, 0, Signing(key), rejected.append, wanted=RECEIVED_IDS)
+    out = wire.decode(att + status + forged, datagram=True)
+    assert [m.get_type() for m in out if not isinstance(m, bytes)] == ["ATTITUDE"]
+    assert len(rejected) == 1 and rejected[0].startswith("signing:")
+
+
+def test_the_soak_clock_keeps_the_simulated_time_of_the_sitl() -> None:
+    wall = [0.0]
+    clock = ServiceClock(10.0, follow=True, monotonic=lambda: wall[0])
+    lead = round(LEAD_S * 1e6)
+    wall[0] = 0.1
+    assert clock.heard(5.0) == 1_000_000  # the autopilot's 5 s is our 1 s from now on
+    wall[0] = 0.5  # the SITL not scheduled: nothing heard for 0.4 s of wall time (4 s x 10)
+    assert clock.now_us() == 1_000_000 + lead  # held just past the simulated time heard
+    wall[0] = 0.6
+    assert clock.heard(5.05) == 1_050_000 + lead  # and on with the simulation
+    wall[0] = 2.0  # the service not scheduled: the SITL's messages queued meanwhile
+    assert clock.heard(19.0) == 15_000_000 + lead  # caught up at once
+    plain = ServiceClock(10.0, monotonic=lambda: wall[0])
+    wall[0] = 3.0
+    assert plain.heard(1.0) == 10_000_000  # without `follow`: the scaled monotonic clock

@@ -1,23 +1,23 @@
 """The companion service: the asyncio shell around `mavlink.session.Session`.
 
-The receive path feeds the session each message as it is decoded; the session steps there
-as soon as a complete new vehicle state has arrived. One timer (an event-loop callback, no
-task per period) calls `Session.timer` when `Session.next_step_s()` says, on the service's
-clock (`service_clock.ServiceClock`: whole microseconds, scaled by `time_scale`; with
-`follow_clock`, the SITL's simulated time): the step for a state that waited for the minimum
-spacing, or the watchdog's step for a late one. Then the shutdown path (neutral, release,
-flush). All decisions are the session's; this module only moves messages, keeps time and
-writes the run directory:
+The receive path feeds the session each message as it is decoded, and calls `Session.timer`
+at once when `Session.next_step_s()` has come: the step follows a complete new vehicle
+state. One timer (an event-loop callback, `loop.call_at`, no task per period) calls it when
+`next_step_s()` comes otherwise (a state that waited for the minimum spacing, or the
+watchdog's step for a late one), and runs again at least a period after it ran. Times are
+the service's clock (`service_clock.ServiceClock`: whole microseconds, scaled by
+`time_scale`; with `follow_clock`, the SITL's simulated time). Then the shutdown path
+(neutral, release, flush). All decisions are the session's; this module only moves
+messages, keeps time and writes the run directory:
 
 - `mavlink.tlog`: every packet in both directions (pymavlink .tlog, read with mavlogdump),
   up to `logs.tlog_max_mb` (then one warning, and the rest of the run is not logged); each
   record is stamped with the service-clock instant of the session call it fed or came from,
   plus the UNIX time of the clock's start;
 - `inputs.csv`: every call of the session (`receive` with its tlog record, `rejected`,
-  `tick`, `shutdown`) with its instant, and the tlog record of each message sent, after a
-  start row with the parameter values in force at the start (`session_record`); with
-  `mission.yaml`, what `usv-companion replay` needs to feed a fresh session the same inputs
-  at the same instants; up to `logs.tlog_max_mb` likewise;
+  `timer` as `tick`, whether it stepped or not, `shutdown`) with its instant, and the tlog
+  record of each message sent, after a start row with the parameter values in force at the
+  start (`session_record`), up to `logs.tlog_max_mb` likewise;
 - `controller.csv`: one row of controller internals per engaged control period, up to
   `logs.csv_max_mb` likewise;
 - `service.log`: the log lines (each session notice is one line), rotated at
@@ -25,6 +25,16 @@ writes the run directory:
 - `status.json`: at the end, the session's `status()` and the packet counts;
 - `mission.yaml`: at the start, the mission in force (`mission`, when given), which
   `load_mission` reads back to the same mission.
+
+Replay. The session reads no clock and is fed only through those calls, so the same calls
+with the same arguments at the same instants give the same messages: `usv-companion replay`
+(`usv_companion.replay`) builds a fresh session from `mission.yaml` and the start row's
+parameters and feeds it `inputs.csv`, taking each received message from its tlog record.
+Instants are exact because the clock counts whole microseconds and the session is given
+t_us / 1e6, and every call is recorded with its t_us (the tlog's stamp of a received packet
+is that instant plus the start's UNIX time, so the tlog alone holds the receive instants,
+and mavlogdump reads it as before). Not recorded: `Session.operator_pause` (the live page's
+pause), which changes the session from outside these calls.
 
 With `link.signing` set, every packet sent is signed and every packet received is checked
 (`mavlink.signing`); rejected packets are counted in the status by reason.
@@ -57,12 +67,10 @@ Under systemd (`Type=notify`, `usv_companion.systemd`; the notifier defaults to 
 shutdown. `WATCHDOG=1` (every half `$WATCHDOG_USEC`) is sent from the timer only, at the
 start of its callback, and only by a punctual one: a callback that runs more than
 `WATCHDOG_LATE_PERIODS` periods after it was due, or after the previous callback and the
-`WATCHDOG_PERIODS` it may wait (wall time times the scale), sends none, so a
-hung or starved loop stops the keep-alives and systemd restarts the process. The timer
-runs at least every `WATCHDOG_PERIODS` periods (`mavlink.session`). Until READY the same
-callbacks also send
-`EXTEND_TIMEOUT_USEC=$WATCHDOG_USEC` (without a watchdog: 15 s every `EXTEND_INTERVAL_S`):
-waiting for the autopilot is not a start-up timeout, a hung loop is.
+`WATCHDOG_PERIODS` it may wait (wall time times the scale), sends none, so a hung or
+starved loop stops the keep-alives and systemd restarts the process. Until READY the same
+callbacks also send `EXTEND_TIMEOUT_USEC=$WATCHDOG_USEC` (without a watchdog: 15 s every
+`EXTEND_INTERVAL_S`): waiting for the autopilot is not a start-up timeout, a hung loop is.
 """
 
 from __future__ import annotations

@@ -69,7 +69,3 @@ class ServiceClock:
                 self._boot_us = boot_us
             self._boot_us = max(self._boot_us, boot_us)
         return self.now_us()
-
-    def wall_delay(self, until: float) -> float:
-        """Wall seconds until the clock reads `until` (0 if past), were it not held."""
-        return max(0.0, (until - self.now()) / self.scale)

@@ -3,8 +3,9 @@ its CSV row and its NAMED_VALUE_FLOAT telemetry.
 
 Pure but for `time.perf_counter_ns`, which only times the step (the law reads no clock).
 
-The step follows the state, so the time between two steps is the state's interval (the
-SITL streams GLOBAL_POSITION_INT every 30 ms when asked for 50 Hz), not the nominal period:
+The step follows the state, so the time between two steps is the state's interval
+(`link.state_rate_hz`, on the autopilot's own loop: every 25 to 30 ms from the SITL at the
+default 40 Hz), not the nominal period:
 the controller is given the trajectory time since the previous step of the engagement as its
 sample period (the nominal period at the first step, and at most `MAX_DT_PERIODS` of it).
 """
