@@ -109,7 +109,7 @@ def service_loop(
     svc = Service(assemble.session(m), f"udpin:127.0.0.1:{p_service}", probe=timer,
                   observers=(timer.observe,))  # fmt: skip
 
-    async def serve() -> tuple[float, float, bool]:
+    async def serve() -> tuple[float, float, str]:
         stop = asyncio.Event()
         task = asyncio.create_task(svc.run(stop))
         pilot = await Pilot.listen(svc.session.mode, p_pilot)
@@ -134,13 +134,14 @@ def service_loop(
             w1, c1 = time.perf_counter(), time.process_time()
             timer.recording = False
             engaged = svc.session.phase == "engaged"
+            left = "" if engaged else svc.session.fault or svc.session.waiting or "released"
         finally:
             stop.set()
             await task
-        return w1 - w0, c1 - c0, engaged
+        return w1 - w0, c1 - c0, left
 
     try:
-        wall, cpu, engaged = asyncio.run(serve())
+        wall, cpu, left = asyncio.run(serve())
     except (RuntimeError, OSError) as e:
         return {"measured": False, "note": f"not measured ({e})"}
     finally:
@@ -149,6 +150,7 @@ def service_loop(
     lat_ms, proc_ms = np.array(timer.latency_ns) / 1e6, np.array(timer.processing_ns) / 1e6
     n = len(timer.controller_ns)
     ctrl_ms = np.array(timer.controller_ns) / 1e6
+    engaged = not left
     return {
         "measured": bool(engaged and len(lat_ms)),
         "engaged": engaged,
@@ -164,7 +166,7 @@ def service_loop(
         },
         "cpu_percent": round(100.0 * cpu / wall, 2),
         "controller_cpu_percent": round(100.0 * float(ctrl_ms.sum()) / 1e3 / wall, 2),
-        "note": "",
+        "note": "" if engaged else f"not measured (the service stopped driving: {left})",
     }
 
 

@@ -10,7 +10,8 @@ spread, 99th percentile and largest period between steps (h = 20 ms at 50 Hz), t
 state age at a step. The drift is the difference of the mean period
 between the first window after warm-up and the last. The summary adds the largest lateness
 of the service's timer (`max_late_s`: wall time times the speedup), the engagements lost to
-a failsafe (`failsafes`, with the notices) and the SITL's largest lag behind its schedule.
+a failsafe or released (`failsafes`, with when and why: Rover's own failsafes release) and
+the SITL's largest lag behind its schedule.
 """
 
 from __future__ import annotations
@@ -82,6 +83,8 @@ class Sampler:
     def __call__(self, session: Session, now: float) -> None:
         if session.phase == "faulted" and self._phase != "faulted":
             self.failsafes.append(f"{now:.3f} s: {session.fault}")
+        elif session.phase == "idle" and self._phase == "engaged":  # e.g. Rover's own failsafe
+            self.failsafes.append(f"{now:.3f} s: released ({session.waiting or 'by the pilot'})")
         self._phase = session.phase
         row = session.last_sample
         if row is not None and row["t"] >= 0 and session.phase == "engaged":

@@ -31,7 +31,8 @@ SAMPLE_COLUMNS = (
     "t", "vehicle_time_s", "x", "y", "psi", "u", "v", "r", "x_d", "y_d", "tracking_error",
     "tau_x", "tau_psi", "tau_x_cmd", "tau_psi_cmd", "t_left", "t_right", "n_left", "n_right",
     "u_c", "v_c", "r_c", "filter_active", "B", "I", "J", "multiplier", "nearest_distance",
-    "guard_active", "guard_infeasible", "outpaced", "state_age_s", "step_ns",
+    "guard_active", "guard_infeasible", "outpaced", "backup", "trapped", "state_age_s",
+    "step_ns",
 )  # fmt: skip
 
 
@@ -86,6 +87,7 @@ class ControlStep:
             "multiplier": f.multiplier, "nearest_distance": nearest,
             "guard_active": float(out.guard_active),
             "guard_infeasible": float(not out.guard_feasible), "outpaced": float(out.outpaced),
+            "backup": float(out.backup), "trapped": float(out.trapped),
             "state_age_s": now - cur.t, "step_ns": step_ns,
         }  # fmt: skip
         return StepOutput(self.encoder.setpoint(sysid, left, right), row, out.outpaced)
