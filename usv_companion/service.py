@@ -130,7 +130,7 @@ class CappedTlog(TlogWriter):
         self._on_full: Callable[[], None] | None = on_full
         self.dropped = 0
 
-    def write(self, packet: bytes, t_us: int) -> int:
+    def write(self, packet: bytes, t_us: int | None = None) -> int:
         size = 8 + len(packet)
         if size > self._left:  # full: this record and every later one are dropped
             self._left = -1

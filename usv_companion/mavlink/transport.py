@@ -46,9 +46,10 @@ class TlogWriter:
         self._f: BinaryIO = path.open("ab")
         self.records = 0  # written by this writer
 
-    def write(self, packet: bytes, t_us: int) -> int:
-        """Append one record stamped `t_us`; its index in the file (-1: not written)."""
-        self._f.write(struct.pack(">Q", t_us) + packet)
+    def write(self, packet: bytes, t_us: int | None = None) -> int:
+        """Append one record stamped `t_us` (default: the UNIX time now); its index in the
+        file (-1: not written)."""
+        self._f.write(struct.pack(">Q", unix_us() if t_us is None else t_us) + packet)
         self.records += 1
         return self.records - 1
 
