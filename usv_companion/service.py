@@ -354,9 +354,10 @@ class Service:
         self._record(session_record.RECEIVE, tr.last_record)
         now = self._call_us / 1e6
         self._dispatch(self.session.receive(msg, now))
-        if self.session.next_step_s() <= now + DUE_SLACK_S:  # a new state: step now
+        due = self.session.next_step_s()
+        if due <= now + DUE_SLACK_S:  # a new state: step now
             self._timer_call()
-        elif self.session.next_step_s() < self._armed_s:
+        elif due < self._armed_s:
             self._arm()
 
     def _on_reject(self, reason: str) -> None:

@@ -176,6 +176,14 @@ class StateDecoder:
         """The autopilot's time_boot_ms (s) of the latest accepted position (0 before one)."""
         return self._pos_boot_s or 0.0
 
+    @property
+    def state_s(self) -> float:
+        """The receive time of the older source of the latest state (-inf before both),
+        as `current().t`, without building the state."""
+        if self._pos is None or self._att is None:
+            return -math.inf
+        return min(self._t_pos, self._t_att)
+
     def current(self) -> TimedState | None:
         """The latest state, or None until both a position and an attitude were accepted."""
         if self._pos is None or self._att is None:

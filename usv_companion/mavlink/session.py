@@ -12,10 +12,10 @@ vehicle state has arrived (a position and an attitude both received after the la
 but not sooner than `MIN_SPACING_PERIODS` periods after the last step; without one,
 `WATCHDOG_PERIODS` periods after the last step (a late or lost state, or no autopilot yet).
 So the caller calls `timer` after each message it gives `receive` when `next_step_s()` has
-come, and from a timer set for `next_step_s()`.
-The controller predicts over the state's true age at the step (now - the older source's
-receive time, plus `state_latency_s`). The
-session is put together from parts (`usv_companion.assemble`); its jobs live beside it:
+come, and from a timer set for `next_step_s()`. The controller predicts over the state's
+true age at the step (now - the older source's receive time, plus `state_latency_s`).
+
+The session is put together from parts (`usv_companion.assemble`); its jobs live beside it:
 the autopilot's identity and streams in `autopilot_link`, target reports in `target_feed`,
 the controller's step and its row in `control_step`. This module holds the engagement.
 
@@ -490,8 +490,8 @@ class Session:
 
     def _fresh(self) -> bool:
         """A complete vehicle state newer than the last step."""
-        cur = self.decoder.current()
-        return cur is not None and (self.last_step_s is None or cur.t > self.last_step_s)
+        last = self.last_step_s
+        return self.decoder.state_s > (-math.inf if last is None else last)
 
     def next_step_s(self) -> float:
         """When `timer` is next due (-inf: now): the spacing's end if a fresh state waits,
