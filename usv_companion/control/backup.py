@@ -142,11 +142,15 @@ def check(
 
     Euler steps of `backup_step_s` (the lead in one step); the distance between two
     samples can dip below the sampled ones by at most (relative speed x step)^2 / (8 r),
-    which is charged to the margin.
+    which is charged to the margin. The circles grow by `backup_growth_mps` per second
+    of prediction (the settled part is charged at its start): a prediction s seconds
+    ahead is trusted to that much, so the manoeuvre checked one step earlier is still
+    checked from where the boat really got to, unless the model was off by more.
     """
     lag = p.thruster_time_constant_s
     dt = cfg.backup_step_s
     fly = _flying(cfg)
+    growth = cfg.backup_growth_mps
     (gxu, gxv, gxr), (gpu, gpv, gpr) = _input_response(p)
     x, y, psi, u, v, r = s
     zx, zp = thrust
@@ -156,12 +160,12 @@ def check(
     psi_d = None if m.course is None else m.course + (0.0 if m.speed >= 0 else math.pi)
     settled = False
     for i in range(-1 if lead is not None else 0, steps):
-        free = derivative(p, VesselState(x, y, psi, u, v, r), 0.0, 0.0)
+        here = VesselState(x, y, psi, u, v, r)
+        free = derivative(p, here, 0.0, 0.0)
         if i < 0:
             assert lead is not None
             cx, cp, step = lead
         else:
-            here = VesselState(x, y, psi, u, v, r)
             tx, tp = heading_stage(
                 p, fly, here, m.speed, 0.0, psi if psi_d is None else psi_d, 0.0, free[3:]
             )
@@ -176,10 +180,11 @@ def check(
         v += step * (free.v + gxv * zx + gpv * zp)
         r += step * (free.r + gxr * zx + gpr * zp)
         t += step
+        grown = growth * t
         for tg in circles:
             rx, ry = x - (tg.x + tg.vx * t), y - (tg.y + tg.vy * t)
             rel = math.hypot(vn - tg.vx, ve - tg.vy) * step
-            gap = math.hypot(rx, ry) - tg.radius - rel * rel / (8.0 * tg.radius)
+            gap = math.hypot(rx, ry) - tg.radius - grown - rel * rel / (8.0 * tg.radius)
             if gap < worst:
                 worst = gap
         if worst < 0.0:
@@ -193,7 +198,7 @@ def check(
         hx = hy = 0.0
     else:
         hx, hy = m.speed * math.cos(psi), m.speed * math.sin(psi)  # the held velocity, NED
-    slack = _SETTLE_TIME_S * math.hypot(u - m.speed, v)
+    slack = _SETTLE_TIME_S * math.hypot(u - m.speed, v) + growth * t
     for tg in circles:
         rx, ry = x - (tg.x + tg.vx * t), y - (tg.y + tg.vy * t)
         cpa = _closest_approach(rx, ry, hx - tg.vx, hy - tg.vy)
@@ -209,10 +214,11 @@ def best(
     circles: Sequence[TargetState],
     family: Sequence[Manoeuvre],
     lead: tuple[float, float, float] | None = None,
+    spare: float = 0.0,
 ) -> Check:
-    """The first checked manoeuvre, the brake first and then by the turn each needs (the
-    cheapest to check, and the least disruptive); when none is checked, the one with the
-    largest margin."""
+    """The first manoeuvre checked with `spare` (m) to spare, the brake first and then by
+    the turn each needs (the cheapest to check, and the least disruptive); when none is,
+    the one with the largest margin."""
 
     def turn(m: Manoeuvre) -> float:
         if m.course is None:
@@ -223,7 +229,7 @@ def best(
     top = Check(-math.inf, order[0])
     for i in order:
         margin = check(p, cfg, s, thrust, circles, family[i], lead)
-        if margin >= 0.0:
+        if margin >= spare:
             return Check(margin, i)
         if margin > top.margin:
             top = Check(margin, i)

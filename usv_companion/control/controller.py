@@ -17,7 +17,13 @@ from collections.abc import Sequence
 from typing import NamedTuple
 
 from usv_companion.control.allocation import Actuation, actuate
-from usv_companion.control.backup import backup_circles, best, manoeuvre_input, manoeuvres
+from usv_companion.control.backup import (
+    backup_circles,
+    best,
+    check,
+    manoeuvre_input,
+    manoeuvres,
+)
 from usv_companion.control.barrier import FilterResult, TargetState, safety_filter, widened
 from usv_companion.control.dsc import DscFilter
 from usv_companion.control.gains import Gains
@@ -255,18 +261,23 @@ class Controller:
     def _gatekeeper(
         self, s: VesselState, circles: Sequence[TargetState], act: Actuation, h: float
     ) -> tuple[Actuation, bool, bool]:
-        """(actuation, backup, trapped): `act` if a manoeuvre is checked after holding it for
-        h; else the manoeuvre committed to at the last step, or one checked from here if
-        that one no longer is (`trapped` when none is: the committed one is flown)."""
+        """(actuation, backup, trapped): `act` if a manoeuvre is checked, with
+        `backup_accept_m` to spare, after holding it for h; else the manoeuvre committed to
+        at the last step, re-checked from here, or one checked from here if it no longer
+        is (`trapped` when none is: the committed one is flown)."""
         p, cfg, fam = self.params, self.safety, self._family
         lead = (act.tau_x, act.tau_psi, h)
-        found = best(p, cfg, s, self._thrust, circles, fam, lead)
-        if found.margin >= 0.0:
+        found = best(p, cfg, s, self._thrust, circles, fam, lead, cfg.backup_accept_m)
+        if found.margin >= cfg.backup_accept_m:
             self._backup = found.index
             return act, False, False
-        again = best(p, cfg, s, self._thrust, circles, fam)
-        trapped = again.margin < 0.0
-        if self._backup is None or not trapped:
-            self._backup = again.index
-        tau = manoeuvre_input(p, cfg, fam[self._backup], s)
+        j = self._backup
+        if j is None or check(p, cfg, s, self._thrust, circles, fam[j]) < 0.0:
+            again = best(p, cfg, s, self._thrust, circles, fam)
+            if j is None or again.margin >= 0.0:
+                j = self._backup = again.index
+            trapped = again.margin < 0.0
+        else:
+            trapped = False
+        tau = manoeuvre_input(p, cfg, fam[j], s)
         return actuate(p, *tau), True, trapped

@@ -141,6 +141,15 @@ class SafetyConfig:
     backup_speed_mps: float = spec(
         2.5, doc="robust: speed of the escape manoeuvres", unit="m/s", gt=0, le=10
     )
+    backup_accept_m: float = spec(
+        0.1, doc="robust: a command is sent only if a manoeuvre after it is checked with "
+        "this to spare (noise and mismatch then eat the spare, not the circle)", unit="m",
+        ge=0, le=2,
+    )  # fmt: skip
+    backup_growth_mps: float = spec(
+        0.05, doc="robust: a manoeuvre predicted t s ahead must clear each circle by this "
+        "times t more (the model's error growth)", unit="m/s", ge=0, le=1,
+    )  # fmt: skip
     backup_speed_gain: float = spec(
         2.0, doc="robust: surge speed gain of the backup manoeuvres", unit="1/s", gt=0, le=5
     )
@@ -148,10 +157,10 @@ class SafetyConfig:
         8, doc="robust: escape courses tried (each bow first and stern first)", ge=1, le=64
     )
     backup_horizon_s: float = spec(
-        12.0, doc="robust: a manoeuvre must settle within this", unit="s", gt=0, le=60
+        8.0, doc="robust: a manoeuvre must settle within this", unit="s", gt=0, le=60
     )
     backup_step_s: float = spec(
-        0.2, doc="robust: step of the manoeuvre simulation", unit="s", gt=0, le=1
+        0.25, doc="robust: step of the manoeuvre simulation", unit="s", gt=0, le=1
     )
 
     @property
