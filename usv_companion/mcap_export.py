@@ -8,7 +8,7 @@ Channels, JSON-encoded (`message_encoding` "json"), each with a JSON schema
   made from pymavlink's own field table (names, C types, array lengths, units, enums). A
   message is its `to_dict()` (char arrays as strings) plus `header` (srcSystem,
   srcComponent, seq); NaN and infinities, which JSON cannot hold, are null.
-- `/controller`: one message per controller.csv row (the `SAMPLE_COLUMNS`).
+- `/controller`: one message per controller.csv row, its columns as fields.
 
 Log time (= publish time) is the tlog stamp in ns, as written; a controller sample is logged
 at the stamp of its trajectory time (`RunClock`), or at its `t` when the run has no clock.
@@ -19,13 +19,13 @@ from __future__ import annotations
 import json
 import math
 from collections import Counter
+from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
 from mcap.writer import Writer
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
-from usv_companion.mavlink.control_step import SAMPLE_COLUMNS
 from usv_companion.run_folder import RunFolder
 
 CONTROLLER_TOPIC = "/controller"
@@ -63,12 +63,12 @@ def message_schema(cls: Any) -> dict[str, Any]:
     return {"title": cls.msgname, "type": "object", "properties": props}
 
 
-def controller_schema() -> dict[str, Any]:
-    """The JSON schema of a controller sample (one controller.csv row)."""
+def controller_schema(columns: Sequence[str]) -> dict[str, Any]:
+    """The JSON schema of a controller sample (one controller.csv row of these columns)."""
     return {
         "title": "usv_companion.ControllerSample",
         "type": "object",
-        "properties": {c: dict(_NUMBER) for c in SAMPLE_COLUMNS},
+        "properties": {c: dict(_NUMBER) for c in columns},
     }
 
 
@@ -110,7 +110,7 @@ def write_mcap(run: RunFolder, out: Path) -> dict[str, Any]:
     for i in range(len(s["t"])):
         t = float(s["t"][i])
         when = run.clock.stamp_us(t) * 1000 if run.clock is not None else round(t * 1e9)
-        row = {c: _plain(float(s[c][i])) for c in SAMPLE_COLUMNS}
+        row = {c: _plain(float(s[c][i])) for c in s}
         items.append((max(0, when), CONTROLLER_TOPIC, _encode(row)))
     items.sort(key=lambda it: it[0])
     out.parent.mkdir(parents=True, exist_ok=True)
@@ -126,7 +126,7 @@ def write_mcap(run: RunFolder, out: Path) -> dict[str, Any]:
         }
         schemas[CONTROLLER_TOPIC] = writer.register_schema(
             name="usv_companion.ControllerSample", encoding="jsonschema",
-            data=_encode(controller_schema()),
+            data=_encode(controller_schema(list(s))),
         )  # fmt: skip
         channels: dict[str, int] = {}
         for when, name, data in items:

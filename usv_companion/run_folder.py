@@ -1,7 +1,7 @@
 """A service run folder read back: the mission in force, the controller log and the tlog.
 
 `usv-companion run` (and `demo`, in its `service/` sub-folder) leaves `mission.yaml`,
-`controller.csv` (one row of `SAMPLE_COLUMNS` per engaged control period) and
+`controller.csv` (one row of `control_step.SAMPLE_COLUMNS` per engaged control period) and
 `mavlink.tlog` (pymavlink's format: an 8-byte big-endian microsecond stamp, then one packet,
 both directions) beside `service.log` and `status.json` (see `usv_companion.service`).
 
@@ -32,7 +32,6 @@ from typing import Any
 import numpy as np
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
-from usv_companion.mavlink.control_step import SAMPLE_COLUMNS
 from usv_companion.mavlink.events import COMPONENT_ID
 from usv_companion.mavlink.output import OutputEncoder
 from usv_companion.mission import Mission, MissionError, load_mission
@@ -41,6 +40,12 @@ from usv_companion.schema import SetupError
 TLOG_NAME, CSV_NAME, MISSION_NAME = "mavlink.tlog", "controller.csv", "mission.yaml"
 #: How many setpoint messages a sample's own is looked for among (see `RunClock.fit`).
 _LOOKAHEAD = 8
+#: The columns of controller.csv that report and export need (`SAMPLE_COLUMNS` has more).
+USED_COLUMNS = (
+    "t", "x", "y", "psi", "u", "v", "r", "x_d", "y_d", "tracking_error", "tau_x", "tau_psi",
+    "tau_x_cmd", "tau_psi_cmd", "n_left", "n_right", "filter_active", "nearest_distance",
+    "state_age_s", "step_ns",
+)  # fmt: skip
 #: Directions of a tlog record (see the module docstring).
 TO_SERVICE, FROM_SERVICE = "to_service", "from_service"
 
@@ -130,7 +135,7 @@ def read_controller_csv(path: Path) -> tuple[dict[str, np.ndarray], list[str]]:
     if body and (not text.endswith("\n") or len(body[-1]) != len(header)):
         body = body[:-1]
         notes.append(f"{path.name}: the last row is cut, read the {len(body)} whole rows")
-    missing = [c for c in SAMPLE_COLUMNS if c not in header]
+    missing = [c for c in USED_COLUMNS if c not in header]
     if missing:
         raise RunFolderError(f"{path}: not a controller log (no column {', '.join(missing)})")
     try:
