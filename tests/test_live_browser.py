@@ -172,7 +172,9 @@ async def watch(port: int, url: str, shot: Path) -> list[dict[str, Any]]:
 
 def test_live_page_shows_the_run_in_chromium(chromium: Path, tmp_path: Path) -> None:
     out, profile = tmp_path / "run", tmp_path / "profile"
-    demo = [sys.executable, "-m", "usv_companion", "demo", "--no-plots", "--speedup", "2",
+    # speedup 1: on a loaded machine the SITL and the service keep up with real time (at 2
+    # they fell seconds behind, a vehicle state timeout at load 8 on 2 cores)
+    demo = [sys.executable, "-m", "usv_companion", "demo", "--no-plots", "--speedup", "1",
             "--out", str(out), "--live-port", "0"]  # fmt: skip
     browser = [str(chromium), *FLAGS, f"--user-data-dir={profile}",
                "--remote-debugging-port=0", "about:blank"]  # fmt: skip
