@@ -446,6 +446,12 @@ def test_run_serves_the_page_and_stops_on_sigterm(tmp_path: Path) -> None:
             snap = json.loads(r.read())
         assert snap["info"]["control"] is True  # a token is configured
         assert snap["engagement"]["status"].startswith("waiting for the autopilot's heartbeat")
+        pause = urllib.request.Request(url + "api/pause", method="POST",
+                                       headers={"X-Operator-Token": TOKEN})  # fmt: skip
+        with urllib.request.urlopen(pause, timeout=10) as r:
+            assert json.loads(r.read()) == {"paused": True}
+        with urllib.request.urlopen(url + "api/state", timeout=10) as r:
+            assert json.loads(r.read())["engagement"]["paused"] is True  # the service's session
     finally:
         proc.send_signal(signal.SIGTERM)
         try:
