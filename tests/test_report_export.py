@@ -24,7 +24,6 @@ from typing import Any
 
 import numpy as np
 import pytest
-from pymavlink import mavutil
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 from test_service_e2e import mission_file
 
@@ -100,6 +99,10 @@ def csv_columns(path: Path) -> dict[str, list[float]]:
 
 def mavutil_counts(path: Path) -> tuple[Counter[str], list[Any]]:
     """Messages per type, and the messages, as pymavlink's tlog reader decodes them."""
+    # imported here: mavutil fixes its default dialect at import from $MAVLINK20, which
+    # test_sitl sets before importing it; an import at collection would come first
+    from pymavlink import mavutil
+
     conn = mavutil.mavlink_connection(str(path), dialect="ardupilotmega")
     msgs = []
     while (m := conn.recv_match()) is not None:
