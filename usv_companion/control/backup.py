@@ -43,12 +43,16 @@ from usv_companion.control.barrier import TargetState
 from usv_companion.control.robust import SafetyConfig, heading_stage
 from usv_companion.model import VesselParams, VesselState, derivative, wrap_angle
 
-#: A manoeuvre has settled when its speed is within this of the demand (m/s) and its yaw
-#: rate below `_SETTLED_RATE` (rad/s); the remaining transient is bounded by the speed
-#: residual times `_SETTLE_TIME_S` (the slowest of the model's velocity time constants).
-_SETTLED_SPEED = 0.15
-_SETTLED_RATE = 0.03
+#: A manoeuvre's simulation stops once its residual (`_residual`, m/s) is below this; the
+#: remaining transient is charged as the residual times `_SETTLE_TIME_S` (the slowest of
+#: the model's velocity time constants, s).
+_SETTLED = 0.1
 _SETTLE_TIME_S = 2.0
+#: A course manoeuvre that needs a turn larger than this (rad) is not checked: near a
+#: half turn the side it turns to flips with the smallest disturbance, and so would its
+#: path. Its twin along the same course, made the other way round, needs less than
+#: pi - this.
+_MAX_TURN = math.radians(150.0)
 
 
 class Manoeuvre(NamedTuple):
@@ -77,9 +81,7 @@ def manoeuvres(cfg: SafetyConfig) -> tuple[Manoeuvre, ...]:
     return tuple(out)
 
 
-def backup_circles(
-    cfg: SafetyConfig, targets: Sequence[TargetState]
-) -> list[TargetState]:
+def backup_circles(cfg: SafetyConfig, targets: Sequence[TargetState]) -> list[TargetState]:
     """Each target with its backup radius r_min + k sqrt(sigma_nav^2 + sigma^2) + margin:
     the guard's circle less the guard's own margin, so the backup is a backstop to it."""
     k, nav2 = cfg.confidence_sigmas, cfg.nav_accuracy_m**2
@@ -137,8 +139,8 @@ def check(
 ) -> float:
     """The least margin (m) to any circle of manoeuvre `m` flown from `s`, the thrusters
     making `thrust` (tau_x, tau_psi) now; with `lead` = (tau_x, tau_psi, t) that command is
-    held for t seconds first. Negative: not checked (it enters a circle, or does not
-    settle within `backup_horizon_s`).
+    held for t seconds first. Negative: not checked (it enters a circle, or, from where
+    it has got to when it settles or at `backup_horizon_s`, holding its velocity would).
 
     Euler steps of `backup_step_s` (the lead in one step); the distance between two
     samples can dip below the sampled ones by at most (relative speed x step)^2 / (8 r),
@@ -155,10 +157,11 @@ def check(
     x, y, psi, u, v, r = s
     zx, zp = thrust
     t = 0.0
-    worst = math.inf
+    worst = min((math.hypot(x - tg.x, y - tg.y) - tg.radius for tg in circles), default=math.inf)
     steps = math.ceil(cfg.backup_horizon_s / dt)
     psi_d = None if m.course is None else m.course + (0.0 if m.speed >= 0 else math.pi)
-    settled = False
+    if psi_d is not None and abs(wrap_angle(psi_d - psi)) > _MAX_TURN:
+        return -math.inf  # the way the boat turns would flip with noise: not a certificate
     for i in range(-1 if lead is not None else 0, steps):
         here = VesselState(x, y, psi, u, v, r)
         free = derivative(p, here, 0.0, 0.0)
@@ -189,16 +192,46 @@ def check(
                 worst = gap
         if worst < 0.0:
             return worst
-        if i >= 0 and abs(u - m.speed) < _SETTLED_SPEED and abs(r) < _SETTLED_RATE:
-            settled = True
+        if i >= 0 and _residual(m, psi, u, v, r) < _SETTLED:
             break
-    if not settled:
-        return -math.inf
+    return min(worst, _terminal(m, x, y, psi, u, v, r, t, circles, growth))
+
+
+def _residual(m: Manoeuvre, psi: float, u: float, v: float, r: float) -> float:
+    """How far the boat is from holding the manoeuvre's velocity (m/s): the velocity
+    error in the body frame, plus the speed times the heading still to turn and the
+    turn the yaw rate still sweeps (|r| x `_SETTLE_TIME_S`)."""
+    if m.course is None:
+        return math.hypot(u, v)
+    axis = m.course + (0.0 if m.speed >= 0 else math.pi)
+    turn = abs(wrap_angle(axis - psi)) + abs(r) * _SETTLE_TIME_S
+    return math.hypot(u - m.speed, v) + abs(m.speed) * turn
+
+
+def _terminal(
+    m: Manoeuvre,
+    x: float,
+    y: float,
+    psi: float,
+    u: float,
+    v: float,
+    r: float,
+    t: float,
+    circles: Sequence[TargetState],
+    growth: float,
+) -> float:
+    """The least margin from time t on, the boat holding the manoeuvre's velocity (its
+    speed along the bow, NED) against each target's constant velocity: the closest
+    approach less the circle, the growth to t, and `_SETTLE_TIME_S` x the residual (the
+    most the remaining transient can move the boat, at the model's slowest velocity time
+    constant). Continuous in the state, so a margin does not jump where a manoeuvre is
+    judged settled."""
     if m.course is None:
         hx = hy = 0.0
-    else:
-        hx, hy = m.speed * math.cos(psi), m.speed * math.sin(psi)  # the held velocity, NED
-    slack = _SETTLE_TIME_S * math.hypot(u - m.speed, v) + growth * t
+    else:  # the held velocity, NED: the course's, made bow or stern first
+        hx, hy = abs(m.speed) * math.cos(m.course), abs(m.speed) * math.sin(m.course)
+    slack = _SETTLE_TIME_S * _residual(m, psi, u, v, r) + growth * t
+    worst = math.inf
     for tg in circles:
         rx, ry = x - (tg.x + tg.vx * t), y - (tg.y + tg.vy * t)
         cpa = _closest_approach(rx, ry, hx - tg.vx, hy - tg.vy)
@@ -220,10 +253,10 @@ def best(
     the turn each needs (the cheapest to check, and the least disruptive); when none is,
     the one with the largest margin."""
 
-    def turn(m: Manoeuvre) -> float:
+    def turn(m: Manoeuvre) -> float:  # -cos of the turn: in the order of the turn's size
         if m.course is None:
-            return -1.0
-        return abs(wrap_angle(m.course + (0.0 if m.speed >= 0 else math.pi) - s.psi))
+            return -2.0
+        return -math.cos(m.course - s.psi) * (1.0 if m.speed >= 0 else -1.0)
 
     order = sorted(range(len(family)), key=lambda i: turn(family[i]))
     top = Check(-math.inf, order[0])
