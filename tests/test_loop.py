@@ -87,7 +87,9 @@ def test_in_lock_step_each_setpoint_follows_a_complete_new_state(tmp_path: Path)
             assert seen in (None, set(STATE))  # a position and an attitude since the last
             seen = set()
     states = sum(1 for s in h.log if s.direction == TO_SERVICE and s.msg.get_type() == STATE[0])
-    assert setpoints >= states - 1  # and (the stream is steady) one for each
+    # and (the stream is steady) one for each, or one a period where the stream (Rover's
+    # 40 Hz) is faster than the control rate
+    assert setpoints >= min(states, round(5.0 / h.h)) - 1
     # a duplicate of the last state datagrams: no setpoint
     before = len(h.setpoints)
     last = [buf for buf in h.captured if buf[7] in (33, 30)][-2:]  # GPI, ATTITUDE ids

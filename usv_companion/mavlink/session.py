@@ -114,8 +114,10 @@ from usv_companion.targets import Interest, PlannedTarget, TargetTable, Tracking
 #: origin, AIS before the autopilot's version gives the unit of its speeds.
 WAITS = frozenset((NO_POSITION_YET, AIS_UNIT_UNKNOWN))
 #: A complete new state steps at once, but not sooner than this many periods after the last
-#: step; without one, `timer` steps this many periods after the last step.
-MIN_SPACING_PERIODS = 0.5
+#: step (the controller runs at its mission's rate, not at the state stream's: at 0.5 a
+#: 20 Hz mission stepped on every state of Rover's 40 Hz stream, with half the period it
+#: was tuned and checked at); without one, `timer` steps this many periods after the last.
+MIN_SPACING_PERIODS = 0.9
 WATCHDOG_PERIODS = 1.5
 #: Slack (s) of the step's due times against float rounding of the caller's clock.
 DUE_SLACK_S = 1e-6
