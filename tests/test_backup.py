@@ -61,6 +61,14 @@ def fly(
     return worst
 
 
+def moving_targets(
+    extent_m: float, most: int
+) -> st.SearchStrategy[list[tuple[float, float, float, float]]]:
+    """1 to `most` targets (x, y, vx, vy) within `extent_m` of the boat, up to 1.5 m/s."""
+    xy, speed = st.floats(-extent_m, extent_m), st.floats(-1.5, 1.5)
+    return st.lists(st.tuples(xy, xy, speed, speed), min_size=1, max_size=most)
+
+
 def turn_to(m: Manoeuvre, psi: float) -> float:
     """The turn manoeuvre m needs from heading psi (rad)."""
     assert m.course is not None
@@ -113,13 +121,7 @@ def test_a_target_crossing_where_the_boat_stops_fails_the_brake_but_not_an_escap
 @given(
     u=st.floats(-1.0, 3.0),
     psi=st.floats(-math.pi, math.pi),
-    targets=st.lists(
-        st.tuples(
-            st.floats(-30, 30), st.floats(-30, 30), st.floats(-1.5, 1.5), st.floats(-1.5, 1.5)
-        ),
-        min_size=1,
-        max_size=4,
-    ),
+    targets=moving_targets(30.0, 4),
 )
 def test_a_checked_manoeuvre_keeps_every_circle_long_after_its_horizon(
     u: float, psi: float, targets: list[tuple[float, float, float, float]]
@@ -169,13 +171,7 @@ def test_the_layer_takes_over_where_the_guard_once_let_two_targets_in() -> None:
     h=st.sampled_from([0.02, 0.05, 0.1]),
     a=st.tuples(st.floats(-1, 1), st.floats(-1, 1)),
     b=st.tuples(st.floats(-1, 1), st.floats(-1, 1)),
-    targets=st.lists(
-        st.tuples(
-            st.floats(-25, 25), st.floats(-25, 25), st.floats(-1.5, 1.5), st.floats(-1.5, 1.5)
-        ),
-        min_size=1,
-        max_size=3,
-    ),
+    targets=moving_targets(25.0, 3),
 )
 def test_one_period_of_another_input_moves_a_margin_by_at_most_the_declared_sensitivity(
     u: float,

@@ -3,7 +3,7 @@
 1. `cases`: the paper's Cases A and B for the rCBF controller (the paper's law and the
    robust mode) and the MPC-CBF baseline: compute, tracking error, min distance,
    saturation, and the compute ratio MPC-CBF / rCBF.
-2. `steps`: one controller step against the number of targets (1, 10, 100).
+2. `steps`: one controller step against the number of targets (1, 3, 10, 20, 100).
 3. `simulator`: offline simulation speed (simulated seconds per wall second).
 4. `service_loop`: the service's state → setpoint latency and CPU over loopback against
    the SITL.

@@ -16,6 +16,8 @@ TARGETS = {
     "compute_ratio_min": 100.0,
     "step_1_target_mean_us": 10.0,
     "step_100_targets_mean_us": 100.0,
+    "robust_step_3_targets_p99_us": 2000.0,
+    "robust_step_20_targets_p99_us": 10000.0,
     "offline_realtime_factor_min": 100.0,
     "loop_latency_p99_ms": 2.0,
     "loop_latency_p50_ms": 0.5,
@@ -71,7 +73,7 @@ def report(r: dict[str, Any]) -> str:
         )
     lines += ["", *ratio_lines, ""]
     lines += ["### 2. One controller step vs number of targets (µs, mean / p99)", ""]
-    counts = ["1", "10", "100"]
+    counts = ["1", "3", "10", "20", "100"]
     lines += ["| controller | " + " | ".join(f"{c} target(s)" for c in counts) + " |"]
     lines += ["|---|" + "---|" * len(counts)]
     for label, row in r["step_vs_targets"].items():
@@ -93,8 +95,16 @@ def report(r: dict[str, Any]) -> str:
         f"- rCBF (paper law), 100 targets: {_fmt(hundred and hundred['mean'], 1)} µs mean "
         f"(target ≤ {TARGETS['step_100_targets_mean_us']:g}: "
         f"{_verdict(None if hundred is None else hundred['mean'] <= TARGETS['step_100_targets_mean_us'])})",  # noqa: E501
-        "",
     ]
+    robust = r["step_vs_targets"].get("rCBF (robust)") or {}
+    for n in ("3", "20"):
+        cell, limit = robust.get(n), TARGETS[f"robust_step_{n}_targets_p99_us"]
+        lines.append(
+            f"- rCBF (robust, with the backup layer), {n} targets: "
+            f"{_fmt(cell and cell['p99'], 1)} µs p99 (target ≤ {limit:g}: "
+            f"{_verdict(None if cell is None else cell['p99'] <= limit)})"
+        )
+    lines.append("")
     o = r["offline_speed"]
     ok = o["realtime_factor"] >= TARGETS["offline_realtime_factor_min"]
     lines += [

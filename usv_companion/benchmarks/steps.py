@@ -1,4 +1,4 @@
-"""One controller step against the number of targets (1, 10, 100), on Case A's plan.
+"""One controller step against the number of targets (1, 3, 10, 20, 100), on Case A's plan.
 
 The MPC-CBF row times one solve (the step that solves; it holds between solves) with the
 NLP built beforehand, at 1 and 10 targets.
@@ -61,7 +61,9 @@ def time_steps(
 
 
 def step_scaling(
-    config_dir: Path = CONFIG_DIR, counts: tuple[int, ...] = (1, 10, 100), n_steps: int = 3000
+    config_dir: Path = CONFIG_DIR,
+    counts: tuple[int, ...] = (1, 3, 10, 20, 100),
+    n_steps: int = 3000,
 ) -> dict[str, Any]:
     """Per controller, mean and p99 of one step for each number of targets in `counts`,
     Case A's plan at its control rate (the MPC-CBF: one solve, every Ts, up to 10 targets);
