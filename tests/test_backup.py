@@ -197,3 +197,33 @@ def test_one_period_of_another_input_moves_a_margin_by_at_most_the_declared_sens
             continue  # well short of a half turn, where the side it turns to may flip
         after = check(P, CFG, s1, tau_a, moved, m, (*tau_b, h))
         assert after >= before - CFG.backup_sensitivity_mps * h
+
+
+def test_checks_are_skipped_only_while_the_margin_lasts(monkeypatch) -> None:
+    """With a sensitivity of 0 every step checks; with the default, steps skip while the
+    margin of the last check covers them (most of a run past a buoy 40 m ahead)."""
+    import usv_companion.control.controller as controller_module
+    from usv_companion.control.controller import Controller
+    from usv_companion.control.gains import Gains
+    from usv_companion.control.trajectory import LineTrajectory
+
+    calls: list[float] = []
+    real = controller_module.best
+
+    def counted(*args, **kwargs):  # type: ignore[no-untyped-def]
+        found = real(*args, **kwargs)
+        calls.append(found.margin)
+        return found
+
+    monkeypatch.setattr(controller_module, "best", counted)
+    buoy = TargetState(40.0, 2.0, 0.0, 0.0, 5.0)
+    h = 0.05
+    for k_sens, expect_all in ((0.0, True), (CFG.backup_sensitivity_mps, False)):
+        calls.clear()
+        cfg = SafetyConfig(backup_sensitivity_mps=k_sens)
+        ctrl = Controller(P, Gains(filter_start="command"), LineTrajectory(0, 0, 1.5, 0), cfg)
+        s = VesselState(0.0, 0.0, 0.0, 1.5, 0.0, 0.0)
+        for k in range(200):
+            out = ctrl.step(k * h, s, [buoy], h)
+            s = rk4_step(P, s, out.tau_x, out.tau_psi, h)
+        assert (len(calls) >= 200) == expect_all

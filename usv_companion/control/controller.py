@@ -273,7 +273,7 @@ class Controller:
         by as much."""
         p, cfg, fam = self.params, self.safety, self._family
         spend = cfg.backup_sensitivity_mps * h
-        if self._backup is not None and self._spare >= spend:
+        if spend > 0.0 and self._backup is not None and self._spare >= spend:
             self._spare -= spend
             return act, False, False
         lead = (act.tau_x, act.tau_psi, h)
