@@ -69,13 +69,6 @@ def moving_targets(
     return st.lists(st.tuples(xy, xy, speed, speed), min_size=1, max_size=most)
 
 
-def turn_to(m: Manoeuvre, psi: float) -> float:
-    """The turn manoeuvre m needs from heading psi (rad)."""
-    assert m.course is not None
-    axis = m.course + (0.0 if m.speed >= 0 else math.pi)
-    return math.atan2(math.sin(axis - psi), math.cos(axis - psi))
-
-
 def test_closest_approach_is_the_least_sampled_distance() -> None:
     rng = np.random.default_rng(3)
     t = np.linspace(0.0, 400.0, 400_001)
@@ -161,69 +154,3 @@ def test_the_layer_takes_over_where_the_guard_once_let_two_targets_in() -> None:
     res = run_scenario(spec, draw(spec, 6, 609), 6)
     assert res.series["backup"].sum() > 0
     assert res.min_clearance >= 0.0
-
-
-@settings(max_examples=60, deadline=None, suppress_health_check=[HealthCheck.too_slow])
-@given(
-    u=st.floats(-2.0, 3.0),
-    r=st.floats(-0.5, 0.5),
-    psi=st.floats(-math.pi, math.pi),
-    h=st.sampled_from([0.02, 0.05, 0.1]),
-    a=st.tuples(st.floats(-1, 1), st.floats(-1, 1)),
-    b=st.tuples(st.floats(-1, 1), st.floats(-1, 1)),
-    targets=moving_targets(25.0, 3),
-)
-def test_one_period_of_another_input_moves_a_margin_by_at_most_the_declared_sensitivity(
-    u: float,
-    r: float,
-    psi: float,
-    h: float,
-    a: tuple[float, float],
-    b: tuple[float, float],
-    targets: list[tuple[float, float, float, float]],
-) -> None:
-    """What lets the controller skip checks while a margin lasts: a manoeuvre checked after
-    input A for h, flown instead after A then another input B for h, loses at most
-    `backup_sensitivity_mps` x h of its margin."""
-    s = VesselState(0.0, 0.0, psi, u, 0.0, r)
-    circles = [TargetState(x, y, vx, vy, 5.0) for x, y, vx, vy in targets]
-    tau_a = (a[0] * P.tau_x_max_n * 0.5, a[1] * P.tau_psi_max_nm * 0.5)
-    tau_b = (b[0] * P.tau_x_max_n * 0.5, b[1] * P.tau_psi_max_nm * 0.5)
-    s1 = rk4_step(P, s, *tau_a, h)
-    moved = [tg._replace(x=tg.x + tg.vx * h, y=tg.y + tg.vy * h) for tg in circles]
-    for m in manoeuvres(CFG):
-        before = check(P, CFG, s, (0.0, 0.0), circles, m, (*tau_a, h))
-        if before < 0.0 or (m.course is not None and abs(turn_to(m, psi)) > math.radians(120)):
-            continue  # well short of a half turn, where the side it turns to may flip
-        after = check(P, CFG, s1, tau_a, moved, m, (*tau_b, h))
-        assert after >= before - CFG.backup_sensitivity_mps * h
-
-
-def test_checks_are_skipped_only_while_the_margin_lasts(monkeypatch) -> None:
-    """With a sensitivity of 0 every step checks; with the default, steps skip while the
-    margin of the last check covers them (most of a run past a buoy 40 m ahead)."""
-    import usv_companion.control.controller as controller_module
-    from usv_companion.control.controller import Controller
-    from usv_companion.control.gains import Gains
-    from usv_companion.control.trajectory import LineTrajectory
-
-    calls: list[float] = []
-    real = controller_module.best
-
-    def counted(*args, **kwargs):  # type: ignore[no-untyped-def]
-        found = real(*args, **kwargs)
-        calls.append(found.margin)
-        return found
-
-    monkeypatch.setattr(controller_module, "best", counted)
-    buoy = TargetState(40.0, 2.0, 0.0, 0.0, 5.0)
-    h = 0.05
-    for k_sens, expect_all in ((0.0, True), (CFG.backup_sensitivity_mps, False)):
-        calls.clear()
-        cfg = SafetyConfig(backup_sensitivity_mps=k_sens)
-        ctrl = Controller(P, Gains(filter_start="command"), LineTrajectory(0, 0, 1.5, 0), cfg)
-        s = VesselState(0.0, 0.0, 0.0, 1.5, 0.0, 0.0)
-        for k in range(200):
-            out = ctrl.step(k * h, s, [buoy], h)
-            s = rk4_step(P, s, out.tau_x, out.tau_psi, h)
-        assert (len(calls) >= 200) == expect_all

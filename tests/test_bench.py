@@ -27,7 +27,7 @@ def test_quick_bench_writes_json_and_prints_every_part(
     assert set(r) >= {"machine", "cases", "step_vs_targets", "offline_speed", "service_loop"}
     paper = r["cases"]["case_a"]["controllers"]["rCBF (paper law)"]
     assert paper["finite"] and paper["compute_ms_per_sim_s"] > 0
-    assert set(r["step_vs_targets"]["rCBF (paper law)"]) == {"1", "10", "100"}
+    assert set(r["step_vs_targets"]["rCBF (paper law)"]) == {"1", "3", "10", "20", "100"}
     assert r["offline_speed"]["realtime_factor"] > 0
     loop = r["service_loop"]
     assert loop["measured"] and loop["engaged"] and loop["setpoints"] > 0

@@ -152,7 +152,6 @@ class Controller:
         self._thrust = (0.0, 0.0)  # (tau_x, tau_psi) the thrusters give, through their lag
         self._astern = False
         self._backup: int | None = None  # the manoeuvre checked to follow the last command
-        self._spare = 0.0  # its margin beyond backup_accept_m, less what later periods spent
 
     def _start_filters(self, h: float, s: VesselState, first: float, second: float) -> None:
         """DSC channels: (u_c, v_c) for the paper's stage, (u_d, psi_d) for the robust one.
@@ -265,24 +264,15 @@ class Controller:
         """(actuation, backup, trapped): `act` if a manoeuvre is checked, with
         `backup_accept_m` to spare, after holding it for h; else the manoeuvre committed to
         at the last step, re-checked from here, or one checked from here if it no longer
-        is (`trapped` when none is: the committed one is flown).
-
-        A period of any other input moves a manoeuvre's margin by at most
-        `backup_sensitivity_mps` x h (tested): while the margin found at the last check
-        has that much more to spare, `act` is sent without a new one, and the spare shrinks
-        by as much."""
+        is (`trapped` when none is: the committed one is flown). Every step is checked: a
+        margin is not Lipschitz in the input of one period (the check's early stop and
+        sampling move it by up to a metre), so no step may lean on the last one's."""
         p, cfg, fam = self.params, self.safety, self._family
-        spend = cfg.backup_sensitivity_mps * h
-        if spend > 0.0 and self._backup is not None and self._spare >= spend:
-            self._spare -= spend
-            return act, False, False
         lead = (act.tau_x, act.tau_psi, h)
         found = best(p, cfg, s, self._thrust, circles, fam, lead, cfg.backup_accept_m)
         if found.margin >= cfg.backup_accept_m:
             self._backup = found.index
-            self._spare = found.margin - cfg.backup_accept_m
             return act, False, False
-        self._spare = 0.0
         j = self._backup
         if j is None or check(p, cfg, s, self._thrust, circles, fam[j]) < 0.0:
             again = best(p, cfg, s, self._thrust, circles, fam)

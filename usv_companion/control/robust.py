@@ -146,11 +146,6 @@ class SafetyConfig:
         "this to spare (noise and mismatch then eat the spare, not the circle)", unit="m",
         ge=0, le=2,
     )  # fmt: skip
-    backup_sensitivity_mps: float = spec(
-        25.0, doc="robust: bound on how much one period of another input moves a checked "
-        "manoeuvre's margin, per second of period (skips checks while the margin lasts)",
-        unit="m/s", ge=0,
-    )  # fmt: skip
     backup_growth_mps: float = spec(
         0.05, doc="robust: a manoeuvre predicted t s ahead must clear each circle by this "
         "times t more (the model's error growth)", unit="m/s", ge=0, le=1,
