@@ -38,7 +38,7 @@ from dataclasses import replace
 from functools import lru_cache
 from typing import NamedTuple
 
-from usv_companion.control.allocation import actuate
+from usv_companion.control.allocation import Actuation, actuate
 from usv_companion.control.barrier import TargetState
 from usv_companion.control.robust import SafetyConfig, heading_stage
 from usv_companion.model import VesselParams, VesselState, derivative, wrap_angle
@@ -91,15 +91,34 @@ def backup_circles(cfg: SafetyConfig, targets: Sequence[TargetState]) -> list[Ta
     ]
 
 
-def manoeuvre_input(
-    p: VesselParams, cfg: SafetyConfig, m: Manoeuvre, s: VesselState
-) -> tuple[float, float]:
-    """(tau_x, tau_psi) of manoeuvre `m` at state `s`, within the actuator limits (a
-    brake demands the present heading: it damps the yaw rate)."""
-    psi_d = s.psi if m.course is None else m.course + (0.0 if m.speed >= 0 else math.pi)
-    tau_x, tau_psi = heading_stage(p, _flying(cfg), s, m.speed, 0.0, psi_d, 0.0)
-    act = actuate(p, tau_x, tau_psi)
-    return act.tau_x, act.tau_psi
+def _axis(m: Manoeuvre) -> float | None:
+    """The heading (rad) manoeuvre `m` holds its bow on: its course, or the reverse stern
+    first; None for a brake."""
+    if m.course is None:
+        return None
+    return m.course + (0.0 if m.speed >= 0 else math.pi)
+
+
+def _fly(
+    p: VesselParams,
+    fly: SafetyConfig,
+    m: Manoeuvre,
+    s: VesselState,
+    accel: tuple[float, float, float] | None = None,
+) -> Actuation:
+    """The actuation of manoeuvre `m` at `s` by the heading stage with settings `fly`
+    (`_flying`); `accel` the unforced accelerations at `s` when the caller has them."""
+    axis = _axis(m)
+    tau_x, tau_psi = heading_stage(
+        p, fly, s, m.speed, 0.0, s.psi if axis is None else axis, 0.0, accel
+    )
+    return actuate(p, tau_x, tau_psi)
+
+
+def manoeuvre_input(p: VesselParams, cfg: SafetyConfig, m: Manoeuvre, s: VesselState) -> Actuation:
+    """The actuation of manoeuvre `m` at state `s`, within the actuator limits (a brake
+    demands the present heading: it damps the yaw rate)."""
+    return _fly(p, _flying(cfg), m, s)
 
 
 def _closest_approach(px: float, py: float, vx: float, vy: float) -> float:
@@ -159,8 +178,8 @@ def check(
     t = 0.0
     worst = min((math.hypot(x - tg.x, y - tg.y) - tg.radius for tg in circles), default=math.inf)
     steps = math.ceil(cfg.backup_horizon_s / dt)
-    psi_d = None if m.course is None else m.course + (0.0 if m.speed >= 0 else math.pi)
-    if psi_d is not None and abs(wrap_angle(psi_d - psi)) > _MAX_TURN:
+    axis = _axis(m)
+    if axis is not None and abs(wrap_angle(axis - psi)) > _MAX_TURN:
         return -math.inf  # the way the boat turns would flip with noise: not a certificate
     for i in range(-1 if lead is not None else 0, steps):
         here = VesselState(x, y, psi, u, v, r)
@@ -169,10 +188,7 @@ def check(
             assert lead is not None
             cx, cp, step = lead
         else:
-            tx, tp = heading_stage(
-                p, fly, here, m.speed, 0.0, psi if psi_d is None else psi_d, 0.0, free[3:]
-            )
-            act = actuate(p, tx, tp)
+            act = _fly(p, fly, m, here, free[3:])
             cx, cp, step = act.tau_x, act.tau_psi, dt
         w = 1.0 - math.exp(-step / lag) if lag > 0 else 1.0
         zx += (cx - zx) * w
@@ -201,9 +217,9 @@ def _residual(m: Manoeuvre, psi: float, u: float, v: float, r: float) -> float:
     """How far the boat is from holding the manoeuvre's velocity (m/s): the velocity
     error in the body frame, plus the speed times the heading still to turn and the
     turn the yaw rate still sweeps (|r| x `_SETTLE_TIME_S`)."""
-    if m.course is None:
+    axis = _axis(m)
+    if axis is None:
         return math.hypot(u, v)
-    axis = m.course + (0.0 if m.speed >= 0 else math.pi)
     turn = abs(wrap_angle(axis - psi)) + abs(r) * _SETTLE_TIME_S
     return math.hypot(u - m.speed, v) + abs(m.speed) * turn
 
@@ -254,9 +270,8 @@ def best(
     the one with the largest margin."""
 
     def turn(m: Manoeuvre) -> float:  # -cos of the turn: in the order of the turn's size
-        if m.course is None:
-            return -2.0
-        return -math.cos(m.course - s.psi) * (1.0 if m.speed >= 0 else -1.0)
+        axis = _axis(m)
+        return -2.0 if axis is None else -math.cos(axis - s.psi)
 
     order = sorted(range(len(family)), key=lambda i: turn(family[i]))
     top = Check(-math.inf, order[0])

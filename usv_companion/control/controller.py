@@ -189,7 +189,7 @@ class Controller:
         if robust:
             if cfg.predict_delay:
                 s, targets = predict(p, s, targets, self._thrust, age)
-            circles = backup_circles(cfg, targets)
+            circles = backup_circles(cfg, targets) if cfg.backup else []
             guard_targets, targets = radii(cfg, s, targets)
         d = self.trajectory.sample(t)
         ex, ey, cmd_vx, cmd_vy = tracking_command(g, s.x, s.y, d)
@@ -247,7 +247,7 @@ class Controller:
                     act = actuate(p, gr.tau_x, gr.tau_psi)
             outpaced = is_outpaced(s, targets, math.hypot(d.vx, d.vy))
         backup = trapped = False
-        if robust and cfg.backup and circles:
+        if robust and circles:
             act, backup, trapped = self._gatekeeper(s, circles, act, h)
         self._thrust = (  # the exact first-order lag over one period, in (tau_x, tau_psi)
             act.tau_x + (self._thrust[0] - act.tau_x) * (1.0 - lag_weight),
@@ -281,5 +281,4 @@ class Controller:
             trapped = again.margin < 0.0
         else:
             trapped = False
-        tau = manoeuvre_input(p, cfg, fam[j], s)
-        return actuate(p, *tau), True, trapped
+        return manoeuvre_input(p, cfg, fam[j], s), True, trapped
