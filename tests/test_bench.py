@@ -105,3 +105,33 @@ def test_setpoint_timer_times_setpoints_from_state_and_call_while_recording() ->
     assert timer.latency_ns == [50, 320]
     assert timer.processing_ns == [50, 20]
     assert timer.controller_ns == [30, 10]
+
+
+def test_profile_parts_split_the_event_loops_cpu_without_counting_twice() -> None:
+    from types import SimpleNamespace
+
+    from usv_companion.benchmarks.service_loop import IDLE_FUNCTION, profile_parts
+
+    def entry(tt: float, ct: float) -> tuple[int, int, float, float, dict]:
+        return (1, 1, tt, ct, {})
+
+    root = "/x/usv_companion/"
+    stats = SimpleNamespace(stats={
+        ("~", 0, IDLE_FUNCTION): entry(9.0, 9.0),  # the wait: not CPU
+        (root + "control/controller.py", 174, "step"): entry(0.1, 0.3),
+        (root + "control/backup.py", 258, "best"): entry(0.05, 0.1),
+        (root + "mavlink/wire.py", 101, "decode"): entry(0.05, 0.2),
+        (root + "mavlink/session.py", 251, "receive"): entry(0.1, 0.1),
+        (root + "mavlink/session.py", 506, "timer"): entry(0.0, 0.5),  # holds the controller
+        (root + "mavlink/transport.py", 82, "send"): entry(0.05, 0.1),
+        ("/lib/asyncio/base_events.py", 1845, "_run_once"): entry(0.65, 10.0),
+    })  # fmt: skip
+    p = profile_parts(stats)  # type: ignore[arg-type]
+    assert p["cpu_s"] == 1.0  # every tottime but the wait's
+    parts = {q["part"].split(" (")[0].split(",")[0]: q["s"] for q in p["parts"]}
+    assert parts["the controller's step"] == 0.3
+    assert parts["the session's `timer`"] == 0.2  # 0.5 less the controller's 0.3
+    # the rest: 1.0 - 0.3 - 0.2 - 0.1 - 0.2 - 0.1 (the backup is within the controller)
+    assert parts["the event loop"] == pytest.approx(0.1)
+    shares = [q["share"] for q in p["parts"] if "of which" not in q["part"]]
+    assert sum(shares) == pytest.approx(1.0)

@@ -146,6 +146,31 @@ def test_a_used_message_with_a_bad_signature_is_still_refused() -> None:
     assert len(rejected) == 1 and rejected[0].startswith("signing:")
 
 
+def test_a_framed_packet_decodes_as_pymavlinks_parser_decodes_it() -> None:
+    key = bytes(range(32))
+    for signing in (None, Signing(key)):
+        att = _packets(signing)[0]
+        direct = Wire(0, 0, Signing(key) if signing else None, wanted=RECEIVED_IDS)
+        parsed = mavlink.MAVLink(None)
+        parsed.robust_parsing = True
+        (a,) = direct.decode(att, datagram=True)
+        (b,) = parsed.parse_buffer(att)
+        assert a.to_dict() == b.to_dict()
+        assert bytes(a.get_msgbuf()) == bytes(b.get_msgbuf()) == att
+        assert (a.get_srcSystem(), a.get_seq(), a.get_signed()) == (
+            b.get_srcSystem(), b.get_seq(), b.get_signed())  # fmt: skip
+    # an unknown incompat flag, or a length byte that does not match, is refused
+    rejected: list[str] = []
+    wire = Wire(0, 0, on_reject=rejected.append, wanted=RECEIVED_IDS)
+    flagged = bytearray(_packets()[0])
+    flagged[2] |= 0x02
+    assert wire.decode(bytes(flagged), datagram=True) == []
+    short = bytearray(_packets()[0])
+    short[1] -= 1  # frames as a shorter packet: the rest does not frame, nothing decodes
+    assert [m for m in wire.decode(bytes(short), datagram=True) if not isinstance(m, bytes)] == []
+    assert rejected[0] == BAD_PACKET and len(rejected) >= 2
+
+
 def test_the_soak_clock_keeps_the_simulated_time_of_the_sitl() -> None:
     wall = [0.0]
     clock = ServiceClock(10.0, follow=True, monotonic=lambda: wall[0])

@@ -118,6 +118,7 @@ def report(r: dict[str, Any]) -> str:
         "",
         *_service_lines(r["service_loop"]),
         "",
+        *_profile_lines(r.get("service_profile")),
         "### 5. Campaign throughput",
         "",
         *_campaign_lines(r["campaign"]),
@@ -206,6 +207,24 @@ def _service_lines(s: dict[str, Any]) -> list[str]:
     ]
 
 
+def _profile_lines(p: dict[str, Any] | None) -> list[str]:
+    if p is None:
+        return []
+    if not p["measured"]:
+        return [f"Profile: {p['note']}", ""]
+    lines = [
+        f"Where the CPU goes: cProfile of a second run, {p['seconds']:g} s engaged; of "
+        f"{p['cpu_s']:g} s of CPU on the event loop (all but its wait in epoll; cProfile "
+        "slows Python calls, so read the shares):",
+        "",
+        "| part | s | share |",
+        "|---|---|---|",
+    ]
+    lines += [f"| {q['part']} | {q['s']:.3f} | {100 * (q['share'] or 0):.0f} % |"
+              for q in p["parts"]]  # fmt: skip
+    return [*lines, ""]
+
+
 def machine_lines(info: dict[str, Any]) -> str:
     """The machine block of the report."""
     return "\n".join(f"- {k}: {v}" for k, v in info.items())
@@ -242,42 +261,36 @@ offline simulator, divided by the simulated time; the min distance is checked at
   derivatives and IPOPT, warm-started, solves it in about 3 ms. It solves at 5 Hz while
   the rCBF controller steps at 50 Hz, so per simulated second the gap is ten times smaller
   than per control update (one solve against one step): the figures of section 1.
-- Loop latency and CPU (section 4): the step now runs when the state arrives, so state
-  arrival → setpoint is the step's own time. Most of that time, and most of the CPU, is the
-  controller's step (`controller.step`, shown apart): its backup layer simulates the
-  escape manoeuvres with the model (`control/backup.py`, about 1 ms a step here), which is
-  the controller's to make cheaper (fewer or shorter checks, or checked every few steps),
-  not the loop's. The rows without the controller are the service's own figures.
+- Loop latency and CPU (section 4): the step runs when the state arrives, so state
+  arrival → setpoint is the step's own time, and the service's CPU is its work on the
+  messages and the step. Where the targets are missed, the profile under section 4 says why:
+  about a quarter is the controller's step (shown apart, the controller's to make cheaper),
+  and the rest is Python spread thin: the event loop's wake-ups (one per datagram: the SITL
+  sends GLOBAL_POSITION_INT and ATTITUDE in datagrams of their
+  own at 40 Hz, Rover's cap of 0.8 × its 50 Hz loop, so two wake-ups and two decodes a step),
+  pymavlink's decode of those two messages (already framed from the header and decoded
+  without pymavlink's byte-wise parser), the session's housekeeping each step, and the pack
+  and send of the setpoint. No one part holds the missing share. What would: a compiled
+  event loop (uvloop) and a compiled MAVLink codec, which the core's three dependencies
+  exclude; or one state message instead of two (the autopilot's link batching them into one
+  datagram, or a single message carrying position and attitude). On a Raspberry Pi,
+  section 6 shows the same loop under a quarter of a core.
 - The machine is shared (see the load average): p99 figures and the 2-worker campaign
   suffer most from other work on the two cores; a p99 of a few ms is a scheduling delay of
   the process, not work.
 
-## Where the time goes (profile)
+## What issue 16 changed in the loop
 
-cProfile of the service in the section-4 run (15 s engaged, and the start), at 50 Hz
-against the SITL, with the loop as it was before issue 16 (its own 50 Hz timer, a task per
-period, every packet decoded), on this machine while it was otherwise idle (load 0.7).
-cProfile makes Python calls slower, so read the shares. Of 3.4 s of CPU in the event loop
-(all but its wait in epoll):
-
-| where | s | share |
-|---|---|---|
-| the controller's step (`controller.step`) | 1.47 | 43 % |
-| of which the backup layer's check (`control/backup.py`) | 1.18 | 35 % |
-| the rest of the session's tick (housekeeping, engagement, the row) | 0.33 | 10 % |
-| receiving: framing, pymavlink decode, the tlog, the session's `receive` | 0.52 | 15 % |
-| sending: pack, tlog, `sendto` | 0.27 | 8 % |
-| asyncio's per-period `wait_for` (a task each period) | 0.18 | 5 % |
-| the rest of the event loop | 0.6 | 18 % |
-
-So the controller costs most; pymavlink on both paths next; the per-period task and the
-decoding of unused messages, which issue 16 names, are a fifth together. What changed: the
-step runs when a complete new state has arrived (`mavlink.session`: the wait for the
-timer, up to a period, is gone; a timer steps for a late state); one timer callback
-(`loop.call_at`) replaces the task per period; a datagram's packets are framed from their
-headers and those the session does not use are logged without being decoded (the SITL
-streams mostly what the session uses, so here that saves little; ArduPilot's default
-streams, SYS_STATUS, VFR_HUD, GPS_RAW_INT and more, it saves decoding).
+Before it, the loop ran on its own 50 Hz timer, a task per period, every packet decoded
+through pymavlink's byte-wise parser; a cProfile then gave the controller 43 % of the
+event loop's CPU, receiving 15 %, sending 8 %, asyncio's per-period `wait_for` 5 %, the
+rest of the event loop 18 %. Now the step runs when a complete new state has arrived
+(`mavlink.session`: the wait for the timer, up to a period, is gone; a timer steps for a
+late state); one timer callback (`loop.call_at`) replaces the task per period; a
+datagram's packets are framed from their headers, those the session does not use are
+logged without being decoded, and those it uses are decoded by pymavlink's
+`MAVLink.decode` directly, skipping its byte-wise parser (ArduPilot's default streams,
+SYS_STATUS, VFR_HUD, GPS_RAW_INT and more, are then not decoded at all).
 
 ## Notes
 

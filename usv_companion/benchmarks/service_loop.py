@@ -9,11 +9,18 @@ Both are timed through the service's public `probe` hook
 sample, through the service's `observers`) is shown apart: the latency without it, and its
 share of the CPU. CPU: this process's CPU time over wall time while engaged (the service is
 all it runs then).
+
+`service_profile` runs the same loop under cProfile while engaged and splits the CPU of the
+event loop (all but its wait in epoll) by where it goes (`PROFILE_PARTS`, each the
+cumulative time of one function): cProfile slows Python calls, so its shares are the
+figures, not its seconds.
 """
 
 from __future__ import annotations
 
 import asyncio
+import cProfile
+import pstats
 import subprocess
 import time
 from collections.abc import Callable
@@ -34,6 +41,21 @@ from usv_companion.service import Service
 STATE_IDS = frozenset({mav.MAVLINK_MSG_ID_GLOBAL_POSITION_INT, mav.MAVLINK_MSG_ID_ATTITUDE})
 #: The setpoint whose send ends it.
 SETPOINT_ID = mav.MAVLINK_MSG_ID_RC_CHANNELS_OVERRIDE
+#: Where the service's CPU goes: (part, file, function) whose cumulative time is the part's.
+#: The session's timer holds the controller's step, which is shown apart and taken out of it.
+PROFILE_PARTS = (
+    ("the controller's step (`Controller.step`)", "usv_companion/control/controller.py", "step"),
+    ("of which the backup layer (`backup.best`)", "usv_companion/control/backup.py", "best"),
+    ("decoding (`Wire.decode`: framing, pymavlink, signature)", "usv_companion/mavlink/wire.py",
+     "decode"),
+    ("the session's `receive`", "usv_companion/mavlink/session.py", "receive"),
+    ("the session's `timer`, without the controller's step", "usv_companion/mavlink/session.py",
+     "timer"),
+    ("sending (`Transport.send`: pack, tlog, sendto)", "usv_companion/mavlink/transport.py",
+     "send"),
+)  # fmt: skip
+#: The event loop's wait, not work.
+IDLE_FUNCTION = "<method 'poll' of 'select.epoll' objects>"
 
 
 class SetpointTimer:
@@ -95,10 +117,11 @@ def service_loop(
     config_dir: Path = CONFIG_DIR,
     seconds: float = 10.0,
     on_sitl: Callable[[subprocess.Popen], None] | None = None,
+    profiler: cProfile.Profile | None = None,
 ) -> dict[str, Any]:
     """Latency, processing (ms, p50 / p99) and CPU of the service over `seconds` engaged;
     `measured` is False, with a note, where the run could not be made. `on_sitl` is called
-    with the SITL's process once it runs."""
+    with the SITL's process once it runs; `profiler` is enabled while engaged."""
     path = config_dir / "case_b.yaml"
     m = mission_variant(path, {})
     assert m is not None
@@ -129,9 +152,13 @@ def service_loop(
             await engage(svc, pilot)
             await asyncio.sleep(0.5)  # settle the streams
             timer.recording = True
+            if profiler is not None:
+                profiler.enable()
             w0, c0 = time.perf_counter(), time.process_time()
             await asyncio.sleep(seconds)
             w1, c1 = time.perf_counter(), time.process_time()
+            if profiler is not None:
+                profiler.disable()
             timer.recording = False
             engaged = svc.session.phase == "engaged"
             left = "" if engaged else svc.session.fault or svc.session.waiting or "released"
@@ -167,6 +194,40 @@ def service_loop(
         "cpu_percent": round(100.0 * cpu / wall, 2),
         "controller_cpu_percent": round(100.0 * float(ctrl_ms.sum()) / 1e3 / wall, 2),
         "note": "" if engaged else f"not measured (the service stopped driving: {left})",
+    }
+
+
+def service_profile(config_dir: Path = CONFIG_DIR, seconds: float = 10.0) -> dict[str, Any]:
+    """The service loop under cProfile: `profile_parts` of `seconds` engaged."""
+    profiler = cProfile.Profile()
+    loop = service_loop(config_dir, seconds, profiler=profiler)
+    if not loop["measured"]:
+        return {"measured": False, "note": loop["note"]}
+    return {"measured": True, "seconds": loop["seconds"], **profile_parts(pstats.Stats(profiler))}
+
+
+def profile_parts(stats: pstats.Stats) -> dict[str, Any]:
+    """The CPU of a profile (all but `IDLE_FUNCTION`), s, and each of `PROFILE_PARTS` (s and
+    share), the session's timer without the controller, then the rest (the event loop, the
+    service's callbacks and dispatch)."""
+    table: dict[Any, Any] = stats.stats  # type: ignore[attr-defined]
+    cpu = sum(tt for (_, _, name), (_, _, tt, _, _) in table.items() if name != IDLE_FUNCTION)
+    cum = {part: 0.0 for part, _, _ in PROFILE_PARTS}
+    for (path, _, name), (_, _, _, ct, _) in table.items():
+        for part, suffix, function in PROFILE_PARTS:
+            if name == function and path.replace("\\", "/").endswith(suffix):
+                cum[part] += ct
+    (controller, _, _), (backup, _, _), _, _, (timer, _, _), _ = PROFILE_PARTS
+    cum[timer] = max(0.0, cum[timer] - cum[controller])
+    cum["the event loop, the service's callbacks and dispatch"] = max(
+        0.0, cpu - sum(v for k, v in cum.items() if k != backup)
+    )
+    return {
+        "cpu_s": round(cpu, 3),
+        "parts": [
+            {"part": k, "s": round(v, 3), "share": round(v / cpu, 3) if cpu else None}
+            for k, v in cum.items()
+        ],
     }
 
 

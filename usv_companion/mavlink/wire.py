@@ -5,10 +5,12 @@ received bytes into messages, dropping what does not parse and, when signing is 
 `Signing.check` rejects. Every rejection is reported by reason to `on_reject`.
 
 With `wanted` (a set of message ids), a datagram's packets are framed here first, from
-their headers (`frames`), and only those with a wanted id go to pymavlink's decoder (which
-checks their CRC, then `Signing.check` their signature); the others are handed back as raw
-bytes, unchecked, for the log. Bytes that do not frame as a whole packet go to the decoder
-as before. A byte stream (serial, TCP) is decoded whole.
+their headers (`frames`), and only those with a wanted id are decoded, each by pymavlink's
+`MAVLink.decode` directly (which checks its length and CRC; its byte-wise parser, which a
+framed packet does not need, is skipped), then `Signing.check` checks its signature; the
+others are handed back as raw bytes, unchecked, for the log. Bytes that do not frame as a
+whole packet go to the byte-wise parser as before. A byte stream (serial, TCP) is parsed
+whole.
 """
 
 from __future__ import annotations
@@ -28,6 +30,9 @@ BAD_PACKET = "undecodable packet"
 
 #: MAVLink 2: header (magic, len, incompat, compat, seq, sys, comp, id x 3), CRC, signature.
 V2_HEADER, V1_HEADER, CRC_LEN, SIGNATURE_LEN = 10, 6, 2, 13
+#: The one MAVLink 2 incompat flag defined (signed); a packet with any other is refused, as
+#: pymavlink's parser refuses it.
+SIGNED_FLAG = 0x01
 
 
 def _ignore(reason: str) -> None:
@@ -105,8 +110,20 @@ class Wire:
         packets, rest = frames(data)
         out: list[Any] = []
         for msg_id, packet in packets:
-            out += self._decode(packet, True) if msg_id in self.wanted else [packet]
+            out += self._decode_packet(packet) if msg_id in self.wanted else [packet]
         return out + (self._decode(rest, True) if rest else [])
+
+    def _decode_packet(self, packet: bytes) -> list[Any]:
+        """One framed packet: pymavlink's `decode` (no byte-wise parsing), then `_accept`."""
+        if packet[0] == 0xFD and packet[2] & ~SIGNED_FLAG:
+            self.on_reject(BAD_PACKET)
+            return []
+        try:
+            msg = self.parser.decode(bytearray(packet))
+        except Exception:  # pymavlink raises more than MAVError on hostile bytes
+            self.on_reject(BAD_PACKET)
+            return []
+        return self._accept([msg])
 
     def _decode(self, data: bytes, datagram: bool) -> list[Any]:
         try:
@@ -118,6 +135,10 @@ class Wire:
         if datagram and self.parser.buf_len() > 0:
             self._restart()
             self.on_reject(BAD_PACKET)
+        return self._accept(msgs)
+
+    def _accept(self, msgs: list[Any]) -> list[Any]:
+        """The decoded messages that are not bad data and pass the signature check."""
         out = []
         for msg in msgs:
             if msg.get_type() == "BAD_DATA":
