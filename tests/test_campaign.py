@@ -13,6 +13,7 @@ from usv_companion.campaign import CampaignSpec, draw, scenario_row
 from usv_companion.commands.campaign import load_spec, run_campaign
 
 SPEC_FILE = Path(__file__).resolve().parents[1] / "config" / "campaign.yaml"
+CROWDED_FILE = SPEC_FILE.with_name("campaign-crowded.yaml")
 
 
 @pytest.fixture(scope="module")
@@ -48,6 +49,23 @@ def test_drawn_scenarios_stay_in_the_spec_ranges(spec: CampaignSpec) -> None:
         plan = sc.trajectory.sample(spec.encounter_s)
         limit = max(map(abs, spec.offset_m)) + 1e-9
         assert math.hypot(first.x - plan.x, first.y - plan.y) <= limit
+
+
+def test_every_slow_curved_plan_of_the_crowded_spec_can_be_drawn() -> None:
+    crowded = load_spec(str(CROWDED_FILE))
+    # a 0.303 m/s plan meets its corner 7.6 m after the start: too short a first leg for the
+    # 8 m corner of an 88-degree turn (seed 2 #71 once stopped the campaign); it turns tighter
+    sc = draw(crowded, 2, 71)
+    d = sc.description
+    speed, turn = d["plan_speed_mps"], math.radians(d["turn_deg"])
+    assert d["plan"] == "curved" and speed * crowded.encounter_s < 8.0 * math.tan(abs(turn) / 2)
+    before, after = sc.trajectory.sample(0.0), sc.trajectory.sample(crowded.encounter_s + 20.0)
+    for p in (before, after):
+        assert math.hypot(p.vx, p.vy) == pytest.approx(speed, abs=5e-4)  # speed rounded
+    course = math.atan2(after.vy, after.vx) - math.atan2(before.vy, before.vx)
+    assert math.remainder(course - turn, math.tau) == pytest.approx(0.0, abs=2e-3)
+    for i in range(600):
+        draw(crowded, 2, i)
 
 
 def test_small_campaign_keeps_r_min_in_every_covered_scenario(spec: CampaignSpec) -> None:

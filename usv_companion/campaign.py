@@ -106,6 +106,11 @@ class Scenario(NamedTuple):
     description: dict[str, Any]
 
 
+#: Corner radius of a curved plan, m: smaller only where the first leg (plan speed times
+#: `encounter_s`) is too short to hold a corner of this radius.
+TURN_RADIUS_M = 8.0
+
+
 def _unit(angle: float) -> tuple[float, float]:
     return math.cos(angle), math.sin(angle)
 
@@ -125,8 +130,9 @@ def draw(spec_: CampaignSpec, seed: int, index: int) -> Scenario:
         out_x, out_y = _unit(heading + turn)
         leg = speed * (tc + spec_.after_s) + 20.0
         start = (meet[0] - hx * speed * tc, meet[1] - hy * speed * tc)
+        radius = min(TURN_RADIUS_M, speed * tc / math.tan(abs(turn) / 2.0))
         traj: Trajectory = waypoint_path(
-            [start, meet, (meet[0] + out_x * leg, meet[1] + out_y * leg)], 8.0, speed
+            [start, meet, (meet[0] + out_x * leg, meet[1] + out_y * leg)], radius, speed
         )
     else:
         turn = 0.0
