@@ -2,9 +2,12 @@
 
 The receive path feeds the session each message as it is decoded, and calls `Session.timer`
 at once when `Session.next_step_s()` has come: the step follows a complete new vehicle
-state. One timer (an event-loop callback, `loop.call_at`, no task per period) calls it when
-`next_step_s()` comes otherwise (a state that waited for the minimum spacing, or the
-watchdog's step for a late one), and runs again at least a period after it ran. Times are
+state, and the timer is then set again from that step. One timer (an event-loop callback,
+`loop.call_at`, no task per period) calls it when `next_step_s()` comes otherwise (a state
+that waited for the minimum spacing, or the watchdog's step for a late one), and runs again
+at least a period after it ran; while states come on time it does not run at all, except
+for the systemd keep-alive when one is due (each wake-up of the event loop costs more CPU
+than the work it does). Times are
 the service's clock (`service_clock.ServiceClock`: whole microseconds, scaled by
 `time_scale`; with `follow_clock`, the SITL's simulated time). Then the shutdown path
 (neutral, release, flush). All decisions are the session's; this module only moves
@@ -71,6 +74,9 @@ start of its callback, and only by a punctual one: a callback that runs more tha
 starved loop stops the keep-alives and systemd restarts the process. Until READY the same
 callbacks also send `EXTEND_TIMEOUT_USEC=$WATCHDOG_USEC` (without a watchdog: 15 s every
 `EXTEND_INTERVAL_S`): waiting for the autopilot is not a start-up timeout, a hung loop is.
+The timer is set for the next keep-alive when that comes before the next step's due time.
+Its lateness counts from its due time and from the previous step or callback, whichever
+path ran it; a step on a state that comes after the timer was due counts as the timer's.
 """
 
 from __future__ import annotations
@@ -249,7 +255,7 @@ class Service:
         self._timer: asyncio.TimerHandle | None = None
         self._armed_s = math.inf  # when the timer is due, service clock
         self._armed_wall = 0.0  # and on the event loop's clock
-        self._fired_wall = math.inf  # when the timer last ran, event loop's clock
+        self._served_wall = math.inf  # the last step or timer callback, event loop's clock
         self._notify: Notifier | None = None
 
     # ------------------------------------------------------------ plumbing
@@ -355,8 +361,10 @@ class Service:
         now = self._call_us / 1e6
         self._dispatch(self.session.receive(msg, now))
         due = self.session.next_step_s()
-        if due <= now + DUE_SLACK_S:  # a new state: step now
+        if due <= now + DUE_SLACK_S:  # a new state: step now, and the timer waits from it
+            self._lateness(asyncio.get_running_loop().time())
             self._timer_call()
+            self._arm()
         elif due < self._armed_s:
             self._arm()
 
@@ -444,22 +452,32 @@ class Service:
         self._armed_s = due = self.session.next_step_s()
         ahead = (due - self.clock.now()) / self.clock.scale if math.isfinite(due) else 0.0
         self._armed_wall = loop.time() + (max(min_wait_s, ahead) if min_wait_s else ahead)
+        if self._keepalive_pending():  # loop.time() is time.monotonic(), the keep-alive's
+            keepalive = max(self._next_keepalive, loop.time() + min_wait_s)
+            self._armed_wall = min(self._armed_wall, keepalive)
         self._timer = loop.call_at(self._armed_wall, self._on_timer)
 
-    def _on_timer(self) -> None:
-        self._timer = None
-        h, wall = self.session.h, asyncio.get_running_loop().time()
-        # late after its due time, or too long after the previous callback (a due time
-        # already past when armed is met at once, however long the loop was starved)
+    def _lateness(self, wall: float) -> bool:
+        """Record how late the timer's work is at `wall` (event loop's clock): after the
+        timer's due time, or too long after the previous step or callback (a due time
+        already past when armed is met at once, however long the loop was starved); whether
+        that is more than `WATCHDOG_LATE_PERIODS`."""
+        h = self.session.h
         late_s = self.clock.scale * max(
             wall - self._armed_wall,
-            wall - self._fired_wall - WATCHDOG_PERIODS * h / self.clock.scale,
+            wall - self._served_wall - WATCHDOG_PERIODS * h / self.clock.scale,
         )
-        self._fired_wall = wall
+        self._served_wall = wall
         self.max_late_s = max(self.max_late_s, late_s)
         late = late_s > WATCHDOG_LATE_PERIODS * h
         if late:
             self.late_ticks += 1
+        return late
+
+    def _on_timer(self) -> None:
+        self._timer = None
+        h = self.session.h
+        late = self._lateness(asyncio.get_running_loop().time())
         if self._notify is not None:
             self._keepalive(self._notify, late)
         if self.probe is not None:
@@ -469,6 +487,16 @@ class Service:
         # next when due; when nothing was (the step ran on a state meanwhile, or the clock
         # is held), not sooner than a period from now
         self._arm(IDLE_WAIT_PERIODS * h / self.clock.scale)
+
+    def _keepalive_pending(self) -> bool:
+        """Whether `_keepalive` has more to send: WATCHDOG=1 under a watchdog, else
+        EXTEND_TIMEOUT_USEC until READY."""
+        n = self._notify
+        if n is None:
+            return False
+        return (n.watchdog_interval_s is not None and n.watchdog_usec is not None) or (
+            not self._ready_sent
+        )
 
     def _keepalive(self, notifier: Notifier, late: bool) -> None:
         """WATCHDOG=1 (and EXTEND_TIMEOUT_USEC until READY) when due, from a punctual tick;

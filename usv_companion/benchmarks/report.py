@@ -286,11 +286,13 @@ through pymavlink's byte-wise parser; a cProfile then gave the controller 43 % o
 event loop's CPU, receiving 15 %, sending 8 %, asyncio's per-period `wait_for` 5 %, the
 rest of the event loop 18 %. Now the step runs when a complete new state has arrived
 (`mavlink.session`: the wait for the timer, up to a period, is gone; a timer steps for a
-late state); one timer callback (`loop.call_at`) replaces the task per period; a
-datagram's packets are framed from their headers, those the session does not use are
-logged without being decoded, and those it uses are decoded by pymavlink's
-`MAVLink.decode` directly, skipping its byte-wise parser (ArduPilot's default streams,
-SYS_STATUS, VFR_HUD, GPS_RAW_INT and more, are then not decoded at all).
+late state); one timer callback (`loop.call_at`) replaces the task per period, and it is
+set again from each step on a state, so that while states come on time it does not wake
+the event loop at all (it woke once a period to find nothing due, and a wake-up costs more
+than that work); a datagram's packets are framed from their headers, those the session
+does not use are logged without being decoded, and those it uses are decoded by
+pymavlink's `MAVLink.decode` directly, skipping its byte-wise parser (ArduPilot's default
+streams, SYS_STATUS, VFR_HUD, GPS_RAW_INT and more, are then not decoded at all).
 
 ## Notes
 
