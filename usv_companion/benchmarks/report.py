@@ -277,7 +277,13 @@ offline simulator, divided by the simulated time; the min distance is checked at
   section 6 shows the same loop under a quarter of a core.
 - The machine is shared (see the load average): p99 figures and the 2-worker campaign
   suffer most from other work on the two cores; a p99 of a few ms is a scheduling delay of
-  the process, not work.
+  the process, not work. The loop is the other way round: on this virtual machine it is
+  slower when the machine is idle than when the other core is busy (the same run, minutes
+  apart, gave p50 0.49 ms and 3.5 % of a core for the service with the other core busy,
+  0.89 ms and 3.9 % idle): an idle virtual CPU is given back to the host, and each wake-up
+  (of the service by a datagram, of the SITL by the setpoint) then costs a return to the
+  guest and cold caches. The figures above are of an idle machine, as the bench is run; a
+  Raspberry Pi with its `ondemand` CPU governor behaves alike, `performance` avoids it.
 
 ## What issue 16 changed in the loop
 
