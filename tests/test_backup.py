@@ -5,6 +5,7 @@ coverage condition."""
 from __future__ import annotations
 
 import math
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -28,6 +29,7 @@ from usv_companion.model import VesselParams, VesselState, rk4_step
 
 P = VesselParams()
 CFG = SafetyConfig()
+EXACT = replace(CFG, backup_mismatch=0.0)  # the model taken as exact: the nominal plant only
 
 
 def fly(
@@ -38,9 +40,11 @@ def fly(
     lead: tuple[float, float, float] | None = None,
     rate_hz: float = 50.0,
     physics_hz: float = 1000.0,
+    plant: VesselParams = P,
 ) -> float:
     """Least distance minus radius over `seconds` of manoeuvre `m` flown at `rate_hz` on a
-    1 kHz RK4 plant (no lag), after `lead`: an independent fine simulation."""
+    1 kHz RK4 `plant` (no lag), after `lead`: an independent fine simulation. The
+    commands come from the nominal model, as on the boat."""
     sub = round(physics_hz / rate_hz)
     h = 1.0 / physics_hz
     t, worst = 0.0, math.inf
@@ -53,7 +57,7 @@ def fly(
         else:
             tau = manoeuvre_input(P, CFG, m, s)
         for _ in range(sub):
-            s = rk4_step(P, s, tau[0], tau[1], h)
+            s = rk4_step(plant, s, tau[0], tau[1], h)
             t += h
             for tg in targets:
                 d = math.hypot(s.x - tg.x - tg.vx * t, s.y - tg.y - tg.vy * t)
@@ -91,13 +95,13 @@ def test_a_brake_stops_short_of_a_buoy_ahead_as_a_fine_simulation_says() -> None
     brake = Manoeuvre(None, 0.0)
     for x0 in (8.0, 10.0, 14.0):
         buoy = [TargetState(x0, 0.0, 0.0, 0.0, 5.0)]
-        margin = check(P, CFG, s, (0.0, 0.0), buoy, brake)
+        margin = check(P, EXACT, s, (0.0, 0.0), buoy, brake)
         fine = fly(s, brake, buoy, 8.0)
         # the check charges its sampling to the margin: never more optimistic than the truth
         assert margin <= fine + 0.02
         assert margin > fine - 0.25
     # and it says no when the stopping distance is not there
-    assert check(P, CFG, s, (0.0, 0.0), [TargetState(5.6, 0.0, 0.0, 0.0, 5.0)], brake) < 0
+    assert check(P, EXACT, s, (0.0, 0.0), [TargetState(5.6, 0.0, 0.0, 0.0, 5.0)], brake) < 0
 
 
 def test_a_target_crossing_where_the_boat_stops_fails_the_brake_but_not_an_escape() -> None:
@@ -127,6 +131,51 @@ def test_a_checked_manoeuvre_keeps_every_circle_long_after_its_horizon(
         if check(P, CFG, s, (0.0, 0.0), circles, m) >= 0.0:
             assert fly(s, m, circles, 60.0, rate_hz=20.0, physics_hz=200.0) >= -0.05
             return
+
+
+#: The plants of the declared mismatch (CFG's): mass and drag each 10 % off, either way.
+CORNERS = [P.scaled(mass, drag) for mass in (0.9, 1.1) for drag in (0.9, 1.1)]
+
+
+@settings(max_examples=25, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(
+    u=st.floats(-1.0, 3.0),
+    psi=st.floats(-math.pi, math.pi),
+    targets=moving_targets(30.0, 3),
+)
+def test_a_manoeuvre_checked_on_the_declared_mismatch_keeps_every_circle_on_each_corner(
+    u: float, psi: float, targets: list[tuple[float, float, float, float]]
+) -> None:
+    """The invariance holds on the plants the model may be: a checked manoeuvre, its
+    commands computed with the nominal model, flown on a fine simulation of each plant of
+    the mismatch box for 30 s stays outside every circle."""
+    s = VesselState(0.0, 0.0, psi, u, 0.0, 0.0)
+    circles = [TargetState(x, y, vx, vy, 5.0) for x, y, vx, vy in targets]
+    for m in manoeuvres(CFG):
+        if check(P, CFG, s, (0.0, 0.0), circles, m) >= 0.0:
+            for plant in CORNERS:
+                flown = fly(s, m, circles, 30.0, rate_hz=20.0, physics_hz=200.0, plant=plant)
+                assert flown >= -0.05
+            return
+
+
+def test_a_brake_checked_on_the_declared_mismatch_is_never_more_optimistic_than_any_plant() -> None:
+    """A buoy ahead of a boat at 2.5 m/s: on a fine simulation, the boat 10 % heavier with
+    10 % less drag stops closer to it than the nominal one. The check on the nominal model
+    alone is more optimistic than that plant's truth; the check on the declared mismatch
+    is never more optimistic than any plant's (no growth: the margins compare directly)."""
+    s = VesselState(0.0, 0.0, 0.0, 2.5, 0.0, 0.0)
+    brake = Manoeuvre(None, 0.0)
+    mismatch = replace(CFG, backup_growth_mps=0.0)
+    nominal = replace(mismatch, backup_mismatch=0.0)
+    heavy = P.scaled(1.1, 0.9)
+    assert backup.models(P, 0.1)[0] == heavy  # the first plant flown, where a brake fails first
+    for x0 in (6.5, 7.0, 8.0, 9.0):
+        buoy = [TargetState(x0, 0.0, 0.0, 0.0, 5.0)]
+        fine = [fly(s, brake, buoy, 8.0, plant=plant) for plant in CORNERS]
+        assert fly(s, brake, buoy, 8.0, plant=heavy) < fly(s, brake, buoy, 8.0) - 0.1
+        assert check(P, nominal, s, (0.0, 0.0), buoy, brake) > min(fine) + 0.02
+        assert check(P, mismatch, s, (0.0, 0.0), buoy, brake) <= min(fine) + 0.02
 
 
 def test_a_ring_of_closing_targets_leaves_no_escape_and_one_far_target_does() -> None:

@@ -92,6 +92,20 @@ def test_scenarios_that_once_got_in_keep_r_min(spec: CampaignSpec, seed: int, in
     assert row["min_clearance_m"] >= 0.0
 
 
+@pytest.mark.parametrize(
+    ("spec_file", "seed", "index"),
+    [("campaign-crowded.yaml", 2, 944), ("campaign.yaml", 10, 1515)],
+)
+def test_model_error_no_longer_carries_the_boat_in(spec_file: str, seed: int, index: int) -> None:
+    """Covered scenarios where the mismatch, lag, delay and noise together carried the
+    design that checked its escapes on the nominal model alone inside r_min (crowded seed
+    2 #944, by 0.25 m) or within 2 mm of it (seed 10 #1515): checked on the declared
+    mismatch, each keeps r_min."""
+    row = scenario_row(load_spec(str(SPEC_FILE.parent / spec_file)), seed, index)
+    assert row["covered"]
+    assert row["min_clearance_m"] >= 0.05
+
+
 def test_the_paper_law_enters_the_circle_in_the_same_campaign(spec: CampaignSpec) -> None:
     paper = load_spec(str(SPEC_FILE), safety="paper")
     rows = [scenario_row(paper, 11, i) for i in range(6)]

@@ -212,9 +212,15 @@ def _clear_of_start(tg: PlannedTarget, s0: VesselState) -> PlannedTarget:
     return replace(tg, motion=replace(m, x0=m.x0 + dx / d * push, y0=m.y0 + dy / d * push))
 
 
+def _declared_safety(spec_: CampaignSpec, sc: Scenario) -> SafetyConfig:
+    """The safety settings a scenario's controller is given: the navigation accuracy it
+    drew and the spec's model mismatch, declared (the backup layer checks against both)."""
+    return replace(spec_.safety, nav_accuracy_m=sc.nav_sigma_m, backup_mismatch=spec_.mismatch)
+
+
 def run_scenario(spec_: CampaignSpec, sc: Scenario, seed: int) -> SimResult:
     """Simulate one scenario."""
-    safety = replace(spec_.safety, nav_accuracy_m=sc.nav_sigma_m)
+    safety = _declared_safety(spec_, sc)
     declared = replace(spec_.vehicle, thruster_time_constant_s=sc.realism.thruster_lag_s)
     controller = Controller(declared, spec_.gains, sc.trajectory, safety)
     return simulate(
@@ -229,7 +235,7 @@ def is_covered(spec_: CampaignSpec, sc: Scenario) -> bool:
     (`backup.escape_exists`; docs/SAFETY.md). The paper's law claims nothing: never."""
     if not spec_.safety.robust:
         return False
-    safety = replace(spec_.safety, nav_accuracy_m=sc.nav_sigma_m)
+    safety = _declared_safety(spec_, sc)
     declared = replace(spec_.vehicle, thruster_time_constant_s=sc.realism.thruster_lag_s)
     reported = [tg.reported(0.0) for tg in sc.targets]
     return escape_exists(declared, safety, sc.initial, reported)

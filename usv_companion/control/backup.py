@@ -147,6 +147,18 @@ def _input_response(p: VesselParams) -> tuple[tuple[float, float, float], ...]:
     )
 
 
+@lru_cache(maxsize=64)
+def models(p: VesselParams, mismatch: float) -> tuple[VesselParams, ...]:
+    """The plants a manoeuvre is checked on: the four with mass and drag each off by
+    `mismatch` (the heavy, low-drag one first: it brakes and turns the slowest, so a
+    manoeuvre that fails mostly fails there, early), then the nominal model `p`."""
+    if mismatch <= 0.0:
+        return (p,)
+    hi, lo = 1.0 + mismatch, 1.0 - mismatch
+    corners = [(hi, lo), (hi, hi), (lo, lo), (lo, hi)]
+    return (*(p.scaled(mass, drag) for mass, drag in corners), p)
+
+
 def check(
     p: VesselParams,
     cfg: SafetyConfig,
@@ -161,6 +173,30 @@ def check(
     held for t seconds first. Negative: not checked (it enters a circle, or, from where
     it has got to when it settles or at `backup_horizon_s`, holding its velocity would).
 
+    The manoeuvre is flown as the controller flies it, its commands computed with the
+    nominal model `p`, on each plant of `models(p, backup_mismatch)`: the least margin
+    over them (the first negative one ends the check).
+    """
+    worst = math.inf
+    for plant in models(p, cfg.backup_mismatch):
+        worst = min(worst, _check_on(p, plant, cfg, s, thrust, circles, m, lead))
+        if worst < 0.0:
+            break
+    return worst
+
+
+def _check_on(
+    p: VesselParams,
+    plant: VesselParams,
+    cfg: SafetyConfig,
+    s: VesselState,
+    thrust: tuple[float, float],
+    circles: Sequence[TargetState],
+    m: Manoeuvre,
+    lead: tuple[float, float, float] | None,
+) -> float:
+    """`check` on one plant: the commands from model `p`, the motion from `plant`.
+
     Euler steps of `backup_step_s` (the lead in one step); the distance between two
     samples can dip below the sampled ones by at most (relative speed x step)^2 / (8 r),
     which is charged to the margin. The circles grow by `backup_growth_mps` per second
@@ -172,7 +208,8 @@ def check(
     dt = cfg.backup_step_s
     fly = _flying(cfg)
     growth = cfg.backup_growth_mps
-    (gxu, gxv, gxr), (gpu, gpv, gpr) = _input_response(p)
+    (gxu, gxv, gxr), (gpu, gpv, gpr) = _input_response(plant)
+    nominal = plant is p
     x, y, psi, u, v, r = s
     zx, zp = thrust
     t = 0.0
@@ -183,12 +220,12 @@ def check(
         return -math.inf  # the way the boat turns would flip with noise: not a certificate
     for i in range(-1 if lead is not None else 0, steps):
         here = VesselState(x, y, psi, u, v, r)
-        free = derivative(p, here, 0.0, 0.0)
+        free = derivative(plant, here, 0.0, 0.0)
         if i < 0:
             assert lead is not None
             cx, cp, step = lead
         else:
-            act = _fly(p, fly, m, here, free[3:])
+            act = _fly(p, fly, m, here, free[3:] if nominal else None)
             cx, cp, step = act.tau_x, act.tau_psi, dt
         w = 1.0 - math.exp(-step / lag) if lag > 0 else 1.0
         zx += (cx - zx) * w

@@ -162,6 +162,11 @@ class SafetyConfig:
     backup_step_s: float = spec(
         0.25, doc="robust: step of the manoeuvre simulation", unit="s", gt=0, le=1
     )
+    backup_mismatch: float = spec(
+        0.1, doc="robust: the vessel model's declared mass and drag error (fraction): each "
+        "manoeuvre is checked on the nominal model and on the four with mass and drag "
+        "off by this either way", ge=0, lt=0.5,
+    )  # fmt: skip
 
     @property
     def robust(self) -> bool:
