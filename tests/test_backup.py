@@ -28,8 +28,8 @@ from usv_companion.control.robust import SafetyConfig
 from usv_companion.model import VesselParams, VesselState, rk4_step
 
 P = VesselParams()
-CFG = SafetyConfig()
-EXACT = replace(CFG, backup_mismatch=0.0)  # the model taken as exact: the nominal plant only
+CFG = SafetyConfig()  # the model taken as exact: the nominal plant only
+MISMATCH = replace(CFG, backup_mismatch=0.1)  # and the four plants 10 % off in mass and drag
 
 
 def fly(
@@ -95,13 +95,13 @@ def test_a_brake_stops_short_of_a_buoy_ahead_as_a_fine_simulation_says() -> None
     brake = Manoeuvre(None, 0.0)
     for x0 in (8.0, 10.0, 14.0):
         buoy = [TargetState(x0, 0.0, 0.0, 0.0, 5.0)]
-        margin = check(P, EXACT, s, (0.0, 0.0), buoy, brake)
+        margin = check(P, CFG, s, (0.0, 0.0), buoy, brake)
         fine = fly(s, brake, buoy, 8.0)
         # the check charges its sampling to the margin: never more optimistic than the truth
         assert margin <= fine + 0.02
         assert margin > fine - 0.25
     # and it says no when the stopping distance is not there
-    assert check(P, EXACT, s, (0.0, 0.0), [TargetState(5.6, 0.0, 0.0, 0.0, 5.0)], brake) < 0
+    assert check(P, CFG, s, (0.0, 0.0), [TargetState(5.6, 0.0, 0.0, 0.0, 5.0)], brake) < 0
 
 
 def test_a_target_crossing_where_the_boat_stops_fails_the_brake_but_not_an_escape() -> None:
@@ -133,7 +133,7 @@ def test_a_checked_manoeuvre_keeps_every_circle_long_after_its_horizon(
             return
 
 
-#: The plants of the declared mismatch (CFG's): mass and drag each 10 % off, either way.
+#: The plants of the declared mismatch (MISMATCH's): mass and drag each 10 % off, either way.
 CORNERS = [P.scaled(mass, drag) for mass in (0.9, 1.1) for drag in (0.9, 1.1)]
 
 
@@ -151,8 +151,8 @@ def test_a_manoeuvre_checked_on_the_declared_mismatch_keeps_every_circle_on_each
     the mismatch box for 30 s stays outside every circle."""
     s = VesselState(0.0, 0.0, psi, u, 0.0, 0.0)
     circles = [TargetState(x, y, vx, vy, 5.0) for x, y, vx, vy in targets]
-    for m in manoeuvres(CFG):
-        if check(P, CFG, s, (0.0, 0.0), circles, m) >= 0.0:
+    for m in manoeuvres(MISMATCH):
+        if check(P, MISMATCH, s, (0.0, 0.0), circles, m) >= 0.0:
             for plant in CORNERS:
                 flown = fly(s, m, circles, 30.0, rate_hz=20.0, physics_hz=200.0, plant=plant)
                 assert flown >= -0.05
@@ -166,8 +166,8 @@ def test_a_brake_checked_on_the_declared_mismatch_is_never_more_optimistic_than_
     is never more optimistic than any plant's (no growth: the margins compare directly)."""
     s = VesselState(0.0, 0.0, 0.0, 2.5, 0.0, 0.0)
     brake = Manoeuvre(None, 0.0)
-    mismatch = replace(CFG, backup_growth_mps=0.0)
-    nominal = replace(mismatch, backup_mismatch=0.0)
+    nominal = replace(CFG, backup_growth_mps=0.0)
+    mismatch = replace(MISMATCH, backup_growth_mps=0.0)
     heavy = P.scaled(1.1, 0.9)
     assert backup.models(P, 0.1)[0] == heavy  # the first plant flown, where a brake fails first
     for x0 in (6.5, 7.0, 8.0, 9.0):

@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import json
 import math
+from dataclasses import replace
 from pathlib import Path
 
 import pytest
@@ -96,13 +97,19 @@ def test_scenarios_that_once_got_in_keep_r_min(spec: CampaignSpec, seed: int, in
     ("spec_file", "seed", "index"),
     [("campaign-crowded.yaml", 2, 944), ("campaign.yaml", 10, 1515)],
 )
-def test_model_error_no_longer_carries_the_boat_in(spec_file: str, seed: int, index: int) -> None:
-    """Covered scenarios where the mismatch, lag, delay and noise together carried the
-    design that checked its escapes on the nominal model alone inside r_min (crowded seed
-    2 #944, by 0.25 m) or within 2 mm of it (seed 10 #1515): checked on the declared
-    mismatch, each keeps r_min."""
-    row = scenario_row(load_spec(str(SPEC_FILE.parent / spec_file)), seed, index)
-    assert row["covered"]
+def test_model_error_does_not_carry_the_boat_in_when_it_is_declared(
+    spec_file: str, seed: int, index: int
+) -> None:
+    """Covered scenarios where the mismatch, lag, delay and noise together carry the layer
+    that checks its escapes on the nominal model alone (the default) inside r_min (crowded
+    seed 2 #944, by 0.25 m) or within 2 mm of it (seed 10 #1515): with the spec's 10 %
+    mismatch declared (`backup_mismatch`), each keeps r_min."""
+    spec_ = load_spec(str(SPEC_FILE.parent / spec_file))
+    nominal = scenario_row(spec_, seed, index)
+    declared = replace(spec_, safety=replace(spec_.safety, backup_mismatch=spec_.mismatch))
+    row = scenario_row(declared, seed, index)
+    assert nominal["covered"] and row["covered"]
+    assert nominal["min_clearance_m"] < 0.01
     assert row["min_clearance_m"] >= 0.05
 
 

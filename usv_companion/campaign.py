@@ -213,9 +213,9 @@ def _clear_of_start(tg: PlannedTarget, s0: VesselState) -> PlannedTarget:
 
 
 def _declared_safety(spec_: CampaignSpec, sc: Scenario) -> SafetyConfig:
-    """The safety settings a scenario's controller is given: the navigation accuracy it
-    drew and the spec's model mismatch, declared (the backup layer checks against both)."""
-    return replace(spec_.safety, nav_accuracy_m=sc.nav_sigma_m, backup_mismatch=spec_.mismatch)
+    """The safety settings a scenario's controller is given: the spec's, with the
+    navigation accuracy the scenario drew declared."""
+    return replace(spec_.safety, nav_accuracy_m=sc.nav_sigma_m)
 
 
 def run_scenario(spec_: CampaignSpec, sc: Scenario, seed: int) -> SimResult:

@@ -49,7 +49,7 @@ def report(r: dict[str, Any]) -> str:
     ]
     for case, c in r["cases"].items():
         for label, _ in CONTROLLERS:
-            f = c["controllers"][label]
+            f = c["controllers"].get(label)  # a row a saved report lacks: n/a
             if f is None:
                 lines.append(f"| {case[-1].upper()} | {label} | n/a | | | | | |")
                 continue

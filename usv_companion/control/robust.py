@@ -163,9 +163,10 @@ class SafetyConfig:
         0.25, doc="robust: step of the manoeuvre simulation", unit="s", gt=0, le=1
     )
     backup_mismatch: float = spec(
-        0.1, doc="robust: the vessel model's declared mass and drag error (fraction): each "
-        "manoeuvre is checked on the nominal model and on the four with mass and drag "
-        "off by this either way", ge=0, lt=0.5,
+        0.0, doc="robust: the vessel model's declared mass and drag error (fraction): each "
+        "manoeuvre is also checked on the four plants with mass and drag off by this either "
+        "way (0: the nominal model only; five plants cost a step 3-20 times as much, "
+        "docs/SAFETY.md)", ge=0, lt=0.5,
     )  # fmt: skip
 
     @property
