@@ -11,10 +11,16 @@ from pathlib import Path
 from typing import Any
 
 import pytest
+from hypothesis import settings
 
 from usv_companion import cli
 
 REPO = Path(__file__).resolve().parents[1]
+
+# Property tests draw the same examples every run: a margin a random draw finds one run in
+# fifty would make the suite flaky, so it is found (and fixed) once, here, not in CI.
+settings.register_profile("deterministic", derandomize=True)
+settings.load_profile("deterministic")
 
 
 @dataclass(frozen=True)

@@ -114,12 +114,7 @@ def test_a_target_crossing_where_the_boat_stops_fails_the_brake_but_not_an_escap
     assert escape_exists(P, CFG, s, [TargetState(0.0, 30.0, 0.0, -1.2, 5.0)])
 
 
-@settings(
-    max_examples=40,
-    deadline=None,
-    derandomize=True,  # the same examples every run: a check-vs-truth margin is not a flake
-    suppress_health_check=[HealthCheck.too_slow],
-)
+@settings(max_examples=40, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 @given(
     u=st.floats(-1.0, 3.0),
     psi=st.floats(-math.pi, math.pi),
