@@ -153,7 +153,7 @@ def test_a_brake_checked_on_the_declared_mismatch_is_never_more_optimistic_than_
     for x0 in (6.5, 7.0, 8.0, 9.0):
         buoy = [TargetState(x0, 0.0, 0.0, 0.0, 5.0)]
         fine = [fly(s, brake, buoy, 8.0, plant=plant) for plant in CORNERS]
-        assert fly(s, brake, buoy, 8.0, plant=heavy) < fly(s, brake, buoy, 8.0) - 0.1
+        assert fine[CORNERS.index(heavy)] < fly(s, brake, buoy, 8.0) - 0.1
         assert check(P, nominal, s, (0.0, 0.0), buoy, brake) > min(fine) + 0.02
         assert check(P, mismatch, s, (0.0, 0.0), buoy, brake) <= min(fine) + 0.02
 
