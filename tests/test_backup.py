@@ -28,8 +28,8 @@ from usv_companion.control.robust import SafetyConfig
 from usv_companion.model import VesselParams, VesselState, rk4_step
 
 P = VesselParams()
-CFG = SafetyConfig()  # the model taken as exact: the nominal plant only
-MISMATCH = replace(CFG, backup_mismatch=0.1)  # and the four plants 10 % off in mass and drag
+CFG = SafetyConfig(backup_mismatch=0.0)  # the model taken as exact: the nominal plant only
+MISMATCH = SafetyConfig()  # the default: also the four plants 10 % off in mass and drag
 
 
 def fly(

@@ -100,13 +100,14 @@ def test_scenarios_that_once_got_in_keep_r_min(spec: CampaignSpec, seed: int, in
 def test_model_error_does_not_carry_the_boat_in_when_it_is_declared(
     spec_file: str, seed: int, index: int
 ) -> None:
-    """Covered scenarios where the mismatch, lag, delay and noise together carry the layer
-    that checks its escapes on the nominal model alone (the default) inside r_min (crowded
-    seed 2 #944, by 0.25 m) or within 2 mm of it (seed 10 #1515): with the spec's 10 %
-    mismatch declared (`backup_mismatch`), each keeps r_min."""
-    spec_ = load_spec(str(SPEC_FILE.parent / spec_file))
-    nominal = scenario_row(spec_, seed, index)
-    declared = replace(spec_, safety=replace(spec_.safety, backup_mismatch=spec_.mismatch))
+    """Covered scenarios where the mismatch, lag, delay and noise together carry a layer
+    that checks its escapes on the nominal model alone (`backup_mismatch` 0) inside r_min
+    (crowded seed 2 #944, by 0.25 m) or within 2 mm of it (seed 10 #1515): with the
+    spec's 10 % mismatch declared (the default), each keeps r_min."""
+    declared = load_spec(str(SPEC_FILE.parent / spec_file))
+    assert declared.safety.backup_mismatch == declared.mismatch
+    exact = replace(declared, safety=replace(declared.safety, backup_mismatch=0.0))
+    nominal = scenario_row(exact, seed, index)
     row = scenario_row(declared, seed, index)
     assert nominal["covered"] and row["covered"]
     assert nominal["min_clearance_m"] < 0.01

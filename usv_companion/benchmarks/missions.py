@@ -18,8 +18,8 @@ CONFIG_DIR = Path(__file__).resolve().parents[2] / "config"
 CONTROLLERS: tuple[tuple[str, dict[str, Any]], ...] = (
     ("rCBF (paper law)", {"safety": {"mode": "paper"}}),
     ("rCBF (robust)", {"safety": {"mode": "robust"}}),
-    # the backup layer checking the declared 10 % mass and drag mismatch (docs/SAFETY.md)
-    ("rCBF (robust, mismatch declared)", {"safety": {"mode": "robust", "backup_mismatch": 0.1}}),
+    # the backup layer checking its escapes on the nominal model alone (docs/SAFETY.md)
+    ("rCBF (robust, nominal model only)", {"safety": {"mode": "robust", "backup_mismatch": 0.0}}),
     ("MPC-CBF", {"controller": "mpc_cbf"}),
 )
 

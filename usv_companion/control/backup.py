@@ -41,7 +41,13 @@ from typing import NamedTuple
 from usv_companion.control.allocation import Actuation, actuate
 from usv_companion.control.barrier import TargetState
 from usv_companion.control.robust import SafetyConfig, heading_stage
-from usv_companion.model import VesselParams, VesselState, derivative, wrap_angle
+from usv_companion.model import (
+    VesselParams,
+    VesselState,
+    derivative,
+    hydro_accel,
+    wrap_angle,
+)
 
 #: A manoeuvre's simulation stops once its residual (`_residual`, m/s) is below this; the
 #: remaining transient is charged as the residual times `_SETTLE_TIME_S` (the slowest of
@@ -159,6 +165,26 @@ def models(p: VesselParams, mismatch: float) -> tuple[VesselParams, ...]:
     return (*(p.scaled(mass, drag) for mass, drag in corners), p)
 
 
+@lru_cache(maxsize=256)
+def held_speed(p: VesselParams, plant: VesselParams, gain: float, speed: float) -> float:
+    """The surge speed (m/s) at which a manoeuvre demanding `speed` settles on `plant`,
+    flown by the heading stage with model `p` and speed gain `gain`: in straight running
+    the stage commands tau_x = m11 gain (speed - u) + d(u), with d the surge drag (59) of
+    `p`, and the plant settles where that equals its own drag. `speed` itself on `p`; on a
+    plant with less drag a little faster, with more a little slower (10 % of drag at
+    2.5 m/s is 0.15 m/s, more than `_SETTLED`).
+    """
+    mk = p.m11 * gain
+    quad = plant.drag_u_quad - p.drag_u_quad
+    lin = mk + plant.drag_u_lin - p.drag_u_lin
+    demand = abs(speed)  # the drag is odd in u: solve bow first, then restore the sign
+    # mk (u - demand) + (plant's drag - p's drag)(u) = 0 for u >= 0, in its stable form
+    disc = lin * lin + 4.0 * quad * mk * demand
+    if lin <= 0.0 or disc < 0.0:
+        raise ValueError("the plant's drag is too far below the model's to hold a speed")
+    return math.copysign(2.0 * mk * demand / (lin + math.sqrt(disc)), speed)
+
+
 def check(
     p: VesselParams,
     cfg: SafetyConfig,
@@ -216,18 +242,23 @@ def _check_on(
     worst = min((math.hypot(x - tg.x, y - tg.y) - tg.radius for tg in circles), default=math.inf)
     steps = math.ceil(cfg.backup_horizon_s / dt)
     axis = _axis(m)
+    held = held_speed(p, plant, fly.speed_gain, m.speed)
     if axis is not None and abs(wrap_angle(axis - psi)) > _MAX_TURN:
         return -math.inf  # the way the boat turns would flip with noise: not a certificate
+    w_dt = 1.0 - math.exp(-dt / lag) if lag > 0 else 1.0
     for i in range(-1 if lead is not None else 0, steps):
         here = VesselState(x, y, psi, u, v, r)
         free = derivative(plant, here, 0.0, 0.0)
         if i < 0:
             assert lead is not None
             cx, cp, step = lead
+            w = 1.0 - math.exp(-step / lag) if lag > 0 else 1.0
         else:
-            act = _fly(p, fly, m, here, free[3:] if nominal else None)
-            cx, cp, step = act.tau_x, act.tau_psi, dt
-        w = 1.0 - math.exp(-step / lag) if lag > 0 else 1.0
+            act = actuate(p, *heading_stage(
+                p, fly, here, m.speed, 0.0, psi if axis is None else axis, 0.0,
+                free[3:] if nominal else hydro_accel(p, u, v, r),
+            ))  # fmt: skip
+            cx, cp, step, w = act.tau_x, act.tau_psi, dt, w_dt
         zx += (cx - zx) * w
         zp += (cp - zp) * w
         vn, ve = free.x, free.y
@@ -245,24 +276,25 @@ def _check_on(
                 worst = gap
         if worst < 0.0:
             return worst
-        if i >= 0 and _residual(m, psi, u, v, r) < _SETTLED:
+        if i >= 0 and _residual(axis, held, psi, u, v, r) < _SETTLED:
             break
-    return min(worst, _terminal(m, x, y, psi, u, v, r, t, circles, growth))
+    return min(worst, _terminal(m, held, x, y, psi, u, v, r, t, circles, growth))
 
 
-def _residual(m: Manoeuvre, psi: float, u: float, v: float, r: float) -> float:
-    """How far the boat is from holding the manoeuvre's velocity (m/s): the velocity
-    error in the body frame, plus the speed times the heading still to turn and the
-    turn the yaw rate still sweeps (|r| x `_SETTLE_TIME_S`)."""
-    axis = _axis(m)
+def _residual(axis: float | None, held: float, psi: float, u: float, v: float, r: float) -> float:
+    """How far the boat is from holding a manoeuvre's velocity (m/s): bow on `axis` (None:
+    a brake) at surge speed `held` (`held_speed`). The velocity error in the body frame,
+    plus the speed times the heading still to turn and the turn the yaw rate still sweeps
+    (|r| x `_SETTLE_TIME_S`)."""
     if axis is None:
         return math.hypot(u, v)
     turn = abs(wrap_angle(axis - psi)) + abs(r) * _SETTLE_TIME_S
-    return math.hypot(u - m.speed, v) + abs(m.speed) * turn
+    return math.hypot(u - held, v) + abs(held) * turn
 
 
 def _terminal(
     m: Manoeuvre,
+    held: float,
     x: float,
     y: float,
     psi: float,
@@ -273,8 +305,8 @@ def _terminal(
     circles: Sequence[TargetState],
     growth: float,
 ) -> float:
-    """The least margin from time t on, the boat holding the manoeuvre's velocity (its
-    speed along the bow, NED) against each target's constant velocity: the closest
+    """The least margin from time t on, the boat holding the manoeuvre's velocity (surge
+    speed `held` along the bow, NED) against each target's constant velocity: the closest
     approach less the circle, the growth to t, and `_SETTLE_TIME_S` x the residual (the
     most the remaining transient can move the boat, at the model's slowest velocity time
     constant). Continuous in the state, so a margin does not jump where a manoeuvre is
@@ -282,8 +314,8 @@ def _terminal(
     if m.course is None:
         hx = hy = 0.0
     else:  # the held velocity, NED: the course's, made bow or stern first
-        hx, hy = abs(m.speed) * math.cos(m.course), abs(m.speed) * math.sin(m.course)
-    slack = _SETTLE_TIME_S * _residual(m, psi, u, v, r) + growth * t
+        hx, hy = abs(held) * math.cos(m.course), abs(held) * math.sin(m.course)
+    slack = _SETTLE_TIME_S * _residual(_axis(m), held, psi, u, v, r) + growth * t
     worst = math.inf
     for tg in circles:
         rx, ry = x - (tg.x + tg.vx * t), y - (tg.y + tg.vy * t)

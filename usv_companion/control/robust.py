@@ -163,10 +163,9 @@ class SafetyConfig:
         0.25, doc="robust: step of the manoeuvre simulation", unit="s", gt=0, le=1
     )
     backup_mismatch: float = spec(
-        0.0, doc="robust: the vessel model's declared mass and drag error (fraction): each "
+        0.1, doc="robust: the vessel model's declared mass and drag error (fraction): each "
         "manoeuvre is also checked on the four plants with mass and drag off by this either "
-        "way (0: the nominal model only; five plants cost a step 3-20 times as much, "
-        "docs/SAFETY.md)", ge=0, lt=0.5,
+        "way (0: the nominal model only, at about half the cost, docs/SAFETY.md)", ge=0, lt=0.5,
     )  # fmt: skip
 
     @property
