@@ -154,6 +154,14 @@ def hydro_accel(p: VesselParams, u: float, v: float, r: float) -> tuple[float, f
     return _rates(p.coefficients, 0.0, u, v, r, 0.0, 0.0, math.cos, math.sin)[3:]
 
 
+def unforced_rates(
+    p: VesselParams, psi: float, u: float, v: float, r: float
+) -> tuple[float, float, float, float, float, float]:
+    """The state derivative of eq. (15) with no input, as a plain tuple: `derivative` at
+    zero thrust without building a `VesselState` (the backup check's inner loop)."""
+    return _rates(p.coefficients, psi, u, v, r, 0.0, 0.0, math.cos, math.sin)
+
+
 def derivative(
     p: VesselParams,
     s: VesselState,

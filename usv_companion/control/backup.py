@@ -46,6 +46,7 @@ from usv_companion.model import (
     VesselState,
     derivative,
     hydro_accel,
+    unforced_rates,
     wrap_angle,
 )
 
@@ -143,14 +144,16 @@ def _flying(cfg: SafetyConfig) -> SafetyConfig:
     return replace(cfg, speed_gain=cfg.backup_speed_gain)
 
 
-@lru_cache(maxsize=64)
-def _input_response(p: VesselParams) -> tuple[tuple[float, float, float], ...]:
-    """(u-dot, v-dot, r-dot) per unit tau_x and per unit tau_psi: eq. (15) is affine in the
-    input, so the model's own rates at rest under a unit input are its input columns."""
-    return tuple(
-        tuple(derivative(p, VesselState(0, 0, 0, 0, 0, 0), *unit)[3:])
-        for unit in ((1.0, 0.0), (0.0, 1.0))
-    )
+class _Plant(NamedTuple):
+    """A plant a manoeuvre is checked on, with what its check needs of it once: (u-dot,
+    v-dot, r-dot) per unit tau_x and per unit tau_psi (eq. 15 is affine in the input, so
+    the model's rates at rest under a unit input are its input columns), and whether it
+    is the model itself."""
+
+    params: VesselParams
+    per_tau_x: tuple[float, float, float]
+    per_tau_psi: tuple[float, float, float]
+    nominal: bool
 
 
 @lru_cache(maxsize=64)
@@ -165,7 +168,19 @@ def models(p: VesselParams, mismatch: float) -> tuple[VesselParams, ...]:
     return (*(p.scaled(mass, drag) for mass, drag in corners), p)
 
 
-@lru_cache(maxsize=256)
+@lru_cache(maxsize=64)
+def _plants(p: VesselParams, mismatch: float) -> tuple[_Plant, ...]:
+    """`models(p, mismatch)`, each with its input columns."""
+    out = []
+    for plant in models(p, mismatch):
+        tau_x, tau_psi = (
+            tuple(derivative(plant, VesselState(0, 0, 0, 0, 0, 0), *unit)[3:])
+            for unit in ((1.0, 0.0), (0.0, 1.0))
+        )
+        out.append(_Plant(plant, tau_x, tau_psi, plant is p))
+    return tuple(out)
+
+
 def held_speed(p: VesselParams, plant: VesselParams, gain: float, speed: float) -> float:
     """The surge speed (m/s) at which a manoeuvre demanding `speed` settles on `plant`,
     flown by the heading stage with model `p` and speed gain `gain`: in straight running
@@ -204,8 +219,9 @@ def check(
     over them (the first negative one ends the check).
     """
     worst = math.inf
-    for plant in models(p, cfg.backup_mismatch):
-        worst = min(worst, _check_on(p, plant, cfg, s, thrust, circles, m, lead))
+    fly = _flying(cfg)
+    for plant in _plants(p, cfg.backup_mismatch):
+        worst = min(worst, _check_on(p, plant, cfg, fly, s, thrust, circles, m, lead))
         if worst < 0.0:
             break
     return worst
@@ -213,15 +229,17 @@ def check(
 
 def _check_on(
     p: VesselParams,
-    plant: VesselParams,
+    plant: _Plant,
     cfg: SafetyConfig,
+    fly: SafetyConfig,
     s: VesselState,
     thrust: tuple[float, float],
     circles: Sequence[TargetState],
     m: Manoeuvre,
     lead: tuple[float, float, float] | None,
 ) -> float:
-    """`check` on one plant: the commands from model `p`, the motion from `plant`.
+    """`check` on one plant: the commands from model `p` (the heading stage with settings
+    `fly`), the motion from `plant`.
 
     Euler steps of `backup_step_s` (the lead in one step); the distance between two
     samples can dip below the sampled ones by at most (relative speed x step)^2 / (8 r),
@@ -232,40 +250,43 @@ def _check_on(
     """
     lag = p.thruster_time_constant_s
     dt = cfg.backup_step_s
-    fly = _flying(cfg)
     growth = cfg.backup_growth_mps
-    (gxu, gxv, gxr), (gpu, gpv, gpr) = _input_response(plant)
-    nominal = plant is p
+    params, (gxu, gxv, gxr), (gpu, gpv, gpr), nominal = plant
     x, y, psi, u, v, r = s
     zx, zp = thrust
     t = 0.0
-    worst = min((math.hypot(x - tg.x, y - tg.y) - tg.radius for tg in circles), default=math.inf)
+    worst = math.inf
+    for tg in circles:
+        gap = math.hypot(x - tg.x, y - tg.y) - tg.radius
+        if gap < worst:
+            worst = gap
     steps = math.ceil(cfg.backup_horizon_s / dt)
     axis = _axis(m)
-    held = held_speed(p, plant, fly.speed_gain, m.speed)
+    held = held_speed(p, params, fly.speed_gain, m.speed)
     if axis is not None and abs(wrap_angle(axis - psi)) > _MAX_TURN:
         return -math.inf  # the way the boat turns would flip with noise: not a certificate
     w_dt = 1.0 - math.exp(-dt / lag) if lag > 0 else 1.0
+    speed = m.speed
     for i in range(-1 if lead is not None else 0, steps):
-        here = VesselState(x, y, psi, u, v, r)
-        free = derivative(plant, here, 0.0, 0.0)
+        free = unforced_rates(params, psi, u, v, r)
         if i < 0:
             assert lead is not None
             cx, cp, step = lead
             w = 1.0 - math.exp(-step / lag) if lag > 0 else 1.0
         else:
             act = actuate(p, *heading_stage(
-                p, fly, here, m.speed, 0.0, psi if axis is None else axis, 0.0,
+                p, fly, VesselState(x, y, psi, u, v, r), speed, 0.0,
+                psi if axis is None else axis, 0.0,
                 free[3:] if nominal else hydro_accel(p, u, v, r),
             ))  # fmt: skip
             cx, cp, step, w = act.tau_x, act.tau_psi, dt, w_dt
         zx += (cx - zx) * w
         zp += (cp - zp) * w
-        vn, ve = free.x, free.y
+        vn, ve, _, du, dv, dr = free
         x, y, psi = x + step * vn, y + step * ve, psi + step * r
-        u += step * (free.u + gxu * zx + gpu * zp)
-        v += step * (free.v + gxv * zx + gpv * zp)
-        r += step * (free.r + gxr * zx + gpr * zp)
+        u += step * (du + gxu * zx + gpu * zp)
+        v += step * (dv + gxv * zx + gpv * zp)
+        r += step * (dr + gxr * zx + gpr * zp)
         t += step
         grown = growth * t
         for tg in circles:

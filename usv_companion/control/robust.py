@@ -311,7 +311,7 @@ def heading_stage(
     e_psi = wrap_angle(s.psi - psi_d)
     limit = min(math.radians(cfg.max_yaw_rate_dps), cfg.lateral_accel_mps2 / max(abs(s.u), 0.1))
     r_ref = max(-limit, min(limit, r_d - cfg.heading_gain / cfg.yaw_damping * e_psi))
-    tau_psi = p.m33 / p.a_psi * (-cfg.yaw_damping * (s.r - r_ref) - f_psi)
+    tau_psi = p.m33 / p.coefficients.a_psi * (-cfg.yaw_damping * (s.r - r_ref) - f_psi)
     return tau_x, tau_psi
 
 
