@@ -60,6 +60,8 @@ _SETTLE_TIME_S = 2.0
 #: path. Its twin along the same course, made the other way round, needs less than
 #: pi - this.
 _MAX_TURN = math.radians(150.0)
+#: What the pruning of far circles allows for the rounding of its bound (m).
+_ROUNDING = 1e-6
 
 
 class Manoeuvre(NamedTuple):
@@ -220,11 +222,33 @@ def check(
     """
     worst = math.inf
     fly = _flying(cfg)
+    near = _Circles.around(s, circles)
     for plant in _plants(p, cfg.backup_mismatch):
-        worst = min(worst, _check_on(p, plant, cfg, fly, s, thrust, circles, m, lead))
+        worst = min(worst, _check_on(p, plant, cfg, fly, s, thrust, near, m, lead))
         if worst < 0.0:
             break
     return worst
+
+
+class _Circles(NamedTuple):
+    """The circles of a check with what prunes them: (gap now, circle) nearest first, the
+    fastest target's speed (m/s) and the least radius (m)."""
+
+    by_gap: list[tuple[float, TargetState]]
+    fastest: float
+    least_radius: float
+    circles: Sequence[TargetState]
+
+    @staticmethod
+    def around(s: VesselState, circles: Sequence[TargetState]) -> _Circles:
+        gaps = [(math.hypot(s.x - tg.x, s.y - tg.y) - tg.radius, tg) for tg in circles]
+        gaps.sort(key=lambda gap: gap[0])
+        return _Circles(
+            gaps,
+            max((math.hypot(tg.vx, tg.vy) for tg in circles), default=0.0),
+            min((tg.radius for tg in circles), default=math.inf),
+            circles,
+        )
 
 
 def _check_on(
@@ -234,12 +258,12 @@ def _check_on(
     fly: SafetyConfig,
     s: VesselState,
     thrust: tuple[float, float],
-    circles: Sequence[TargetState],
+    near: _Circles,
     m: Manoeuvre,
     lead: tuple[float, float, float] | None,
 ) -> float:
     """`check` on one plant: the commands from model `p` (the heading stage with settings
-    `fly`), the motion from `plant`.
+    `fly`), the motion from `plant`, against the circles of `near`.
 
     Euler steps of `backup_step_s` (the lead in one step); the distance between two
     samples can dip below the sampled ones by at most (relative speed x step)^2 / (8 r),
@@ -247,6 +271,11 @@ def _check_on(
     of prediction (the settled part is charged at its start): a prediction s seconds
     ahead is trusted to that much, so the manoeuvre checked one step earlier is still
     checked from where the boat really got to, unless the model was off by more.
+
+    A circle's gap at time t is at least its gap now less the path the boat has flown,
+    the fastest target's travel, the growth and the largest sampling dip: once that is no
+    less than the margin so far, neither is this circle's gap nor any farther one's, and
+    the step stops looking (the same margin, to the bit, at a cost in the circles near).
     """
     lag = p.thruster_time_constant_s
     dt = cfg.backup_step_s
@@ -255,11 +284,9 @@ def _check_on(
     x, y, psi, u, v, r = s
     zx, zp = thrust
     t = 0.0
-    worst = math.inf
-    for tg in circles:
-        gap = math.hypot(x - tg.x, y - tg.y) - tg.radius
-        if gap < worst:
-            worst = gap
+    by_gap, fastest, least_radius, _ = near
+    worst = by_gap[0][0] if by_gap else math.inf
+    flown = 0.0
     steps = math.ceil(cfg.backup_horizon_s / dt)
     axis = _axis(m)
     held = held_speed(p, params, fly.speed_gain, m.speed)
@@ -289,7 +316,13 @@ def _check_on(
         r += step * (dr + gxr * zx + gpr * zp)
         t += step
         grown = growth * t
-        for tg in circles:
+        moved = math.hypot(vn, ve) * step  # the boat's displacement is at most its path
+        flown += moved
+        dip = (moved + fastest * step) ** 2 / (8.0 * least_radius)
+        closed = flown + (fastest + growth) * t + dip + _ROUNDING
+        for gap_now, tg in by_gap:
+            if gap_now - closed >= worst:
+                break
             rx, ry = x - (tg.x + tg.vx * t), y - (tg.y + tg.vy * t)
             rel = math.hypot(vn - tg.vx, ve - tg.vy) * step
             gap = math.hypot(rx, ry) - tg.radius - grown - rel * rel / (8.0 * tg.radius)
@@ -299,7 +332,7 @@ def _check_on(
             return worst
         if i >= 0 and _residual(axis, held, psi, u, v, r) < _SETTLED:
             break
-    return min(worst, _terminal(m, held, x, y, psi, u, v, r, t, circles, growth))
+    return min(worst, _terminal(m, held, x, y, psi, u, v, r, t, near.circles, growth))
 
 
 def _residual(axis: float | None, held: float, psi: float, u: float, v: float, r: float) -> float:
