@@ -9,6 +9,7 @@ from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
+import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
@@ -156,6 +157,52 @@ def test_a_brake_checked_on_the_declared_mismatch_is_never_more_optimistic_than_
         assert fine[CORNERS.index(heavy)] < fly(s, brake, buoy, 8.0) - 0.1
         assert check(P, nominal, s, (0.0, 0.0), buoy, brake) > min(fine) + 0.02
         assert check(P, mismatch, s, (0.0, 0.0), buoy, brake) <= min(fine) + 0.02
+
+
+@pytest.mark.parametrize("plant", [P, *CORNERS])
+@pytest.mark.parametrize("demand", [2.5, -2.5, 1.0])
+def test_a_course_settles_at_the_held_speed_a_long_fine_flight_reaches(
+    plant: VesselParams, demand: float
+) -> None:
+    """Flown on the nominal model's commands, each plant settles at `held_speed`: the
+    demand on the nominal plant, faster with less drag, slower with more (30 s of RK4)."""
+    m = Manoeuvre(0.0, demand)
+    s = VesselState(0.0, 0.0, 0.3 if demand > 0 else math.pi - 0.3, 0.0, 0.0, 0.0)
+    for _ in range(600):
+        tau = manoeuvre_input(P, MISMATCH, m, s)
+        for _ in range(5):
+            s = rk4_step(plant, s, tau[0], tau[1], 0.01)
+    held = backup.held_speed(P, plant, MISMATCH.backup_speed_gain, demand)
+    assert s.u == pytest.approx(held, abs=1e-4)
+    assert abs(s.v) < 1e-4 and abs(s.r) < 1e-4
+    if plant.drag_u_lin != P.drag_u_lin:
+        assert (abs(held) > abs(demand)) == (plant.drag_u_lin < P.drag_u_lin)
+
+
+def test_pruning_far_circles_leaves_every_margin_the_same_to_the_bit(
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    """Up to 24 targets within 60 m: the margins of every manoeuvre with the far circles
+    pruned are exactly those of a check that looks at every circle at every step."""
+    rng = np.random.default_rng(5)
+    cases = []
+    for _ in range(40):
+        s = VesselState(0.0, 0.0, rng.uniform(-math.pi, math.pi), rng.uniform(-1, 3), 0.0, 0.0)
+        circles = [
+            TargetState(*rng.uniform(-60, 60, 2), *rng.uniform(-1.5, 1.5, 2), 5.0)
+            for _ in range(rng.integers(5, 25))
+        ]
+        lead = (*rng.uniform(-3000, 3000, 2), 0.05)
+        cases.append((s, (float(rng.uniform(-2000, 2000)), 0.0), circles, lead))
+
+    def margins() -> list[float]:
+        return [check(P, MISMATCH, s, z, c, m, lead) for s, z, c, lead in cases
+                for m in manoeuvres(MISMATCH)]  # fmt: skip
+
+    pruned = margins()
+    monkeypatch.setattr(backup, "_ROUNDING", math.inf)  # every circle looked at
+    assert margins() == pruned
+    assert sum(0.0 <= x < 5.0 for x in pruned) > 20  # near misses among them, not only far
 
 
 def test_a_ring_of_closing_targets_leaves_no_escape_and_one_far_target_does() -> None:
