@@ -179,6 +179,23 @@ def test_a_course_settles_at_the_held_speed_a_long_fine_flight_reaches(
         assert (abs(held) > abs(demand)) == (plant.drag_u_lin < P.drag_u_lin)
 
 
+def test_a_plant_with_far_less_drag_than_the_model_runs_to_the_thrusters_limit() -> None:
+    """A gentle speed gain and 40 % less drag: the nominal model's command outgrows the
+    plant's drag at every speed, so the boat speeds up until the thrusters saturate and
+    settles where their limit meets its drag, as a long RK4 flight shows."""
+    cfg = SafetyConfig(backup_speed_gain=0.5)
+    plant = P.scaled(1.0, 0.6)
+    m = Manoeuvre(0.0, 5.0)
+    s = VesselState(0.0, 0.0, 0.0, 5.0, 0.0, 0.0)
+    for _ in range(1500):
+        tau = manoeuvre_input(P, cfg, m, s)
+        for _ in range(4):
+            s = rk4_step(plant, s, tau[0], tau[1], 0.025)
+    held = backup.held_speed(P, plant, cfg.backup_speed_gain, m.speed)
+    assert held > 9.0
+    assert s.u == pytest.approx(held, abs=1e-3)
+
+
 def test_pruning_far_circles_leaves_every_margin_the_same_to_the_bit(
     monkeypatch: pytest.MonkeyPatch,
 ) -> None:

@@ -46,6 +46,7 @@ from usv_companion.model import (
     VesselState,
     derivative,
     hydro_accel,
+    steady_surge_speed,
     unforced_rates,
     wrap_angle,
 )
@@ -187,19 +188,21 @@ def held_speed(p: VesselParams, plant: VesselParams, gain: float, speed: float) 
     """The surge speed (m/s) at which a manoeuvre demanding `speed` settles on `plant`,
     flown by the heading stage with model `p` and speed gain `gain`: in straight running
     the stage commands tau_x = m11 gain (speed - u) + d(u), with d the surge drag (59) of
-    `p`, and the plant settles where that equals its own drag. `speed` itself on `p`; on a
-    plant with less drag a little faster, with more a little slower (10 % of drag at
-    2.5 m/s is 0.15 m/s, more than `_SETTLED`).
+    `p`, and the plant settles where that equals its own drag, or, if the command reaches
+    the thrusters' limit first, where the limit does. `speed` itself on `p`; on a plant
+    with less drag a little faster, with more a little slower (10 % of drag at 2.5 m/s is
+    0.15 m/s, more than `_SETTLED`).
     """
     mk = p.m11 * gain
     quad = plant.drag_u_quad - p.drag_u_quad
     lin = mk + plant.drag_u_lin - p.drag_u_lin
     demand = abs(speed)  # the drag is odd in u: solve bow first, then restore the sign
-    # mk (u - demand) + (plant's drag - p's drag)(u) = 0 for u >= 0, in its stable form
+    full = steady_surge_speed(plant, actuate(p, math.inf, 0.0).tau_x)  # at the limit
+    # the first u >= 0 where mk (u - demand) + (plant's drag - p's drag)(u) = 0, in its
+    # stable form; none (less drag than the command makes up for): the limit is reached
     disc = lin * lin + 4.0 * quad * mk * demand
-    if lin <= 0.0 or disc < 0.0:
-        raise ValueError("the plant's drag is too far below the model's to hold a speed")
-    return math.copysign(2.0 * mk * demand / (lin + math.sqrt(disc)), speed)
+    held = 2.0 * mk * demand / (lin + math.sqrt(disc)) if lin > 0.0 and disc >= 0.0 else full
+    return math.copysign(min(held, full), speed)
 
 
 def check(
