@@ -296,7 +296,6 @@ def _check_on(
     if axis is not None and abs(wrap_angle(axis - psi)) > _MAX_TURN:
         return -math.inf  # the way the boat turns would flip with noise: not a certificate
     w_dt = 1.0 - math.exp(-dt / lag) if lag > 0 else 1.0
-    speed = m.speed
     for i in range(-1 if lead is not None else 0, steps):
         free = unforced_rates(params, psi, u, v, r)
         if i < 0:
@@ -304,11 +303,8 @@ def _check_on(
             cx, cp, step = lead
             w = 1.0 - math.exp(-step / lag) if lag > 0 else 1.0
         else:
-            act = actuate(p, *heading_stage(
-                p, fly, VesselState(x, y, psi, u, v, r), speed, 0.0,
-                psi if axis is None else axis, 0.0,
-                free[3:] if nominal else hydro_accel(p, u, v, r),
-            ))  # fmt: skip
+            accel = free[3:] if nominal else hydro_accel(p, u, v, r)
+            act = _fly(p, fly, m, VesselState(x, y, psi, u, v, r), accel)
             cx, cp, step, w = act.tau_x, act.tau_psi, dt, w_dt
         zx += (cx - zx) * w
         zp += (cp - zp) * w
