@@ -240,7 +240,6 @@ class _Circles(NamedTuple):
     by_gap: list[tuple[float, TargetState]]
     fastest: float
     least_radius: float
-    circles: Sequence[TargetState]
 
     @staticmethod
     def around(s: VesselState, circles: Sequence[TargetState]) -> _Circles:
@@ -250,7 +249,6 @@ class _Circles(NamedTuple):
             gaps,
             max((math.hypot(tg.vx, tg.vy) for tg in circles), default=0.0),
             min((tg.radius for tg in circles), default=math.inf),
-            circles,
         )
 
 
@@ -287,7 +285,7 @@ def _check_on(
     x, y, psi, u, v, r = s
     zx, zp = thrust
     t = 0.0
-    by_gap, fastest, least_radius, _ = near
+    by_gap, fastest, least_radius = near
     worst = by_gap[0][0] if by_gap else math.inf
     flown = 0.0
     steps = math.ceil(cfg.backup_horizon_s / dt)
@@ -331,7 +329,7 @@ def _check_on(
             return worst
         if i >= 0 and _residual(axis, held, psi, u, v, r) < _SETTLED:
             break
-    return min(worst, _terminal(m, held, x, y, psi, u, v, r, t, near.circles, growth))
+    return min(worst, _terminal(m, held, x, y, psi, u, v, r, t, by_gap, growth))
 
 
 def _residual(axis: float | None, held: float, psi: float, u: float, v: float, r: float) -> float:
@@ -355,10 +353,10 @@ def _terminal(
     v: float,
     r: float,
     t: float,
-    circles: Sequence[TargetState],
+    by_gap: Sequence[tuple[float, TargetState]],
     growth: float,
 ) -> float:
-    """The least margin from time t on, the boat holding the manoeuvre's velocity (surge
+    """The least margin from time t on (the circles of `_Circles.by_gap`), the boat holding the manoeuvre's velocity (surge
     speed `held` along the bow, NED) against each target's constant velocity: the closest
     approach less the circle, the growth to t, and `_SETTLE_TIME_S` x the residual (the
     most the remaining transient can move the boat, at the model's slowest velocity time
@@ -370,7 +368,7 @@ def _terminal(
         hx, hy = abs(held) * math.cos(m.course), abs(held) * math.sin(m.course)
     slack = _SETTLE_TIME_S * _residual(_axis(m), held, psi, u, v, r) + growth * t
     worst = math.inf
-    for tg in circles:
+    for _, tg in by_gap:
         rx, ry = x - (tg.x + tg.vx * t), y - (tg.y + tg.vy * t)
         cpa = _closest_approach(rx, ry, hx - tg.vx, hy - tg.vy)
         worst = min(worst, cpa - tg.radius - slack)
