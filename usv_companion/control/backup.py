@@ -356,8 +356,9 @@ def _terminal(
     by_gap: Sequence[tuple[float, TargetState]],
     growth: float,
 ) -> float:
-    """The least margin from time t on (the circles of `_Circles.by_gap`), the boat holding the manoeuvre's velocity (surge
-    speed `held` along the bow, NED) against each target's constant velocity: the closest
+    """The least margin from time t on, the boat holding the manoeuvre's velocity (surge
+    speed `held` along the bow, NED) against each target's constant velocity (the circles
+    of `_Circles.by_gap`): the closest
     approach less the circle, the growth to t, and `_SETTLE_TIME_S` x the residual (the
     most the remaining transient can move the boat, at the model's slowest velocity time
     constant). Continuous in the state, so a margin does not jump where a manoeuvre is
