@@ -150,13 +150,14 @@ def _flying(cfg: SafetyConfig) -> SafetyConfig:
 class _Plant(NamedTuple):
     """A plant a manoeuvre is checked on, with what its check needs of it once: (u-dot,
     v-dot, r-dot) per unit tau_x and per unit tau_psi (eq. 15 is affine in the input, so
-    the model's rates at rest under a unit input are its input columns), and whether it
-    is the model itself."""
+    the model's rates at rest under a unit input are its input columns), whether it is
+    the model itself, and its surge speed (m/s) at the thrusters' limit (`_full_speed`)."""
 
     params: VesselParams
     per_tau_x: tuple[float, float, float]
     per_tau_psi: tuple[float, float, float]
     nominal: bool
+    full: float
 
 
 @lru_cache(maxsize=64)
@@ -180,24 +181,32 @@ def _plants(p: VesselParams, mismatch: float) -> tuple[_Plant, ...]:
             tuple(derivative(plant, VesselState(0, 0, 0, 0, 0, 0), *unit)[3:])
             for unit in ((1.0, 0.0), (0.0, 1.0))
         )
-        out.append(_Plant(plant, tau_x, tau_psi, plant is p))
+        out.append(_Plant(plant, tau_x, tau_psi, plant is p, _full_speed(p, plant)))
     return tuple(out)
 
 
-def held_speed(p: VesselParams, plant: VesselParams, gain: float, speed: float) -> float:
+def _full_speed(p: VesselParams, plant: VesselParams) -> float:
+    """The surge speed (m/s) `plant` settles at under the largest surge force model `p`
+    commands (the thrusters' limit)."""
+    return steady_surge_speed(plant, actuate(p, math.inf, 0.0).tau_x)
+
+
+def held_speed(
+    p: VesselParams, plant: VesselParams, gain: float, speed: float, full: float | None = None
+) -> float:
     """The surge speed (m/s) at which a manoeuvre demanding `speed` settles on `plant`,
     flown by the heading stage with model `p` and speed gain `gain`: in straight running
     the stage commands tau_x = m11 gain (speed - u) + d(u), with d the surge drag (59) of
     `p`, and the plant settles where that equals its own drag, or, if the command reaches
     the thrusters' limit first, where the limit does. `speed` itself on `p`; on a plant
     with less drag a little faster, with more a little slower (10 % of drag at 2.5 m/s is
-    0.15 m/s, more than `_SETTLED`).
+    0.15 m/s, more than `_SETTLED`). `full`: `_full_speed(p, plant)`, when the caller has it.
     """
     mk = p.m11 * gain
     quad = plant.drag_u_quad - p.drag_u_quad
     lin = mk + plant.drag_u_lin - p.drag_u_lin
     demand = abs(speed)  # the drag is odd in u: solve bow first, then restore the sign
-    full = steady_surge_speed(plant, actuate(p, math.inf, 0.0).tau_x)  # at the limit
+    full = _full_speed(p, plant) if full is None else full
     # the first u >= 0 where mk (u - demand) + (plant's drag - p's drag)(u) = 0, in its
     # stable form; none (less drag than the command makes up for): the limit is reached
     disc = lin * lin + 4.0 * quad * mk * demand
@@ -281,7 +290,7 @@ def _check_on(
     lag = p.thruster_time_constant_s
     dt = cfg.backup_step_s
     growth = cfg.backup_growth_mps
-    params, (gxu, gxv, gxr), (gpu, gpv, gpr), nominal = plant
+    params, (gxu, gxv, gxr), (gpu, gpv, gpr), nominal, full = plant
     x, y, psi, u, v, r = s
     zx, zp = thrust
     t = 0.0
@@ -290,7 +299,7 @@ def _check_on(
     flown = 0.0
     steps = math.ceil(cfg.backup_horizon_s / dt)
     axis = _axis(m)
-    held = held_speed(p, params, fly.speed_gain, m.speed)
+    held = held_speed(p, params, fly.speed_gain, m.speed, full)
     if axis is not None and abs(wrap_angle(axis - psi)) > _MAX_TURN:
         return -math.inf  # the way the boat turns would flip with noise: not a certificate
     w_dt = 1.0 - math.exp(-dt / lag) if lag > 0 else 1.0
