@@ -367,11 +367,10 @@ def _terminal(
 ) -> float:
     """The least margin from time t on, the boat holding the manoeuvre's velocity (surge
     speed `held` along the bow, NED) against each target's constant velocity (the circles
-    of `_Circles.by_gap`): the closest
-    approach less the circle, the growth to t, and `_SETTLE_TIME_S` x the residual (the
-    most the remaining transient can move the boat, at the model's slowest velocity time
-    constant). Continuous in the state, so a margin does not jump where a manoeuvre is
-    judged settled."""
+    of `_Circles.by_gap`): the closest approach less the circle, the growth to t, and
+    `_SETTLE_TIME_S` x the residual (the most the remaining transient can move the boat, at
+    the model's slowest velocity time constant). Continuous in the state, so a margin does
+    not jump where a manoeuvre is judged settled."""
     if m.course is None:
         hx = hy = 0.0
     else:  # the held velocity, NED: the course's, made bow or stern first
