@@ -200,7 +200,9 @@ def test_pruning_far_circles_leaves_every_margin_the_same_to_the_bit(
     monkeypatch: pytest.MonkeyPatch,
 ) -> None:
     """Up to 24 targets within 60 m: the margins of every manoeuvre with the far circles
-    pruned are exactly those of a check that looks at every circle at every step."""
+    pruned are exactly those of a check that looks at every circle at every step (the
+    check's Python source, which reads `_ROUNDING` when it runs)."""
+    monkeypatch.setattr(backup, "_search", backup._search.py_func)
     rng = np.random.default_rng(5)
     cases = []
     for _ in range(40):

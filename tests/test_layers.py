@@ -23,7 +23,7 @@ REPO = Path(__file__).resolve().parents[1]
 
 #: Layers from the bottom; a node may import nodes of its layer or a lower one.
 LAYERS: tuple[tuple[str, ...], ...] = (
-    ("usv_companion", "usv_companion.schema", "usv_companion.param_file"),
+    ("usv_companion", "usv_companion.schema", "usv_companion.param_file", "usv_companion.jit"),
     ("usv_companion.model", "usv_companion.geo"),
     ("usv_companion.realism", "usv_companion.control"),
     ("usv_companion.targets",),

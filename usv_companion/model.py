@@ -13,11 +13,12 @@ from dataclasses import dataclass, replace
 from functools import cached_property
 from typing import Any, NamedTuple
 
+from usv_companion.jit import jitable
 from usv_companion.schema import ConfigError, spec
 
 
 class Coefficients(NamedTuple):
-    """The constants of (18)-(22), (59) in the order `_rates` unpacks them."""
+    """The constants of (18)-(22), (59) in the order `rates` unpacks them."""
 
     m11: float
     m22: float
@@ -80,7 +81,7 @@ class VesselParams:
 
     @cached_property
     def coefficients(self) -> Coefficients:
-        """The constants of (16)-(22), (59) that `_rates` uses, computed once per instance."""
+        """The constants of (16)-(22), (59) that `rates` uses, computed once per instance."""
         return Coefficients(
             self.m11, self.m22, self.m33, 0.5 * (self.m23 + self.m32), self.m22 - self.m11,
             self.drag_u_lin, self.drag_u_quad, self.drag_v_v, self.drag_v_r,
@@ -117,28 +118,21 @@ class VesselState(NamedTuple):
     r: float
 
 
-def _rates(
-    c: Coefficients,
-    psi: Any,
-    u: Any,
-    v: Any,
-    r: Any,
-    tau_x: Any,
-    tau_psi: Any,
-    cos: Callable[[Any], Any],
-    sin: Callable[[Any], Any],
+@jitable
+def rates(
+    c: Coefficients, cp: Any, sp: Any, u: Any, v: Any, r: Any, tau_x: Any, tau_psi: Any
 ) -> tuple[Any, Any, Any, Any, Any, Any]:
-    """The right-hand side of (15) with (18)-(22) and drag (59), for floats or symbols.
+    """The right-hand side of (15) with (18)-(22) and drag (59), at heading cosine `cp` and
+    sine `sp`, for floats or symbols.
 
-    The one body of the equations: `derivative`, `hydro_accel` and `rk4_step` call it with
-    `math.cos`/`math.sin`, the MPC prediction model with CasADi's (any number type with
-    + - * / and abs works). One flat body: this is the plant's hot path.
+    The one body of the equations: `derivative`, `hydro_accel`, `rk4_step` and the backup
+    check's compiled kernel call it, the MPC prediction model with CasADi symbols (any
+    number type with + - * / and abs works). One flat body: this is the plant's hot path.
     """
     m11, m22, m33, m23_32, m22_m11, d_ul, d_uq, d_vv, d_vr, d_rv, d_rr, a_psi, k23, k32, a_y = c
     f_x = (m22 * v * r + m23_32 * r * r - (d_ul * u + d_uq * u * abs(u))) / m11
     fp_y = -(m11 * u * r + (d_vv * v + d_vr * r)) / m22
     fp_psi = -(m22_m11 * u * v + m23_32 * u * r + (d_rv * v + d_rr * r)) / m33
-    cp, sp = cos(psi), sin(psi)
     return (
         u * cp - v * sp,
         u * sp + v * cp,
@@ -151,15 +145,7 @@ def _rates(
 
 def hydro_accel(p: VesselParams, u: float, v: float, r: float) -> tuple[float, float, float]:
     """The unforced accelerations (f_x, f_y, f_psi) of eqs. (18)-(22)."""
-    return _rates(p.coefficients, 0.0, u, v, r, 0.0, 0.0, math.cos, math.sin)[3:]
-
-
-def unforced_rates(
-    p: VesselParams, psi: float, u: float, v: float, r: float
-) -> tuple[float, float, float, float, float, float]:
-    """The state derivative of eq. (15) with no input, as a plain tuple: `derivative` at
-    zero thrust without building a `VesselState` (the backup check's inner loop)."""
-    return _rates(p.coefficients, psi, u, v, r, 0.0, 0.0, math.cos, math.sin)
+    return rates(p.coefficients, 1.0, 0.0, u, v, r, 0.0, 0.0)[3:]
 
 
 def derivative(
@@ -174,7 +160,8 @@ def derivative(
 
     `cos`/`sin` default to `math`'s; pass CasADi's to build the symbolic model.
     """
-    return VesselState._make(_rates(p.coefficients, *s[2:], tau_x, tau_psi, cos, sin))
+    _, _, psi, u, v, r = s
+    return VesselState._make(rates(p.coefficients, cos(psi), sin(psi), u, v, r, tau_x, tau_psi))
 
 
 def rk4_step(
@@ -193,15 +180,13 @@ def rk4_step(
     c = p.coefficients
     x, y, psi, u, v, r = s
     hh = 0.5 * h
-    k1 = _rates(c, psi, u, v, r, tau_x, tau_psi, cos, sin)
-    # fmt: off
-    k2 = _rates(c, psi + hh * k1[2], u + hh * k1[3], v + hh * k1[4], r + hh * k1[5],
-                tau_x, tau_psi, cos, sin)
-    k3 = _rates(c, psi + hh * k2[2], u + hh * k2[3], v + hh * k2[4], r + hh * k2[5],
-                tau_x, tau_psi, cos, sin)
-    k4 = _rates(c, psi + h * k3[2], u + h * k3[3], v + h * k3[4], r + h * k3[5],
-                tau_x, tau_psi, cos, sin)
-    # fmt: on
+    k1 = rates(c, cos(psi), sin(psi), u, v, r, tau_x, tau_psi)
+    a2 = psi + hh * k1[2]
+    k2 = rates(c, cos(a2), sin(a2), u + hh * k1[3], v + hh * k1[4], r + hh * k1[5], tau_x, tau_psi)
+    a3 = psi + hh * k2[2]
+    k3 = rates(c, cos(a3), sin(a3), u + hh * k2[3], v + hh * k2[4], r + hh * k2[5], tau_x, tau_psi)
+    a4 = psi + h * k3[2]
+    k4 = rates(c, cos(a4), sin(a4), u + h * k3[3], v + h * k3[4], r + h * k3[5], tau_x, tau_psi)
     w = h / 6.0
     return VesselState(
         x + w * (k1[0] + 2.0 * (k2[0] + k3[0]) + k4[0]),
@@ -232,6 +217,7 @@ def ned_to_body(psi: float, vn: float, ve: float) -> tuple[float, float]:
     return vn * c + ve * s, -vn * s + ve * c
 
 
+@jitable
 def wrap_angle(a: float) -> float:
     """Wrap an angle to (-pi, pi]."""
     return math.atan2(math.sin(a), math.cos(a))

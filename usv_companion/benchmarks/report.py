@@ -22,6 +22,7 @@ TARGETS = {
     "loop_latency_p99_ms": 2.0,
     "loop_latency_p50_ms": 0.5,
     "service_cpu_percent_max": 3.0,
+    "campaign_2_workers_per_min": 300.0,
 }
 
 
@@ -166,7 +167,17 @@ def _campaign_lines(c: dict[str, Any]) -> list[str]:
     if not c["measured"]:
         return [c["note"]]
     cells = ", ".join(f"{w} worker(s): {v:g}" for w, v in c["per_minute"].items())
-    return [f"`config/campaign.yaml`, first {c['scenarios']} scenarios: {cells} scenarios/min"]
+    two, limit = c["per_minute"].get("2"), TARGETS["campaign_2_workers_per_min"]
+    how = (
+        f"the backup check compiled by numba, in {c['compile_s']:g} s once per process"
+        if c.get("compiled")
+        else "the backup check run as Python: numba (the `fast` extra) is not installed"
+    )
+    return [
+        f"`config/campaign.yaml`, first {c['scenarios']} scenarios: {cells} scenarios/min "
+        f"(2 workers: target ≥ {limit:g}: {_verdict(None if two is None else two >= limit)}); "
+        f"{how}."
+    ]
 
 
 def _service_lines(s: dict[str, Any]) -> list[str]:

@@ -20,6 +20,7 @@ from pathlib import Path
 from typing import Any
 
 from usv_companion.campaign import CampaignSpec, aggregate, draw, run_scenario, scenario_row
+from usv_companion.control.backup import warm_up
 from usv_companion.metrics import summarise
 from usv_companion.mission import MissionError
 from usv_companion.schema import ConfigError, load, read_yaml
@@ -66,6 +67,7 @@ def _progress(done: int, total: int, bad: int, t0: float) -> None:
 
 
 def _local(spec: CampaignSpec, seed: int, n: int, workers: int | None) -> Iterator[dict[str, Any]]:
+    warm_up()  # compiled once here, not in every worker: a forked worker inherits it
     with ProcessPoolExecutor(workers) as ex:
         yield from ex.map(scenario_row, [spec] * n, [seed] * n, range(n), chunksize=4)
 

@@ -10,18 +10,25 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import NamedTuple
 
+from usv_companion.jit import jitable
 from usv_companion.model import VesselParams
 from usv_companion.schema import ConfigError, spec
 
 
+@jitable
 def clip(value: float, limit: float) -> float:
     """Clamp `value` to [-limit, limit]."""
     return -limit if value < -limit else (limit if value > limit else value)
 
 
-def saturate(p: VesselParams, tau_x: float, tau_psi: float) -> tuple[float, float]:
-    """The paper's actuator limits: |tau_x| <= tau_x_max, |tau_psi| <= tau_psi_max (Sec. V.B)."""
-    return clip(tau_x, p.tau_x_max_n), clip(tau_psi, p.tau_psi_max_nm)
+@jitable
+def _split(separation: float, t_max: float, tau_x: float, tau_psi: float) -> tuple[float, float]:
+    """`allocate` for a hull of thruster `separation` (m) and thrusters of `t_max` (N)."""
+    half_b = 0.5 * separation
+    diff = clip(tau_psi / half_b, 2.0 * t_max)  # T_left - T_right
+    room = t_max - 0.5 * abs(diff)
+    common = clip(0.5 * tau_x, room)  # (T_left + T_right) / 2
+    return common + 0.5 * diff, common - 0.5 * diff
 
 
 def allocate(p: VesselParams, tau_x: float, tau_psi: float) -> tuple[float, float]:
@@ -30,17 +37,18 @@ def allocate(p: VesselParams, tau_x: float, tau_psi: float) -> tuple[float, floa
     Where both cannot be met the yaw moment keeps priority and surge gives way, as a skid
     mixer does: tau_psi is first limited to what the pair can make alone.
     """
-    half_b = 0.5 * p.thruster_separation_m
-    t_max = p.thruster_max_n
-    diff = clip(tau_psi / half_b, 2.0 * t_max)  # T_left - T_right
-    room = t_max - 0.5 * abs(diff)
-    common = clip(0.5 * tau_x, room)  # (T_left + T_right) / 2
-    return common + 0.5 * diff, common - 0.5 * diff
+    return _split(p.thruster_separation_m, p.thruster_max_n, tau_x, tau_psi)
+
+
+@jitable
+def _combine(separation: float, t_left: float, t_right: float) -> tuple[float, float]:
+    """`combine` for a hull of thruster `separation` (m)."""
+    return t_left + t_right, (t_left - t_right) * 0.5 * separation
 
 
 def combine(p: VesselParams, t_left: float, t_right: float) -> tuple[float, float]:
     """(tau_x, tau_psi) produced by left/right thrust: the inverse of `allocate`."""
-    return t_left + t_right, (t_left - t_right) * 0.5 * p.thruster_separation_m
+    return _combine(p.thruster_separation_m, t_left, t_right)
 
 
 class Actuation(NamedTuple):
@@ -52,16 +60,34 @@ class Actuation(NamedTuple):
     t_right: float
 
 
+#: What `actuated` needs of a vessel (`limits`): |tau_x| and |tau_psi| limits (N, N m),
+#: thruster separation (m) and each thruster's limit (N).
+Limits = tuple[float, float, float, float]
+
+
+def limits(p: VesselParams) -> Limits:
+    """The actuator limits of `p`, as `actuated` takes them."""
+    return p.tau_x_max_n, p.tau_psi_max_nm, p.thruster_separation_m, p.thruster_max_n
+
+
+@jitable
+def actuated(lim: Limits, tau_x: float, tau_psi: float) -> tuple[float, float, float, float]:
+    """`actuate` as a plain tuple, for the actuator limits `lim` (`limits`)."""
+    tau_x_max, tau_psi_max, separation, t_max = lim
+    t_left, t_right = _split(separation, t_max, clip(tau_x, tau_x_max), clip(tau_psi, tau_psi_max))
+    made_x, made_psi = _combine(separation, t_left, t_right)
+    return made_x, made_psi, t_left, t_right
+
+
 def actuate(p: VesselParams, tau_x: float, tau_psi: float) -> Actuation:
-    """Saturate a command to the paper's limits, split it, and recombine what the pair makes.
+    """Saturate a command to the paper's limits (|tau_x| <= tau_x_max, |tau_psi| <=
+    tau_psi_max, Sec. V.B), split it, and recombine what the pair makes.
 
     With the paper's 4500 N / 4500 N m limits and 2 x 2250 N thrusters the reachable set
     is the diamond |tau_x|/2 + |tau_psi|/b <= 2250, smaller than the paper's box; the
     paper's simulations behave as if each thruster could make 4500 N.
     """
-    sx, spsi = saturate(p, tau_x, tau_psi)
-    t_left, t_right = allocate(p, sx, spsi)
-    return Actuation(*combine(p, t_left, t_right), t_left, t_right)
+    return Actuation(*actuated(limits(p), tau_x, tau_psi))
 
 
 @dataclass(frozen=True)

@@ -28,6 +28,11 @@ Manoeuvres (`manoeuvres`): brake and hold heading; and, for each of `backup_dire
 courses, make `backup_speed_mps` along it, bow first or stern first (the WAM-V brakes and
 reverses faster than it turns). Each is flown by the robust mode's heading stage
 (`robust.heading_stage`) with a fixed heading and speed demand.
+
+The search over manoeuvres and plants (`_search`) is a `jit.kernel`: written once here in
+plain floats, compiled by numba when the `fast` extra is installed, run as Python when
+it is not. Both give the same decisions; margins may differ in the last bit (numba's
+hypot is the C library's, Python's its own).
 """
 
 from __future__ import annotations
@@ -38,16 +43,25 @@ from dataclasses import replace
 from functools import lru_cache
 from typing import NamedTuple
 
-from usv_companion.control.allocation import Actuation, actuate
+import numpy as np
+
+from usv_companion.control.allocation import Actuation, Limits, actuate, actuated, limits
 from usv_companion.control.barrier import TargetState
-from usv_companion.control.robust import SafetyConfig, heading_stage
+from usv_companion.control.robust import (
+    HeadingLaw,
+    SafetyConfig,
+    heading_command,
+    heading_law,
+    heading_stage,
+)
+from usv_companion.jit import available, jitable, kernel
 from usv_companion.model import (
+    Coefficients,
     VesselParams,
     VesselState,
     derivative,
-    hydro_accel,
+    rates,
     steady_surge_speed,
-    unforced_rates,
     wrap_angle,
 )
 
@@ -109,19 +123,11 @@ def _axis(m: Manoeuvre) -> float | None:
     return m.course + (0.0 if m.speed >= 0 else math.pi)
 
 
-def _fly(
-    p: VesselParams,
-    fly: SafetyConfig,
-    m: Manoeuvre,
-    s: VesselState,
-    accel: tuple[float, float, float] | None = None,
-) -> Actuation:
+def _fly(p: VesselParams, fly: SafetyConfig, m: Manoeuvre, s: VesselState) -> Actuation:
     """The actuation of manoeuvre `m` at `s` by the heading stage with settings `fly`
-    (`_flying`); `accel` the unforced accelerations at `s` when the caller has them."""
+    (`_flying`)."""
     axis = _axis(m)
-    tau_x, tau_psi = heading_stage(
-        p, fly, s, m.speed, 0.0, s.psi if axis is None else axis, 0.0, accel
-    )
+    tau_x, tau_psi = heading_stage(p, fly, s, m.speed, 0.0, s.psi if axis is None else axis, 0.0)
     return actuate(p, tau_x, tau_psi)
 
 
@@ -131,6 +137,7 @@ def manoeuvre_input(p: VesselParams, cfg: SafetyConfig, m: Manoeuvre, s: VesselS
     return _fly(p, _flying(cfg), m, s)
 
 
+@jitable
 def _closest_approach(px: float, py: float, vx: float, vy: float) -> float:
     """The least future distance of a point at relative position p moving at relative
     velocity v (both constant): |p| if it is opening, else the miss distance."""
@@ -148,12 +155,14 @@ def _flying(cfg: SafetyConfig) -> SafetyConfig:
 
 
 class _Plant(NamedTuple):
-    """A plant a manoeuvre is checked on, with what its check needs of it once: (u-dot,
-    v-dot, r-dot) per unit tau_x and per unit tau_psi (eq. 15 is affine in the input, so
-    the model's rates at rest under a unit input are its input columns), whether it is
-    the model itself, and its surge speed (m/s) at the thrusters' limit (`_full_speed`)."""
+    """A plant a manoeuvre is checked on, with what its check needs of it once: its
+    coefficients, (u-dot, v-dot, r-dot) per unit tau_x and per unit tau_psi (eq. 15 is
+    affine in the input, so the model's rates at rest under a unit input are its input
+    columns), whether it is the model itself, and its surge speed (m/s) at the
+    thrusters' limit (`_full_speed`)."""
 
     params: VesselParams
+    coefficients: Coefficients
     per_tau_x: tuple[float, float, float]
     per_tau_psi: tuple[float, float, float]
     nominal: bool
@@ -181,7 +190,8 @@ def _plants(p: VesselParams, mismatch: float) -> tuple[_Plant, ...]:
             tuple(derivative(plant, VesselState(0, 0, 0, 0, 0, 0), *unit)[3:])
             for unit in ((1.0, 0.0), (0.0, 1.0))
         )
-        out.append(_Plant(plant, tau_x, tau_psi, plant is p, _full_speed(p, plant)))
+        full = _full_speed(p, plant)
+        out.append(_Plant(plant, plant.coefficients, tau_x, tau_psi, plant is p, full))
     return tuple(out)
 
 
@@ -202,16 +212,114 @@ def held_speed(
     with less drag a little faster, with more a little slower (10 % of drag at 2.5 m/s is
     0.15 m/s, more than `_SETTLED`). `full`: `_full_speed(p, plant)`, when the caller has it.
     """
-    mk = p.m11 * gain
-    quad = plant.drag_u_quad - p.drag_u_quad
-    lin = mk + plant.drag_u_lin - p.drag_u_lin
-    demand = abs(speed)  # the drag is odd in u: solve bow first, then restore the sign
     full = _full_speed(p, plant) if full is None else full
+    return _held(p.m11 * gain, _drag_gap(p, plant, full), speed)
+
+
+#: How a plant's surge drag differs from the model's (`_drag_gap`): the quadratic
+#: coefficients' difference, the plant's and the model's linear coefficients, and the
+#: plant's surge speed at the thrusters' limit.
+_DragGap = tuple[float, float, float, float]
+
+
+def _drag_gap(p: VesselParams, plant: VesselParams, full: float) -> _DragGap:
+    return plant.drag_u_quad - p.drag_u_quad, plant.drag_u_lin, p.drag_u_lin, full
+
+
+@jitable
+def _held(mk: float, gap: _DragGap, speed: float) -> float:
+    """`held_speed` with mk = m11 x gain and the plant's `_drag_gap`."""
+    quad, plant_lin, model_lin, full = gap
+    lin = mk + plant_lin - model_lin
+    demand = abs(speed)  # the drag is odd in u: solve bow first, then restore the sign
     # the first u >= 0 where mk (u - demand) + (plant's drag - p's drag)(u) = 0, in its
     # stable form; none (less drag than the command makes up for): the limit is reached
     disc = lin * lin + 4.0 * quad * mk * demand
     held = 2.0 * mk * demand / (lin + math.sqrt(disc)) if lin > 0.0 and disc >= 0.0 else full
     return math.copysign(min(held, full), speed)
+
+
+#: A flight's model and settings (`_Setup`): the model's coefficients, actuator limits,
+#: thruster time constant, heading-stage constants, m11 x the speed gain (`_held`),
+#: Euler step, steps and growth.
+_Flight = tuple[Coefficients, Limits, float, HeadingLaw, float, float, int, float]
+#: A plant as a flight needs it (`_Plant`): coefficients, input columns, whether it is
+#: the model, and its `_drag_gap`.
+_Motion = tuple[
+    Coefficients, tuple[float, float, float], tuple[float, float, float], bool, _DragGap
+]
+
+
+class _Setup(NamedTuple):
+    """What every check with model `p` and settings `cfg` shares (`_setup`)."""
+
+    flight: _Flight
+    plants: tuple[_Motion, ...]
+
+
+def _floats(values: Sequence[float]) -> tuple[float, ...]:
+    return tuple(float(value) for value in values)
+
+
+@lru_cache(maxsize=64)
+def _setup(p: VesselParams, cfg: SafetyConfig) -> _Setup:
+    """Every number a float (a setting read as an integer would compile the kernel again)."""
+    fly = _flying(cfg)
+    dt = float(cfg.backup_step_s)
+    flight = (
+        Coefficients(*_floats(p.coefficients)), _floats(limits(p)),
+        float(p.thruster_time_constant_s), _floats(heading_law(p, fly)),
+        float(p.m11 * fly.speed_gain), dt, math.ceil(cfg.backup_horizon_s / dt),
+        float(cfg.backup_growth_mps),
+    )  # fmt: skip
+    plants = tuple(
+        (
+            Coefficients(*_floats(pl.coefficients)),
+            _floats(pl.per_tau_x),
+            _floats(pl.per_tau_psi),
+            pl.nominal,
+            _floats(_drag_gap(p, pl.params, pl.full)),
+        )
+        for pl in _plants(p, cfg.backup_mismatch)
+    )
+    return _Setup(flight, plants)  # type: ignore[arg-type]
+
+
+@lru_cache(maxsize=1)
+def warm_up() -> None:
+    """Compile the check's kernel now (`jit.py`), for one plant and for five: the first
+    call of a compiled kernel takes seconds, so a controller calls this when it is built,
+    not in its loop. Nothing to do without numba."""
+    cfg = SafetyConfig()
+    s = VesselState(0.0, 0.0, 0.0, 1.0, 0.0, 0.0)
+    circle = [TargetState(20.0, 0.0, 0.0, 0.0, 5.0)]
+    for mismatch in (0.0, 0.1):
+        best(VesselParams(), replace(cfg, backup_mismatch=mismatch), s, (0.0, 0.0), circle,
+             manoeuvres(cfg))  # fmt: skip
+
+
+class _Family(NamedTuple):
+    """Manoeuvres as the search takes them: whether each is a brake, its course (0 for a
+    brake), signed bow speed and bow axis (`_axis`; 0 for a brake); arrays when the
+    kernel is compiled."""
+
+    brake: list[bool] | np.ndarray
+    course: list[float] | np.ndarray
+    speed: list[float] | np.ndarray
+    axis: list[float] | np.ndarray
+
+    @staticmethod
+    @lru_cache(maxsize=64)
+    def of(family: tuple[Manoeuvre, ...]) -> _Family:
+        columns = (
+            [m.course is None for m in family],
+            [0.0 if m.course is None else float(m.course) for m in family],
+            [float(m.speed) for m in family],
+            [0.0 if (a := _axis(m)) is None else a for m in family],
+        )
+        if available():
+            return _Family(*(np.array(c) for c in columns))
+        return _Family(*columns)
 
 
 def check(
@@ -232,156 +340,7 @@ def check(
     nominal model `p`, on each plant of `models(p, backup_mismatch)`: the least margin
     over them (the first negative one ends the check).
     """
-    worst = math.inf
-    fly = _flying(cfg)
-    near = _Circles.around(s, circles)
-    for plant in _plants(p, cfg.backup_mismatch):
-        worst = min(worst, _check_on(p, plant, cfg, fly, s, thrust, near, m, lead))
-        if worst < 0.0:
-            break
-    return worst
-
-
-class _Circles(NamedTuple):
-    """The circles of a check with what prunes them: (gap now, circle) nearest first, the
-    fastest target's speed (m/s) and the least radius (m)."""
-
-    by_gap: list[tuple[float, TargetState]]
-    fastest: float
-    least_radius: float
-
-    @staticmethod
-    def around(s: VesselState, circles: Sequence[TargetState]) -> _Circles:
-        gaps = [(math.hypot(s.x - tg.x, s.y - tg.y) - tg.radius, tg) for tg in circles]
-        gaps.sort(key=lambda gap: gap[0])
-        return _Circles(
-            gaps,
-            max((math.hypot(tg.vx, tg.vy) for tg in circles), default=0.0),
-            min((tg.radius for tg in circles), default=math.inf),
-        )
-
-
-def _check_on(
-    p: VesselParams,
-    plant: _Plant,
-    cfg: SafetyConfig,
-    fly: SafetyConfig,
-    s: VesselState,
-    thrust: tuple[float, float],
-    near: _Circles,
-    m: Manoeuvre,
-    lead: tuple[float, float, float] | None,
-) -> float:
-    """`check` on one plant: the commands from model `p` (the heading stage with settings
-    `fly`), the motion from `plant`, against the circles of `near`.
-
-    Euler steps of `backup_step_s` (the lead in one step); the distance between two
-    samples can dip below the sampled ones by at most (relative speed x step)^2 / (8 r),
-    which is charged to the margin. The circles grow by `backup_growth_mps` per second
-    of prediction (the settled part is charged at its start): a prediction s seconds
-    ahead is trusted to that much, so the manoeuvre checked one step earlier is still
-    checked from where the boat really got to, unless the model was off by more.
-
-    A circle's gap at time t is at least its gap now less the path the boat has flown,
-    the fastest target's travel, the growth and the largest sampling dip: once that is no
-    less than the margin so far, neither is this circle's gap nor any farther one's, and
-    the step stops looking (the same margin, to the bit, at a cost in the circles near).
-    """
-    lag = p.thruster_time_constant_s
-    dt = cfg.backup_step_s
-    growth = cfg.backup_growth_mps
-    params, (gxu, gxv, gxr), (gpu, gpv, gpr), nominal, full = plant
-    x, y, psi, u, v, r = s
-    zx, zp = thrust
-    t = 0.0
-    by_gap, fastest, least_radius = near
-    worst = by_gap[0][0] if by_gap else math.inf
-    flown = 0.0
-    steps = math.ceil(cfg.backup_horizon_s / dt)
-    axis = _axis(m)
-    held = held_speed(p, params, fly.speed_gain, m.speed, full)
-    if axis is not None and abs(wrap_angle(axis - psi)) > _MAX_TURN:
-        return -math.inf  # the way the boat turns would flip with noise: not a certificate
-    w_dt = 1.0 - math.exp(-dt / lag) if lag > 0 else 1.0
-    for i in range(-1 if lead is not None else 0, steps):
-        free = unforced_rates(params, psi, u, v, r)
-        if i < 0:
-            assert lead is not None
-            cx, cp, step = lead
-            w = 1.0 - math.exp(-step / lag) if lag > 0 else 1.0
-        else:
-            accel = free[3:] if nominal else hydro_accel(p, u, v, r)
-            act = _fly(p, fly, m, VesselState(x, y, psi, u, v, r), accel)
-            cx, cp, step, w = act.tau_x, act.tau_psi, dt, w_dt
-        zx += (cx - zx) * w
-        zp += (cp - zp) * w
-        vn, ve, _, du, dv, dr = free
-        x, y, psi = x + step * vn, y + step * ve, psi + step * r
-        u += step * (du + gxu * zx + gpu * zp)
-        v += step * (dv + gxv * zx + gpv * zp)
-        r += step * (dr + gxr * zx + gpr * zp)
-        t += step
-        grown = growth * t
-        moved = math.hypot(vn, ve) * step  # the boat's displacement is at most its path
-        flown += moved
-        dip = (moved + fastest * step) ** 2 / (8.0 * least_radius)
-        closed = flown + (fastest + growth) * t + dip + _ROUNDING
-        for gap_now, tg in by_gap:
-            if gap_now - closed >= worst:
-                break
-            rx, ry = x - (tg.x + tg.vx * t), y - (tg.y + tg.vy * t)
-            rel = math.hypot(vn - tg.vx, ve - tg.vy) * step
-            gap = math.hypot(rx, ry) - tg.radius - grown - rel * rel / (8.0 * tg.radius)
-            if gap < worst:
-                worst = gap
-        if worst < 0.0:
-            return worst
-        if i >= 0 and _residual(axis, held, psi, u, v, r) < _SETTLED:
-            break
-    return min(worst, _terminal(m, held, x, y, psi, u, v, r, t, by_gap, growth))
-
-
-def _residual(axis: float | None, held: float, psi: float, u: float, v: float, r: float) -> float:
-    """How far the boat is from holding a manoeuvre's velocity (m/s): bow on `axis` (None:
-    a brake) at surge speed `held` (`held_speed`). The velocity error in the body frame,
-    plus the speed times the heading still to turn and the turn the yaw rate still sweeps
-    (|r| x `_SETTLE_TIME_S`)."""
-    if axis is None:
-        return math.hypot(u, v)
-    turn = abs(wrap_angle(axis - psi)) + abs(r) * _SETTLE_TIME_S
-    return math.hypot(u - held, v) + abs(held) * turn
-
-
-def _terminal(
-    m: Manoeuvre,
-    held: float,
-    x: float,
-    y: float,
-    psi: float,
-    u: float,
-    v: float,
-    r: float,
-    t: float,
-    by_gap: Sequence[tuple[float, TargetState]],
-    growth: float,
-) -> float:
-    """The least margin from time t on, the boat holding the manoeuvre's velocity (surge
-    speed `held` along the bow, NED) against each target's constant velocity (the circles
-    of `_Circles.by_gap`): the closest approach less the circle, the growth to t, and
-    `_SETTLE_TIME_S` x the residual (the most the remaining transient can move the boat, at
-    the model's slowest velocity time constant). Continuous in the state, so a margin does
-    not jump where a manoeuvre is judged settled."""
-    if m.course is None:
-        hx = hy = 0.0
-    else:  # the held velocity, NED: the course's, made bow or stern first
-        hx, hy = abs(held) * math.cos(m.course), abs(held) * math.sin(m.course)
-    slack = _SETTLE_TIME_S * _residual(_axis(m), held, psi, u, v, r) + growth * t
-    worst = math.inf
-    for _, tg in by_gap:
-        rx, ry = x - (tg.x + tg.vx * t), y - (tg.y + tg.vy * t)
-        cpa = _closest_approach(rx, ry, hx - tg.vx, hy - tg.vy)
-        worst = min(worst, cpa - tg.radius - slack)
-    return worst
+    return _searched(p, cfg, s, thrust, circles, (m,), lead, -math.inf).margin
 
 
 def best(
@@ -397,20 +356,236 @@ def best(
     """The first manoeuvre checked with `spare` (m) to spare, the brake first and then by
     the turn each needs (the cheapest to check, and the least disruptive); when none is,
     the one with the largest margin."""
+    return _searched(p, cfg, s, thrust, circles, tuple(family), lead, spare)
 
-    def turn(m: Manoeuvre) -> float:  # -cos of the turn: in the order of the turn's size
-        axis = _axis(m)
-        return -2.0 if axis is None else -math.cos(axis - s.psi)
 
-    order = sorted(range(len(family)), key=lambda i: turn(family[i]))
-    top = Check(-math.inf, order[0])
+def _searched(
+    p: VesselParams,
+    cfg: SafetyConfig,
+    s: VesselState,
+    thrust: tuple[float, float],
+    circles: Sequence[TargetState],
+    family: tuple[Manoeuvre, ...],
+    lead: tuple[float, float, float] | None,
+    spare: float,
+) -> Check:
+    """`best` with every argument made the plain floats, tuples and arrays `_search`
+    takes (the same types at every call: a compiled kernel is not compiled again)."""
+    setup, near = _setup(p, cfg), _Circles.around(s, circles)
+    lead_of = (0.0, 0.0, 0.0) if lead is None else tuple(float(x) for x in lead)
+    margin, index = _search(
+        setup.flight, setup.plants, _Family.of(family), tuple(float(x) for x in s),
+        (float(thrust[0]), float(thrust[1])), lead is not None, lead_of, near.rows,
+        near.fastest, near.least_radius, float(spare),
+    )  # fmt: skip
+    return Check(margin, int(index))
+
+
+class _Circles(NamedTuple):
+    """The circles of a check with what prunes them: rows (gap now, x, y, vx, vy, radius)
+    nearest first (an array when the kernel is compiled), the fastest target's speed (m/s)
+    and the least radius (m)."""
+
+    rows: list[tuple[float, float, float, float, float, float]] | np.ndarray
+    fastest: float
+    least_radius: float
+
+    @staticmethod
+    def around(s: VesselState, circles: Sequence[TargetState]) -> _Circles:
+        rows = [
+            (math.hypot(s.x - tg.x, s.y - tg.y) - tg.radius, tg.x, tg.y, tg.vx, tg.vy, tg.radius)
+            for tg in circles
+        ]
+        rows.sort(key=lambda row: row[0])
+        return _Circles(
+            np.array(rows, dtype=float).reshape(-1, 6) if available() else rows,
+            float(max((math.hypot(tg.vx, tg.vy) for tg in circles), default=0.0)),
+            float(min((tg.radius for tg in circles), default=math.inf)),
+        )
+
+
+@kernel
+def _search(
+    flight: _Flight,
+    plants: tuple[_Motion, ...],
+    family: _Family,
+    state: tuple[float, float, float, float, float, float],
+    thrust: tuple[float, float],
+    has_lead: bool,
+    lead: tuple[float, float, float],
+    rows: list[tuple[float, float, float, float, float, float]] | np.ndarray,
+    fastest: float,
+    least_radius: float,
+    spare: float,
+) -> tuple[float, int]:
+    """`best`: (margin, index) of the first manoeuvre of `family` whose margin on every
+    plant is at least `spare`, tried in the order of the turn each needs (a brake first),
+    else of the one with the largest margin. A course manoeuvre that needs a turn larger
+    than `_MAX_TURN` is not checked (margin -inf): near a half turn the side the boat
+    turns to would flip with noise."""
+    brakes, courses, speeds, axes = family
+    psi = state[2]
+    keys = np.empty(len(brakes))
+    for i in range(len(brakes)):  # -cos of the turn: in the order of the turn's size
+        keys[i] = -2.0 if brakes[i] else -math.cos(axes[i] - psi)
+    order = np.argsort(keys, kind="mergesort")
+    top_margin, top_index = -math.inf, order[0]
     for i in order:
-        margin = check(p, cfg, s, thrust, circles, family[i], lead)
+        margin = -math.inf
+        if brakes[i] or abs(wrap_angle(axes[i] - psi)) <= _MAX_TURN:
+            margin = math.inf
+            for plant in plants:
+                margin = min(
+                    margin,
+                    _flight(
+                        flight, plant, brakes[i], courses[i], speeds[i], axes[i], state,
+                        thrust, has_lead, lead, rows, fastest, least_radius,
+                    ),
+                )  # fmt: skip
+                if margin < 0.0:
+                    break
         if margin >= spare:
-            return Check(margin, i)
-        if margin > top.margin:
-            top = Check(margin, i)
-    return top
+            return margin, i
+        if margin > top_margin:
+            top_margin, top_index = margin, i
+    return top_margin, top_index
+
+
+@jitable
+def _flight(
+    flight: _Flight,
+    motion: _Motion,
+    brake: bool,
+    course: float,
+    speed: float,
+    axis: float,
+    state: tuple[float, float, float, float, float, float],
+    thrust: tuple[float, float],
+    has_lead: bool,
+    lead: tuple[float, float, float],
+    rows: list[tuple[float, float, float, float, float, float]] | np.ndarray,
+    fastest: float,
+    least_radius: float,
+) -> float:
+    """`check` on one plant (`motion`): the commands from the model of `flight` (the
+    heading stage holding `axis`, or the present heading for a `brake`, at signed bow
+    speed `speed`: `course` bow or stern first), the motion from the plant, against the
+    circles `rows` (`_Circles`); the thrusters making `thrust` now, and `lead` (tau_x,
+    tau_psi, t) held first if `has_lead`. Settled, the plant holds `_held`'s speed.
+
+    Euler steps of `backup_step_s` (the lead in one step); the distance between two
+    samples can dip below the sampled ones by at most (relative speed x step)^2 / (8 r),
+    which is charged to the margin. The circles grow by `backup_growth_mps` per second
+    of prediction (the settled part is charged at its start): a prediction s seconds
+    ahead is trusted to that much, so the manoeuvre checked one step earlier is still
+    checked from where the boat really got to, unless the model was off by more.
+
+    A circle's gap at time t is at least its gap now less the path the boat has flown,
+    the fastest target's travel, the growth and the largest sampling dip: once that is no
+    less than the margin so far, neither is this circle's gap nor any farther one's, and
+    the step stops looking (the same margin, to the bit, at a cost in the circles near).
+    """
+    model, lim, lag, law, mk, dt, steps, growth = flight
+    plant, (gxu, gxv, gxr), (gpu, gpv, gpr), nominal, drag_gap = motion
+    x, y, psi, u, v, r = state
+    zx, zp = thrust
+    held = _held(mk, drag_gap, speed)
+    t = 0.0
+    worst = rows[0][0] if len(rows) > 0 else math.inf
+    flown = 0.0
+    w_dt = 1.0 - math.exp(-dt / lag) if lag > 0 else 1.0
+    for i in range(-1 if has_lead else 0, steps):
+        free = rates(plant, math.cos(psi), math.sin(psi), u, v, r, 0.0, 0.0)
+        if i < 0:
+            cx, cp, step = lead
+            w = 1.0 - math.exp(-step / lag) if lag > 0 else 1.0
+        else:
+            f = free if nominal else rates(model, 1.0, 0.0, u, v, r, 0.0, 0.0)
+            tau_x, tau_psi = heading_command(
+                law, psi, u, r, f[3], f[5], speed, 0.0, psi if brake else axis, 0.0
+            )
+            cx, cp, _, _ = actuated(lim, tau_x, tau_psi)
+            step, w = dt, w_dt
+        zx += (cx - zx) * w
+        zp += (cp - zp) * w
+        vn, ve, _, du, dv, dr = free
+        x, y, psi = x + step * vn, y + step * ve, psi + step * r
+        u += step * (du + gxu * zx + gpu * zp)
+        v += step * (dv + gxv * zx + gpv * zp)
+        r += step * (dr + gxr * zx + gpr * zp)
+        t += step
+        grown = growth * t
+        moved = math.hypot(vn, ve) * step  # the boat's displacement is at most its path
+        flown += moved
+        dip = (moved + fastest * step) ** 2 / (8.0 * least_radius)
+        closed = flown + (fastest + growth) * t + dip + _ROUNDING
+        for k in range(len(rows)):
+            row = rows[k]  # gap now, x, y, vx, vy, radius
+            if row[0] - closed >= worst:
+                break
+            tvx, tvy, radius = row[3], row[4], row[5]
+            rx, ry = x - (row[1] + tvx * t), y - (row[2] + tvy * t)
+            rel = math.hypot(vn - tvx, ve - tvy) * step
+            gap = math.hypot(rx, ry) - radius - grown - rel * rel / (8.0 * radius)
+            if gap < worst:
+                worst = gap
+        if worst < 0.0:
+            return worst
+        if i >= 0 and _residual(brake, axis, held, psi, u, v, r) < _SETTLED:
+            break
+    return min(worst, _terminal(brake, course, axis, held, x, y, psi, u, v, r, t, rows, growth))
+
+
+@jitable
+def _residual(
+    brake: bool, axis: float, held: float, psi: float, u: float, v: float, r: float
+) -> float:
+    """How far the boat is from holding a manoeuvre's velocity (m/s): bow on `axis` (or a
+    `brake`) at surge speed `held` (`held_speed`). The velocity error in the body frame,
+    plus the speed times the heading still to turn and the turn the yaw rate still sweeps
+    (|r| x `_SETTLE_TIME_S`)."""
+    if brake:
+        return math.hypot(u, v)
+    turn = abs(wrap_angle(axis - psi)) + abs(r) * _SETTLE_TIME_S
+    return math.hypot(u - held, v) + abs(held) * turn
+
+
+@jitable
+def _terminal(
+    brake: bool,
+    course: float,
+    axis: float,
+    held: float,
+    x: float,
+    y: float,
+    psi: float,
+    u: float,
+    v: float,
+    r: float,
+    t: float,
+    rows: list[tuple[float, float, float, float, float, float]] | np.ndarray,
+    growth: float,
+) -> float:
+    """The least margin from time t on, the boat holding the manoeuvre's velocity (surge
+    speed `held` along the bow on `axis`: |held| along `course`, NED) against each
+    target's constant velocity (the circles `rows` of `_Circles`): the closest approach
+    less the circle, the growth to t, and `_SETTLE_TIME_S` x the residual (the most the
+    remaining transient can move the boat, at the model's slowest velocity time
+    constant). Continuous in the state, so a margin does not jump where a manoeuvre is
+    judged settled."""
+    if brake:
+        hx = hy = 0.0
+    else:  # the held velocity, NED: the course's, made bow or stern first
+        hx, hy = abs(held) * math.cos(course), abs(held) * math.sin(course)
+    slack = _SETTLE_TIME_S * _residual(brake, axis, held, psi, u, v, r) + growth * t
+    worst = math.inf
+    for k in range(len(rows)):
+        row = rows[k]  # gap now, x, y, vx, vy, radius
+        tvx, tvy = row[3], row[4]
+        rx, ry = x - (row[1] + tvx * t), y - (row[2] + tvy * t)
+        cpa = _closest_approach(rx, ry, hx - tvx, hy - tvy)
+        worst = min(worst, cpa - row[5] - slack)
+    return worst
 
 
 def escape_exists(

@@ -23,6 +23,7 @@ from usv_companion.control.backup import (
     check,
     manoeuvre_input,
     manoeuvres,
+    warm_up,
 )
 from usv_companion.control.barrier import FilterResult, TargetState, safety_filter, widened
 from usv_companion.control.dsc import DscFilter
@@ -142,6 +143,8 @@ class Controller:
         self.safety = safety if safety is not None else SafetyConfig(mode="paper")
         self._halfplanes = actuator_halfplanes(params)
         self._family = manoeuvres(self.safety)
+        if self.safety.robust and self.safety.backup:
+            warm_up()
         self.reset()
 
     def reset(self) -> None:

@@ -20,6 +20,7 @@ from typing import Literal
 from usv_companion.control.barrier import FilterResult, TargetState, target_gradient
 from usv_companion.control.gains import Gains
 from usv_companion.control.halfplanes import Plane, closest_point, least_relaxed
+from usv_companion.jit import jitable
 from usv_companion.model import (
     VesselParams,
     VesselState,
@@ -307,12 +308,45 @@ def heading_stage(
     law below about 0.46 m/s and when the command points astern (PAPER-NOTES).
     """
     f_x, _, f_psi = accel if accel is not None else hydro_accel(p, s.u, s.v, s.r)
-    tau_x = p.m11 * (-cfg.speed_gain * (s.u - u_d) - f_x + u_d_dot)
-    e_psi = wrap_angle(s.psi - psi_d)
-    limit = min(math.radians(cfg.max_yaw_rate_dps), cfg.lateral_accel_mps2 / max(abs(s.u), 0.1))
-    r_ref = max(-limit, min(limit, r_d - cfg.heading_gain / cfg.yaw_damping * e_psi))
-    tau_psi = p.m33 / p.coefficients.a_psi * (-cfg.yaw_damping * (s.r - r_ref) - f_psi)
-    return tau_x, tau_psi
+    law = heading_law(p, cfg)
+    return heading_command(law, s.psi, s.u, s.r, f_x, f_psi, u_d, u_d_dot, psi_d, r_d)
+
+
+#: What `heading_command` needs of a vessel and a heading stage (`heading_law`): m11,
+#: m33 / a_psi, the speed, heading and yaw-rate gains, the yaw-rate limit (rad/s) and the
+#: lateral acceleration limit.
+HeadingLaw = tuple[float, float, float, float, float, float, float]
+
+
+def heading_law(p: VesselParams, cfg: SafetyConfig) -> HeadingLaw:
+    """The constants of `heading_stage` for vessel `p` and settings `cfg`."""
+    return (
+        p.m11, p.m33 / p.coefficients.a_psi, cfg.speed_gain, cfg.heading_gain,
+        cfg.yaw_damping, math.radians(cfg.max_yaw_rate_dps), cfg.lateral_accel_mps2,
+    )  # fmt: skip
+
+
+@jitable
+def heading_command(
+    law: HeadingLaw,
+    psi: float,
+    u: float,
+    r: float,
+    f_x: float,
+    f_psi: float,
+    u_d: float,
+    u_d_dot: float,
+    psi_d: float,
+    r_d: float,
+) -> tuple[float, float]:
+    """`heading_stage` in plain floats, with the constants `law` (`heading_law`) and the
+    unforced accelerations f_x, f_psi."""
+    m11, m33_a, speed_gain, heading_gain, yaw_damping, max_rate, lateral = law
+    tau_x = m11 * (-speed_gain * (u - u_d) - f_x + u_d_dot)
+    e_psi = wrap_angle(psi - psi_d)
+    limit = min(max_rate, lateral / max(abs(u), 0.1))
+    r_ref = max(-limit, min(limit, r_d - heading_gain / yaw_damping * e_psi))
+    return tau_x, m33_a * (-yaw_damping * (r - r_ref) - f_psi)
 
 
 def per_target_filter(
