@@ -82,35 +82,31 @@ def test_small_campaign_keeps_r_min_in_every_covered_scenario(spec: CampaignSpec
 
 @pytest.mark.parametrize(
     ("seed", "index"),
-    [(1, 217), (2, 373), (2, 732), (2, 1886), (3, 59), (3, 1149), (4, 1546), (7, 1878)],
-)
+    [(1, 217), (2, 373), (2, 732), (2, 1886), (3, 59), (3, 1149), (4, 1546), (7, 1878),
+     (10, 1515)],
+)  # fmt: skip
 def test_scenarios_that_once_got_in_keep_r_min(spec: CampaignSpec, seed: int, index: int) -> None:
     """Covered scenarios of earlier designs that came inside r_min (docs/SAFETY.md): two
     targets squeezing the boat between them, 0.19-0.29 s of thruster lag, a guard that
-    spun the boat up while it fled astern or fast ahead."""
+    spun the boat up while it fled astern or fast ahead; and seed 10 #1515, 2 mm outside
+    with the escapes checked on the nominal model alone (the design of 109bd9d)."""
     row = scenario_row(spec, seed, index)
     assert row["covered"]
     assert row["min_clearance_m"] >= 0.0
 
 
-@pytest.mark.parametrize(
-    ("spec_file", "seed", "index"),
-    [("campaign-crowded.yaml", 2, 944), ("campaign.yaml", 10, 1515)],
-)
-def test_model_error_does_not_carry_the_boat_in_when_it_is_declared(
-    spec_file: str, seed: int, index: int
-) -> None:
-    """Covered scenarios where the mismatch, lag, delay and noise together carry a layer
-    that checks its escapes on the nominal model alone (`backup_mismatch` 0) inside r_min
-    (crowded seed 2 #944, by 0.25 m) or within 2 mm of it (seed 10 #1515): with the
-    spec's 10 % mismatch declared (the default), each keeps r_min."""
-    declared = load_spec(str(SPEC_FILE.parent / spec_file))
+def test_model_error_does_not_carry_the_boat_in_when_it_is_declared() -> None:
+    """Crowded seed 2 #944: the mismatch, lag, delay and noise together carry a layer that
+    checks its escapes on the nominal model alone (`backup_mismatch` 0) inside r_min;
+    with the spec's 10 % mismatch declared (the default), it keeps r_min."""
+    seed, index = 2, 944
+    declared = load_spec(str(SPEC_FILE.parent / "campaign-crowded.yaml"))
     assert declared.safety.backup_mismatch == declared.mismatch
     exact = replace(declared, safety=replace(declared.safety, backup_mismatch=0.0))
     nominal = scenario_row(exact, seed, index)
     row = scenario_row(declared, seed, index)
     assert nominal["covered"] and row["covered"]
-    assert nominal["min_clearance_m"] < 0.01
+    assert nominal["min_clearance_m"] < 0.0
     assert row["min_clearance_m"] >= 0.05
 
 

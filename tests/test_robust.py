@@ -255,6 +255,20 @@ def test_heading_demand_goes_astern_and_back_with_hysteresis() -> None:
     assert d == pytest.approx(math.pi + math.atan2(0.05, 1.0))
 
 
+def test_a_released_boat_goes_bow_first_whatever_the_command() -> None:
+    """The encounter over (`released`): astern ends, and a command right behind the boat
+    turns it round instead of backing it."""
+    cfg = SafetyConfig(reverse_angle_deg=120.0)
+    behind = (-1.0, 0.0)
+    d, astern = heading_demand(0.0, 0.0, *behind, False, cfg)
+    assert astern and d == pytest.approx(0.0)  # not released: backed, stern first
+    d, astern = heading_demand(0.0, 0.0, *behind, True, cfg, released=True)
+    assert not astern and abs(d) == pytest.approx(math.pi)
+    d, astern = heading_demand(0.0, 0.0, *behind, False, cfg, released=True)
+    assert not astern and abs(d) == pytest.approx(math.pi)
+    assert heading_demand(1.234, 0.0, 0.01, 0.0, True, cfg, released=True) == (1.234, False)
+
+
 def test_heading_stage_turns_the_boat_within_its_rate_and_lateral_limits() -> None:
     cfg = SafetyConfig()
     s = VesselState(0, 0, 0.0, 1.5, 0, 0)

@@ -168,15 +168,21 @@ def _campaign_lines(c: dict[str, Any]) -> list[str]:
         return [c["note"]]
     cells = ", ".join(f"{w} worker(s): {v:g}" for w, v in c["per_minute"].items())
     two, limit = c["per_minute"].get("2"), TARGETS["campaign_2_workers_per_min"]
-    how = (
-        f"the backup check compiled by numba, in {c['compile_s']:g} s once per process"
-        if c.get("compiled")
-        else "the backup check run as Python: numba (the `fast` extra) is not installed"
-    )
-    return [
+    lines = [
         f"`config/campaign.yaml`, first {c['scenarios']} scenarios: {cells} scenarios/min "
-        f"(2 workers: target ≥ {limit:g}: {_verdict(None if two is None else two >= limit)}); "
-        f"{how}."
+        f"(2 workers: target ≥ {limit:g}: {_verdict(None if two is None else two >= limit)})."
+    ]
+    if not c.get("compiled"):
+        return [*lines, "", "The backup check ran as Python: numba (the `fast` extra) is absent."]
+    python = c.get("python_per_minute")
+    ratio = f" (compiled / Python: {two / python:.2f}×)" if python and two else ""
+    return [
+        *lines,
+        "",
+        f"The backup check compiled by numba (the `fast` extra; a fresh process compiles it "
+        f"in {_fmt(c.get('compile_s'), 1)} s, once). The same scenarios with it run as Python "
+        f"(`USV_COMPANION_JIT=0`, the campaign command, 2 workers): "
+        f"{_fmt(python, 1)} scenarios/min{ratio}.",
     ]
 
 

@@ -150,8 +150,11 @@ def _closest_approach(px: float, py: float, vx: float, vy: float) -> float:
 @lru_cache(maxsize=64)
 def _flying(cfg: SafetyConfig) -> SafetyConfig:
     """The heading stage's settings for a manoeuvre: its speed gain `backup_speed_gain`
-    (a brake brakes at the thrusters' limit, not at the tracking's gentle rate)."""
-    return replace(cfg, speed_gain=cfg.backup_speed_gain)
+    (a brake brakes at the thrusters' limit, not at the tracking's gentle rate) and its
+    turn limit `backup_lateral_accel_mps2`."""
+    return replace(
+        cfg, speed_gain=cfg.backup_speed_gain, lateral_accel_mps2=cfg.backup_lateral_accel_mps2
+    )
 
 
 class _Plant(NamedTuple):

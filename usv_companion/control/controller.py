@@ -209,7 +209,10 @@ class Controller:
             )
             vx, vy = filt.vx, filt.vy
             prev = s.psi if self._v_hat is None else self._v_hat.value
-            psi_d, self._astern = heading_demand(prev, s.psi, vx, vy, self._astern, cfg)
+            released = not filt.active and math.hypot(ex, ey) < cfg.astern_release_m
+            psi_d, self._astern = heading_demand(
+                prev, s.psi, vx, vy, self._astern, cfg, released
+            )
             u_c, v_c = ned_to_body(s.psi, vx, vy)  # u_c: the command's bow component
         else:
             filt = safety_filter(

@@ -95,7 +95,7 @@ class SafetyConfig:
         45.0, doc="robust: largest yaw rate the heading stage asks for", unit="deg/s", gt=0
     )
     lateral_accel_mps2: float = spec(
-        1.0, doc="robust: largest turn rate times surge speed asked for", unit="m/s^2", gt=0
+        1.5, doc="robust: largest turn rate times surge speed asked for", unit="m/s^2", gt=0
     )
     max_speed_mps: float = spec(
         5.0,
@@ -119,6 +119,11 @@ class SafetyConfig:
     reverse_angle_deg: float = spec(
         120.0, doc="robust: a command this far off the bow is made going astern", unit="deg",
         gt=90, le=180,
+    )  # fmt: skip
+    astern_release_m: float = spec(
+        1.0, doc="robust: with the safety filter inactive and the tracking error below this, "
+        "the boat goes bow first (it turns round if it was astern); 0: astern until the "
+        "command swings back", unit="m", ge=0,
     )  # fmt: skip
     min_gap_m: float = spec(
         3.0, doc="robust: two plan circles closer than this (now or within gap_horizon_s) "
@@ -154,6 +159,11 @@ class SafetyConfig:
     backup_speed_gain: float = spec(
         2.0, doc="robust: surge speed gain of the backup manoeuvres", unit="1/s", gt=0, le=5
     )
+    backup_lateral_accel_mps2: float = spec(
+        1.0, doc="robust: largest turn rate times surge speed of the backup manoeuvres (the "
+        "check's Euler step is optimistic through fast turns, docs/SAFETY.md)",
+        unit="m/s^2", gt=0,
+    )  # fmt: skip
     backup_directions: int = spec(
         8, doc="robust: escape courses tried (each bow first and stern first)", ge=1, le=64
     )
@@ -263,6 +273,7 @@ def heading_demand(
     vy: float,
     astern: bool,
     cfg: SafetyConfig,
+    released: bool = False,
 ) -> tuple[float, bool]:
     """Heading demand for the NED velocity command, unwrapped next to the previous demand,
     and whether the boat should make that velocity going astern.
@@ -270,9 +281,12 @@ def heading_demand(
     The bow follows the command's direction; a command more than `reverse_angle_deg` off
     the bow (an escape backwards) is made astern, with the stern towards it, until it
     swings back the same amount: the WAM-V brakes and reverses at about 24 m/s^2 but turns
-    round in seconds. Below `hold_speed_mps` a command's direction means little (noise
-    turns it around), so the previous demand is kept.
+    round in seconds. `released` (the encounter over: `astern_release_m`): bow first,
+    whatever the command's direction, so that a boat that backed out of an encounter does
+    not follow its plan astern. Below `hold_speed_mps` a command's direction means little
+    (noise turns it around), so the previous demand is kept.
     """
+    astern = astern and not released
     if math.hypot(vx, vy) < cfg.hold_speed_mps:
         return psi_d_prev, astern
     direction = math.atan2(vy, vx)
@@ -280,7 +294,7 @@ def heading_demand(
     off_bow = abs(wrap_angle(direction - psi))
     if astern and math.pi - off_bow > limit:
         astern = False
-    elif not astern and off_bow > limit:
+    elif not astern and not released and off_bow > limit:
         astern = True
     axis = direction + math.pi if astern else direction
     return psi_d_prev + wrap_angle(axis - psi_d_prev), astern
