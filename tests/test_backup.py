@@ -235,6 +235,20 @@ def test_a_ring_of_closing_targets_leaves_no_escape_and_one_far_target_does() ->
     assert escape_exists(P, CFG, s, ring[:1])
 
 
+def test_nothing_is_checked_from_a_state_nobody_knows() -> None:
+    """A NaN in the state, the thrust or a target: no manoeuvre is checked (a brake's
+    distances would all be NaN, which no comparison rejects); no family is an error."""
+    s = VesselState(0.0, 0.0, 0.0, 1.0, 0.0, 0.0)
+    far = [TargetState(40.0, 0.0, 0.0, 0.0, 5.0)]
+    fam = manoeuvres(CFG)
+    assert backup.best(P, CFG, s, (0.0, 0.0), far, fam).margin > 0.0
+    assert backup.best(P, CFG, s._replace(psi=math.nan), (0.0, 0.0), far, fam).margin < 0.0
+    assert backup.best(P, CFG, s, (math.nan, 0.0), far, fam).margin < 0.0
+    assert check(P, CFG, s, (0.0, 0.0), [far[0]._replace(vx=math.inf)], fam[0]) < 0.0
+    with pytest.raises(ValueError):
+        backup.best(P, CFG, s, (0.0, 0.0), far, ())
+
+
 def test_circles_add_the_declared_uncertainty_and_the_margin() -> None:
     cfg = SafetyConfig(nav_accuracy_m=0.3, confidence_sigmas=3.0, backup_margin_m=0.05)
     (c,) = backup_circles(cfg, [TargetState(0, 0, 0, 0, 5.0, 0.4)])

@@ -53,7 +53,8 @@ def test_the_compiled_search_makes_the_decisions_of_its_python_source(
     monkeypatch: pytest.MonkeyPatch,
 ) -> None:
     """800 searches: the same manoeuvre chosen, margins equal to 1e-9 m (the C library's
-    hypot and Python's may differ in the last bit), near misses among them."""
+    hypot and Python's may differ in the last bit), near misses among them; the Python
+    run on the lists it uses without numba."""
     cases = _cases(11, 800)
 
     def run() -> list[backup.Check]:
@@ -63,8 +64,14 @@ def test_the_compiled_search_makes_the_decisions_of_its_python_source(
         ]
 
     compiled = run()
+    # the Python path as it runs without numba: lists, not arrays
     monkeypatch.setattr(backup, "_search", backup._search.py_func)
-    python = run()
+    monkeypatch.setattr(backup, "available", lambda: False)
+    backup._Family.of.cache_clear()
+    try:
+        python = run()
+    finally:
+        backup._Family.of.cache_clear()
     assert [c.index for c in compiled] == [c.index for c in python]
     for a, b in zip(compiled, python, strict=True):
         assert a.margin == b.margin or abs(a.margin - b.margin) < 1e-9
@@ -88,7 +95,9 @@ def test_after_warm_up_nothing_compiles_again() -> None:
             circles = [TargetState(10 + 3 * i, 5, 0, 1, 5) for i in range(n)]
             backup.best(p, cfg, s, (0, 0), circles, backup.manoeuvres(cfg), (1, 2, 0.02))
             backup.check(p, cfg, s, (0, 0), circles, backup.manoeuvres(cfg)[3])
-    Controller(p, Gains(), LineTrajectory(0, 0, 1, 0), integral).step(0, s, [], 0.02)
+    controller = Controller(p, Gains(), LineTrajectory(0, 0, 1, 0), integral)
+    out = controller.step(0, s, [TargetState(30, 1, 0, 0, 5)], 0.02)
+    assert not out.trapped  # the check ran, and found an escape
     assert len(dispatcher.signatures) == before
 
 

@@ -8,6 +8,7 @@ asserts a wall-clock time.
 from __future__ import annotations
 
 import asyncio
+import gc
 import math
 from collections.abc import AsyncIterator
 from contextlib import asynccontextmanager
@@ -177,8 +178,10 @@ def _mode_of(pilot: Pilot, name: str) -> bool:
 async def test_engages_only_armed_in_mode_and_disarm_stops_within_a_period(
     tmp_path: Path,
 ) -> None:
+    gc.unfreeze()
     async with rig(tmp_path, mission_file(tmp_path)) as r:
         await r.periods(20)
+        assert gc.get_freeze_count() > 0  # start-up's objects out of the collector's scans
         assert r.relay.setpoints() == []  # disarmed
         r.pilot.mode = ROVER_MODES["HOLD"]
         r.pilot.want_armed = True

@@ -10,7 +10,8 @@ imported only then: a command that never checks a manoeuvre does not pay its imp
 A compiled kernel is compiled again for every new combination of argument types (an
 int where a float was, a tuple of another length), which takes seconds: callers pass
 the same types every time, and warm it up before a control loop starts
-(`backup.warm_up`).
+(`backup.warm_up`). The module constants a kernel reads are fixed when it compiles: a
+test that patches one runs the kernel's `py_func`.
 """
 
 from __future__ import annotations

@@ -83,6 +83,7 @@ from __future__ import annotations
 
 import asyncio
 import csv
+import gc
 import json
 import logging
 import logging.handlers
@@ -422,6 +423,11 @@ class Service:
             self.endpoint, self.rate_hz, self.session.mode_name,
             "on" if self.signing is not None else "off",
         )  # fmt: skip
+        # what start-up built (with the compiled backup check, some 10^5 objects) lives as
+        # long as the process: out of the collector's scans (its garbage collected first),
+        # a full collection does not stall the loop for tens of milliseconds
+        gc.collect()
+        gc.freeze()
         try:
             await self._control_loop(stop)
         finally:

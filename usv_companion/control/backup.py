@@ -31,8 +31,9 @@ reverses faster than it turns). Each is flown by the robust mode's heading stage
 
 The search over manoeuvres and plants (`_search`) is a `jit.kernel`: written once here in
 plain floats, compiled by numba when the `fast` extra is installed, run as Python when
-it is not. Both give the same decisions; margins may differ in the last bit (numba's
-hypot is the C library's, Python's its own).
+it is not. Margins may differ in the last bit (numba's hypot is the C library's,
+Python's its own), so the two make the same decisions except where a value lies within
+a bit of a threshold.
 """
 
 from __future__ import annotations
@@ -158,14 +159,12 @@ def _flying(cfg: SafetyConfig) -> SafetyConfig:
 
 
 class _Plant(NamedTuple):
-    """A plant a manoeuvre is checked on, with what its check needs of it once: its
-    coefficients, (u-dot, v-dot, r-dot) per unit tau_x and per unit tau_psi (eq. 15 is
-    affine in the input, so the model's rates at rest under a unit input are its input
-    columns), whether it is the model itself, and its surge speed (m/s) at the
-    thrusters' limit (`_full_speed`)."""
+    """A plant a manoeuvre is checked on, with what its check needs of it once: (u-dot,
+    v-dot, r-dot) per unit tau_x and per unit tau_psi (eq. 15 is affine in the input, so
+    the model's rates at rest under a unit input are its input columns), whether it is
+    the model itself, and its surge speed (m/s) at the thrusters' limit (`_full_speed`)."""
 
     params: VesselParams
-    coefficients: Coefficients
     per_tau_x: tuple[float, float, float]
     per_tau_psi: tuple[float, float, float]
     nominal: bool
@@ -193,8 +192,7 @@ def _plants(p: VesselParams, mismatch: float) -> tuple[_Plant, ...]:
             tuple(derivative(plant, VesselState(0, 0, 0, 0, 0, 0), *unit)[3:])
             for unit in ((1.0, 0.0), (0.0, 1.0))
         )
-        full = _full_speed(p, plant)
-        out.append(_Plant(plant, plant.coefficients, tau_x, tau_psi, plant is p, full))
+        out.append(_Plant(plant, tau_x, tau_psi, plant is p, _full_speed(p, plant)))
     return tuple(out)
 
 
@@ -204,19 +202,16 @@ def _full_speed(p: VesselParams, plant: VesselParams) -> float:
     return steady_surge_speed(plant, actuate(p, math.inf, 0.0).tau_x)
 
 
-def held_speed(
-    p: VesselParams, plant: VesselParams, gain: float, speed: float, full: float | None = None
-) -> float:
+def held_speed(p: VesselParams, plant: VesselParams, gain: float, speed: float) -> float:
     """The surge speed (m/s) at which a manoeuvre demanding `speed` settles on `plant`,
     flown by the heading stage with model `p` and speed gain `gain`: in straight running
     the stage commands tau_x = m11 gain (speed - u) + d(u), with d the surge drag (59) of
     `p`, and the plant settles where that equals its own drag, or, if the command reaches
     the thrusters' limit first, where the limit does. `speed` itself on `p`; on a plant
     with less drag a little faster, with more a little slower (10 % of drag at 2.5 m/s is
-    0.15 m/s, more than `_SETTLED`). `full`: `_full_speed(p, plant)`, when the caller has it.
+    0.15 m/s, more than `_SETTLED`).
     """
-    full = _full_speed(p, plant) if full is None else full
-    return _held(p.m11 * gain, _drag_gap(p, plant, full), speed)
+    return _held(p.m11 * gain, _drag_gap(p, plant, _full_speed(p, plant)), speed)
 
 
 #: How a plant's surge drag differs from the model's (`_drag_gap`): the quadratic
@@ -277,7 +272,7 @@ def _setup(p: VesselParams, cfg: SafetyConfig) -> _Setup:
     )  # fmt: skip
     plants = tuple(
         (
-            Coefficients(*_floats(pl.coefficients)),
+            Coefficients(*_floats(pl.params.coefficients)),
             _floats(pl.per_tau_x),
             _floats(pl.per_tau_psi),
             pl.nominal,
@@ -374,6 +369,11 @@ def _searched(
 ) -> Check:
     """`best` with every argument made the plain floats, tuples and arrays `_search`
     takes (the same types at every call: a compiled kernel is not compiled again)."""
+    if not family:
+        raise ValueError("no manoeuvre to check")
+    numbers = (*s, *thrust, *(lead or ()), *(v for tg in circles for v in tg[:5]))
+    if not all(math.isfinite(x) for x in numbers):
+        return Check(-math.inf, 0)  # nothing is checked from a state nobody knows
     setup, near = _setup(p, cfg), _Circles.around(s, circles)
     lead_of = (0.0, 0.0, 0.0) if lead is None else tuple(float(x) for x in lead)
     margin, index = _search(
@@ -520,7 +520,8 @@ def _flight(
         grown = growth * t
         moved = math.hypot(vn, ve) * step  # the boat's displacement is at most its path
         flown += moved
-        dip = (moved + fastest * step) ** 2 / (8.0 * least_radius)
+        reach = moved + fastest * step
+        dip = reach * reach / (8.0 * least_radius)
         closed = flown + (fastest + growth) * t + dip + _ROUNDING
         for k in range(len(rows)):
             row = rows[k]  # gap now, x, y, vx, vy, radius
