@@ -248,6 +248,18 @@ _Motion = tuple[
 ]
 
 
+#: Circle rows (`_Circles.rows`): gap now, x, y, vx, vy, radius.
+_Rows = list[tuple[float, float, float, float, float, float]] | np.ndarray
+#: Where a flight starts: the state, the thrust (tau_x, tau_psi) the thrusters make,
+#: whether a lead is held first, and the lead (tau_x, tau_psi, t).
+_Start = tuple[
+    tuple[float, float, float, float, float, float], tuple[float, float], bool,
+    tuple[float, float, float],
+]  # fmt: skip
+#: The circles as a flight takes them (`_Circles`): rows, fastest speed, least radius.
+_Near = tuple[_Rows, float, float]
+
+
 class _Setup(NamedTuple):
     """What every check with model `p` and settings `cfg` shares (`_setup`)."""
 
@@ -376,11 +388,13 @@ def _searched(
         return Check(-math.inf, 0)  # nothing is checked from a state nobody knows
     setup, near = _setup(p, cfg), _Circles.around(s, circles)
     lead_of = (0.0, 0.0, 0.0) if lead is None else tuple(float(x) for x in lead)
-    margin, index = _search(
-        setup.flight, setup.plants, _Family.of(family), tuple(float(x) for x in s),
-        (float(thrust[0]), float(thrust[1])), lead is not None, lead_of, near.rows,
-        near.fastest, near.least_radius, float(spare),
+    start = (
+        tuple(float(x) for x in s), (float(thrust[0]), float(thrust[1])), lead is not None,
+        lead_of,
     )  # fmt: skip
+    margin, index = _search(
+        setup.flight, setup.plants, _Family.of(family), start, tuple(near), float(spare)
+    )
     return Check(margin, int(index))
 
 
@@ -389,7 +403,7 @@ class _Circles(NamedTuple):
     nearest first (an array when the kernel is compiled), the fastest target's speed (m/s)
     and the least radius (m)."""
 
-    rows: list[tuple[float, float, float, float, float, float]] | np.ndarray
+    rows: _Rows
     fastest: float
     least_radius: float
 
@@ -412,13 +426,8 @@ def _search(
     flight: _Flight,
     plants: tuple[_Motion, ...],
     family: _Family,
-    state: tuple[float, float, float, float, float, float],
-    thrust: tuple[float, float],
-    has_lead: bool,
-    lead: tuple[float, float, float],
-    rows: list[tuple[float, float, float, float, float, float]] | np.ndarray,
-    fastest: float,
-    least_radius: float,
+    start: _Start,
+    near: _Near,
     spare: float,
 ) -> tuple[float, int]:
     """`best`: (margin, index) of the first manoeuvre of `family` whose margin on every
@@ -427,7 +436,7 @@ def _search(
     than `_MAX_TURN` is not checked (margin -inf): near a half turn the side the boat
     turns to would flip with noise."""
     brakes, courses, speeds, axes = family
-    psi = state[2]
+    psi = start[0][2]
     keys = np.empty(len(brakes))
     for i in range(len(brakes)):  # -cos of the turn: in the order of the turn's size
         keys[i] = -2.0 if brakes[i] else -math.cos(axes[i] - psi)
@@ -440,11 +449,8 @@ def _search(
             for plant in plants:
                 margin = min(
                     margin,
-                    _flight(
-                        flight, plant, brakes[i], courses[i], speeds[i], axes[i], state,
-                        thrust, has_lead, lead, rows, fastest, least_radius,
-                    ),
-                )  # fmt: skip
+                    _flight(flight, plant, brakes[i], courses[i], speeds[i], axes[i], start, near),
+                )
                 if margin < 0.0:
                     break
         if margin >= spare:
@@ -462,19 +468,15 @@ def _flight(
     course: float,
     speed: float,
     axis: float,
-    state: tuple[float, float, float, float, float, float],
-    thrust: tuple[float, float],
-    has_lead: bool,
-    lead: tuple[float, float, float],
-    rows: list[tuple[float, float, float, float, float, float]] | np.ndarray,
-    fastest: float,
-    least_radius: float,
+    start: _Start,
+    near: _Near,
 ) -> float:
     """`check` on one plant (`motion`): the commands from the model of `flight` (the
     heading stage holding `axis`, or the present heading for a `brake`, at signed bow
-    speed `speed`: `course` bow or stern first), the motion from the plant, against the
-    circles `rows` (`_Circles`); the thrusters making `thrust` now, and `lead` (tau_x,
-    tau_psi, t) held first if `has_lead`. Settled, the plant holds `_held`'s speed.
+    speed `speed`: `course` bow or stern first), the motion from the plant, from `start`
+    (the state, the thrust the thrusters make now, and a lead (tau_x, tau_psi, t) held
+    first if there is one) against the circles of `near`. Settled, the plant holds
+    `_held`'s speed.
 
     Euler steps of `backup_step_s` (the lead in one step); the distance between two
     samples can dip below the sampled ones by at most (relative speed x step)^2 / (8 r),
@@ -490,8 +492,8 @@ def _flight(
     """
     model, lim, lag, law, mk, dt, steps, growth = flight
     plant, (gxu, gxv, gxr), (gpu, gpv, gpr), nominal, drag_gap = motion
-    x, y, psi, u, v, r = state
-    zx, zp = thrust
+    (x, y, psi, u, v, r), (zx, zp), has_lead, lead = start
+    rows, fastest, least_radius = near
     held = _held(mk, drag_gap, speed)
     t = 0.0
     worst = rows[0][0] if len(rows) > 0 else math.inf
@@ -567,7 +569,7 @@ def _terminal(
     v: float,
     r: float,
     t: float,
-    rows: list[tuple[float, float, float, float, float, float]] | np.ndarray,
+    rows: _Rows,
     growth: float,
 ) -> float:
     """The least margin from time t on, the boat holding the manoeuvre's velocity (surge
