@@ -158,19 +158,6 @@ def _flying(cfg: SafetyConfig) -> SafetyConfig:
     )
 
 
-class _Plant(NamedTuple):
-    """A plant a manoeuvre is checked on, with what its check needs of it once: (u-dot,
-    v-dot, r-dot) per unit tau_x and per unit tau_psi (eq. 15 is affine in the input, so
-    the model's rates at rest under a unit input are its input columns), whether it is
-    the model itself, and its surge speed (m/s) at the thrusters' limit (`_full_speed`)."""
-
-    params: VesselParams
-    per_tau_x: tuple[float, float, float]
-    per_tau_psi: tuple[float, float, float]
-    nominal: bool
-    full: float
-
-
 @lru_cache(maxsize=64)
 def models(p: VesselParams, mismatch: float) -> tuple[VesselParams, ...]:
     """The plants a manoeuvre is checked on: the four with mass and drag each off by
@@ -181,19 +168,6 @@ def models(p: VesselParams, mismatch: float) -> tuple[VesselParams, ...]:
     hi, lo = 1.0 + mismatch, 1.0 - mismatch
     corners = [(hi, lo), (hi, hi), (lo, lo), (lo, hi)]
     return (*(p.scaled(mass, drag) for mass, drag in corners), p)
-
-
-@lru_cache(maxsize=64)
-def _plants(p: VesselParams, mismatch: float) -> tuple[_Plant, ...]:
-    """`models(p, mismatch)`, each with its input columns."""
-    out = []
-    for plant in models(p, mismatch):
-        tau_x, tau_psi = (
-            tuple(derivative(plant, VesselState(0, 0, 0, 0, 0, 0), *unit)[3:])
-            for unit in ((1.0, 0.0), (0.0, 1.0))
-        )
-        out.append(_Plant(plant, tau_x, tau_psi, plant is p, _full_speed(p, plant)))
-    return tuple(out)
 
 
 def _full_speed(p: VesselParams, plant: VesselParams) -> float:
@@ -241,7 +215,7 @@ def _held(mk: float, gap: _DragGap, speed: float) -> float:
 #: thruster time constant, heading-stage constants, m11 x the speed gain (`_held`),
 #: Euler step, steps and growth.
 _Flight = tuple[Coefficients, Limits, float, HeadingLaw, float, float, int, float]
-#: A plant as a flight needs it (`_Plant`): coefficients, input columns, whether it is
+#: A plant as a flight needs it (`_motion`): coefficients, input columns, whether it is
 #: the model, and its `_drag_gap`.
 _Motion = tuple[
     Coefficients, tuple[float, float, float], tuple[float, float, float], bool, _DragGap
@@ -282,17 +256,21 @@ def _setup(p: VesselParams, cfg: SafetyConfig) -> _Setup:
         float(p.m11 * fly.speed_gain), dt, math.ceil(cfg.backup_horizon_s / dt),
         float(cfg.backup_growth_mps),
     )  # fmt: skip
-    plants = tuple(
-        (
-            Coefficients(*_floats(pl.params.coefficients)),
-            _floats(pl.per_tau_x),
-            _floats(pl.per_tau_psi),
-            pl.nominal,
-            _floats(_drag_gap(p, pl.params, pl.full)),
-        )
-        for pl in _plants(p, cfg.backup_mismatch)
-    )
+    plants = tuple(_motion(p, plant) for plant in models(p, cfg.backup_mismatch))
     return _Setup(flight, plants)  # type: ignore[arg-type]
+
+
+def _motion(p: VesselParams, plant: VesselParams) -> _Motion:
+    """`plant` as a flight needs it, with model `p`: its input columns are its rates at
+    rest under a unit tau_x and a unit tau_psi (eq. 15 is affine in the input)."""
+    per_tau_x, per_tau_psi = (
+        _floats(derivative(plant, VesselState(0, 0, 0, 0, 0, 0), *unit)[3:])
+        for unit in ((1.0, 0.0), (0.0, 1.0))
+    )
+    return (
+        Coefficients(*_floats(plant.coefficients)), per_tau_x, per_tau_psi, plant is p,
+        _floats(_drag_gap(p, plant, _full_speed(p, plant))),
+    )  # type: ignore[return-value]  # fmt: skip
 
 
 @lru_cache(maxsize=1)
