@@ -11,11 +11,8 @@ an mmsi every `sitl.ais_interval_s` and keeps AP_AIS's vessel list (`sitl.rover.
 AIS_VESSEL goes out only when asked for. Until `sitl.ekf_startup_s` after each boot,
 GLOBAL_POSITION_INT says lat = lon = 0, as Rover's does before its EKF has an origin.
 
-The plant: SERVO1 / SERVO3 PWM -> setpoint n through the mission's thruster map
-(`output.thrusters`, the ESCs), thrust up to `vehicle.thruster_max_n`,
-a first-order lag if `sitl.realism.thruster_lag_s` > 0, `combine` -> (tau_x, tau_psi), and
-`rk4_step` of the mission's `vehicle` perturbed by `sitl.realism.mass_scale/drag_scale`.
-The thrust is held over each step; the row logs the thrust that was applied.
+The plant (`sitl.plant.Plant`) is driven by SERVO1 / SERVO3 PWM; the row logs the thrust
+that was applied over the step.
 """
 
 from __future__ import annotations
@@ -28,16 +25,16 @@ from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
 from sitl.rover.ais import AisSender, AisVessel, ais_position
 from usv_companion import assemble
-from usv_companion.control.allocation import combine
 from usv_companion.control.trajectory import Trajectory
 from usv_companion.geo import ned_to_geodetic
 from usv_companion.mission import Mission, TargetConfig
-from usv_companion.model import VesselState, rk4_step
-from usv_companion.realism import DelayLine, ThrusterLag, lost, noisy_state
+from usv_companion.model import VesselState
+from usv_companion.realism import DelayLine, lost, noisy_state
 
 from . import telemetry as tm
 from .autopilot import LEFT_SERVO, RIGHT_SERVO, Autopilot, Message, ParamTable
 from .faults import within
+from .plant import Plant
 
 #: Columns of the ground-truth log, in order; then `tgt<i>_x`, `tgt<i>_y` per target.
 COLUMNS: tuple[str, ...] = (
@@ -85,12 +82,9 @@ class Simulation:
         self.next_radar = 0.0
         self.faults = cfg.faults
         self.t_booted = 0.0  # simulated time at which the autopilot (last) booted
-        self.thrusters = mission.output.thrusters
-        self.thruster_max_n = mission.vehicle.thruster_max_n
-        self.plant = self.realism.plant(mission.vehicle)
         plan = assemble.plan(mission)
-        self.state: VesselState = plan.initial
-        self.lag = ThrusterLag(self.realism.thruster_lag_s)
+        self.vessel = Plant(mission, plan.initial)
+        self.plant = self.vessel.params
         self.origin = (mission.origin.lat_deg, mission.origin.lon_deg)
         self.targets = [
             Target(tc, pt.motion) for tc, pt in zip(mission.targets, plan.targets, strict=True)
@@ -144,20 +138,11 @@ class Simulation:
         if not self.down():
             ap.update(self.t_boot)
             self._ais_receiver()
-        n_left = self._esc(ap.pwm(LEFT_SERVO))
-        n_right = self._esc(ap.pwm(RIGHT_SERVO))
-        cmd_left = self.thrusters.thrust_from_normalised(n_left, self.thruster_max_n)
-        cmd_right = self.thrusters.thrust_from_normalised(n_right, self.thruster_max_n)
-        t_left, t_right = self.lag.update(cmd_left, cmd_right, self.h)
-        tau_x, tau_psi = combine(self.plant, t_left, t_right)
-        row = (
-            t, *s, n_left, n_right, t_left, t_right, tau_x, tau_psi,
-            float(self.autopilot.armed), float(self.autopilot.mode),
-        )  # fmt: skip
+        applied = self.vessel.step(ap.pwm(LEFT_SERVO), ap.pwm(RIGHT_SERVO), self.h)
+        row = (t, *s, *applied, float(ap.armed), float(ap.mode))
         for target in self.targets:
             p = target.motion.sample(t)
             row += (p.x, p.y)
-        self.state = rk4_step(self.plant, s, tau_x, tau_psi, self.h)
         self.k += 1
         reboot = self.faults.reboot_at_s
         if reboot is not None and t < reboot <= self.t:
@@ -166,9 +151,10 @@ class Simulation:
             self.delay.push(self.t, self.state)
         return row
 
-    def _esc(self, pwm: int) -> float:
-        """The setpoint an ESC makes of a PWM: no pulses (0) is no thrust."""
-        return 0.0 if pwm <= 0 else self.thrusters.normalised_from_pwm(pwm)
+    @property
+    def state(self) -> VesselState:
+        """The true state of the boat now."""
+        return self.vessel.state
 
     def _ais_receiver(self) -> None:
         """Each target with an mmsi transmits a position report every `sitl.ais_interval_s`;
