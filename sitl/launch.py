@@ -26,8 +26,13 @@ def sitl_argv(
     log_dir: str | Path | None = None,
     duration_s: float | None = None,
     params_files: Sequence[str | Path] = (),
+    firmware: str | Path | None = None,
+    gcs: str | None = None,
+    companion: str | None = None,
 ) -> list[str]:
-    """The command line of `python -m sitl` with these options."""
+    """The command line of `python -m sitl` with these options; with `firmware`, ArduPilot's
+    Rover firmware flies the plant (`sitl --firmware`), `gcs` its SERIAL0 and `companion` its
+    SERIAL1 (`outs` is then unused)."""
     argv = [sys.executable, "-m", "sitl", str(mission), "--speedup", repr(float(speedup))]
     for out in outs:
         argv += ["--out", out]
@@ -39,6 +44,12 @@ def sitl_argv(
         argv += ["--duration", repr(float(duration_s))]
     for path in params_files:
         argv += ["--params", str(path)]
+    if firmware is not None:
+        argv += ["--firmware", str(firmware)]
+        if gcs is not None:
+            argv += ["--gcs", gcs]
+        if companion is not None:
+            argv += ["--companion", companion]
     return argv
 
 
@@ -50,12 +61,17 @@ def start_sitl(
     log_dir: str | Path | None = None,
     duration_s: float | None = None,
     params_files: Sequence[str | Path] = (),
+    firmware: str | Path | None = None,
+    gcs: str | None = None,
+    companion: str | None = None,
     **popen: object,
 ) -> subprocess.Popen:
     """Start `python -m sitl` in the background; stop it with `stop_sitl`. On Linux the
     SITL is also sent SIGTERM if this process dies first (a test runner killed by its
     timeout leaves no SITL behind)."""
-    argv = sitl_argv(mission, outs, speedup, seed, log_dir, duration_s, params_files)
+    argv = sitl_argv(
+        mission, outs, speedup, seed, log_dir, duration_s, params_files, firmware, gcs, companion
+    )
     if sys.platform.startswith("linux"):
         popen.setdefault("preexec_fn", _die_with_parent)
     return subprocess.Popen(argv, **popen)  # type: ignore[call-overload]

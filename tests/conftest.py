@@ -5,6 +5,7 @@ from __future__ import annotations
 import contextlib
 import io
 import json
+import os
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
@@ -83,3 +84,21 @@ def sim_run(tmp_path_factory: pytest.TempPathFactory) -> Callable[..., SimRun]:
         return cache[key]
 
     return run
+
+
+@pytest.fixture(scope="session")
+def ardurover() -> Path:
+    """ArduPilot's Rover firmware for the `firmware` tests: $USV_ARDUPILOT_FIRMWARE or
+    `../shared/ardupilot/ardurover`. Absent, the test is skipped with the reason printed, and
+    under CI (CI=true) it fails: CI always has the firmware beside the project."""
+    from sitl.firmware.process import DEFAULT_FIRMWARE, find_firmware
+
+    found = find_firmware()
+    if found is None:
+        where = os.environ.get("USV_ARDUPILOT_FIRMWARE") or str(DEFAULT_FIRMWARE)
+        reason = f"no ArduPilot Rover firmware at {where} (set USV_ARDUPILOT_FIRMWARE)"
+        if os.environ.get("CI", "").lower() == "true":
+            pytest.fail(reason)
+        print(f"\nskipped: {reason}")
+        pytest.skip(reason)
+    return found
