@@ -6,6 +6,11 @@ setpoint n through the mission's thruster map (`output.thrusters`, the ESCs), th
 `vehicle.thruster_max_n`, a first-order lag if `sitl.realism.thruster_lag_s` > 0, `combine` ->
 (tau_x, tau_psi), and `model.rk4_step` with the thrust held over the step. The built-in SITL
 (`sitl.simulation`) and ArduPilot's firmware (`sitl.firmware.physics`) both drive this class.
+
+The boat waits at the plan's start, at rest, until its thrusters first move (the service
+engages), and the scenario's clock starts then: `scenario_time(t)` is the targets' time. So
+the plan (whose clock starts at the engagement) and the vessels share one start on both
+SITLs, however long the autopilot took to be ready, and the encounter is the one `sim` flies.
 """
 
 from __future__ import annotations
@@ -38,16 +43,25 @@ class Plant:
         self.thrusters = mission.output.thrusters
         self.thruster_max_n = mission.vehicle.thruster_max_n
         self.lag = ThrusterLag(realism.thruster_lag_s)
-        self.state = initial
+        self.state = initial._replace(u=0.0, v=0.0, r=0.0)
+        self.started_at: float | None = None  # when the thrusters first moved
+
+    def scenario_time(self, t: float) -> float:
+        """The scenario's time at plant time t: 0 until the thrusters first move."""
+        return 0.0 if self.started_at is None else max(0.0, t - self.started_at)
 
     def esc(self, pwm: int) -> float:
         """The setpoint an ESC makes of a PWM: no pulses (0) is no thrust."""
         return 0.0 if pwm <= 0 else self.thrusters.normalised_from_pwm(pwm)
 
-    def step(self, pwm_left: int, pwm_right: int, h: float) -> Applied:
-        """Advance h seconds under these PWMs; what was applied over the step (the state
-        before it is the state the caller read before the call)."""
+    def step(self, pwm_left: int, pwm_right: int, h: float, t: float) -> Applied:
+        """Advance from plant time t by h seconds under these PWMs; what was applied over the
+        step (the state before it is the state the caller read before the call)."""
         n_left, n_right = self.esc(pwm_left), self.esc(pwm_right)
+        if self.started_at is None:
+            if n_left == 0.0 and n_right == 0.0:
+                return Applied(0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
+            self.started_at = t
         cmd_left = self.thrusters.thrust_from_normalised(n_left, self.thruster_max_n)
         cmd_right = self.thrusters.thrust_from_normalised(n_right, self.thruster_max_n)
         t_left, t_right = self.lag.update(cmd_left, cmd_right, h)

@@ -24,6 +24,7 @@ from pathlib import Path
 
 from usv_companion.mavlink.signing import open_signing
 from usv_companion.mission import Mission
+from usv_companion.model import VesselParams
 
 from .autopilot import COMPID
 from .faults import Shaper
@@ -48,24 +49,27 @@ class RunStats:
     rejected: dict[str, int]
 
 
-def _meta(mission: Mission, sim: Simulation, speedup: float, seed: int | None) -> dict:
+def ground_truth_meta(
+    mission: Mission, physics_hz: float, plant: VesselParams, speedup: float, seed: int | None
+) -> dict:
+    """The run's description written beside the ground truth (`ground_truth.json`)."""
     return {
         "mission": mission.name,
-        "physics_hz": sim.physics_hz,
+        "physics_hz": physics_hz,
         "origin": {"lat_deg": mission.origin.lat_deg, "lon_deg": mission.origin.lon_deg},
         "speedup": speedup,
         "seed": mission.sitl.seed if seed is None else seed,
-        "plant": dataclasses.asdict(sim.plant),
+        "plant": dataclasses.asdict(plant),
         "output_mode": mission.output.mode,
         "targets": [
             {
                 "index": i,
-                "name": t.config.name,
-                "r_min_m": t.config.r_min_m,
-                "mmsi": t.config.mmsi,
-                "track_id": t.config.track_id,
+                "name": t.name,
+                "r_min_m": t.r_min_m,
+                "mmsi": t.mmsi,
+                "track_id": t.track_id,
             }
-            for i, t in enumerate(sim.targets)
+            for i, t in enumerate(mission.targets)
         ],
     }
 
@@ -95,7 +99,8 @@ def serve(
     ]  # fmt: skip
     writer = None
     if log_dir is not None:
-        writer = GroundTruthWriter(log_dir, sim.columns, _meta(mission, sim, speedup, seed))
+        meta = ground_truth_meta(mission, sim.physics_hz, sim.plant, speedup, seed)
+        writer = GroundTruthWriter(log_dir, sim.columns, meta)
     selector = selectors.DefaultSelector()
     for link in links:
         selector.register(link, selectors.EVENT_READ)

@@ -138,10 +138,11 @@ class Simulation:
         if not self.down():
             ap.update(self.t_boot)
             self._ais_receiver()
-        applied = self.vessel.step(ap.pwm(LEFT_SERVO), ap.pwm(RIGHT_SERVO), self.h)
+        applied = self.vessel.step(ap.pwm(LEFT_SERVO), ap.pwm(RIGHT_SERVO), self.h, t)
         row = (t, *s, *applied, float(ap.armed), float(ap.mode))
+        t_scenario = self.vessel.scenario_time(t)
         for target in self.targets:
-            p = target.motion.sample(t)
+            p = target.motion.sample(t_scenario)
             row += (p.x, p.y)
         self.k += 1
         reboot = self.faults.reboot_at_s
@@ -200,7 +201,7 @@ class Simulation:
                 if c.mmsi is None or self.t < self.next_ais.get(c.name, 0.0) - 1e-9:
                     continue
                 self.next_ais[c.name] = self.t + self.mission.sitl.ais_interval_s
-            p = target.motion.sample(self.t)
+            p = target.motion.sample(self.vessel.scenario_time(self.t))
             sigma = c.position_accuracy_m
             x = p.x + self.rng.gauss(0.0, sigma) if sigma else p.x
             y = p.y + self.rng.gauss(0.0, sigma) if sigma else p.y

@@ -321,20 +321,16 @@ def test_ais_and_radar_reports_match_the_scenario(sitl: SitlFactory) -> None:
         )  # AIS COG in 0.1 deg
         assert math.degrees(a.heading_rad) == pytest.approx(math.degrees(a.cog_rad), abs=0.6)
         assert a.length_m > 0 and a.beam_m > 0
+        # the boat has not moved, so the scenario has not started: the ferry waits at its
+        # start (sitl.plant); AIS positions are in 1/10000 minute: 0.19 m of latitude
         north, east = geodetic_to_ned(a.lat_deg, a.lon_deg, *ORIGIN)
-        t = ((north - 200.0) * 1.5 + (east + 100.0) * 2.0) / 6.25  # time along the track
-        assert t / 2.0 == pytest.approx(round(t / 2.0), abs=0.05)  # reported on the 2 s grid
-        # AIS positions are in 1/10000 minute: 0.19 m of latitude
-        assert north == pytest.approx(200.0 + 1.5 * t, abs=0.2)
-        assert east == pytest.approx(-100.0 + 2.0 * t, abs=0.2)
+        assert (north, east) == (pytest.approx(200.0, abs=0.2), pytest.approx(-100.0, abs=0.2))
     radar = client.recv("FOLLOW_TARGET", timeout=5.0)
     assert (radar.get_srcSystem(), radar.get_srcComponent()) == (1, 158)  # a radar driver
     r = parse_radar_track(radar)
-    t = r.time_ms / 1000.0
     north, east = geodetic_to_ned(r.lat_deg, r.lon_deg, *ORIGIN)
-    assert r.track_id == 42 and radar.est_capabilities == 0b011
-    assert (north, east) == (pytest.approx(200.0 + 1.5 * t, abs=0.02),
-                             pytest.approx(-100.0 + 2.0 * t, abs=0.02))  # fmt: skip
+    assert r.track_id == 42 and radar.est_capabilities == 0b011 and r.time_ms > 0
+    assert (north, east) == (pytest.approx(200.0, abs=0.02), pytest.approx(-100.0, abs=0.02))
     assert (r.vn_mps, r.ve_mps, r.sigma_m) == (1.5, 2.0, 0.0)
 
 

@@ -260,7 +260,10 @@ def test_simulation_reaches_the_drag_balance_and_reports_it() -> None:
     assert row[sim.columns.index("tau_x")] == pytest.approx(tau_x)
     assert sim.state.u == pytest.approx(steady_surge_speed(VesselParams(), tau_x), rel=1e-6)
     assert sim.state.psi == pytest.approx(math.radians(30.0))
-    assert row[sim.columns.index("tgt0_y")] == pytest.approx(2.0 * 19.999)
+    # the scenario (the ship's motion) starts when the thrusters first move, one Rover loop in
+    started = sim.vessel.started_at
+    assert started is not None and 0.0 < started <= 0.02 + 1e-9
+    assert row[sim.columns.index("tgt0_y")] == pytest.approx(2.0 * (19.999 - started))
 
 
 def test_realism_mismatch_and_lag_change_the_plant() -> None:
@@ -275,8 +278,13 @@ def test_realism_mismatch_and_lag_change_the_plant() -> None:
 def test_sensor_delay_reports_the_state_of_that_long_ago() -> None:
     m = parse_mission({**MISSION, "initial_state": {"u_mps": 2.0, "heading_deg": 0.0},
                        "sitl": {"realism": {"sensor_delay_s": 0.25}}})  # fmt: skip
-    sim = Simulation(m)
-    rows = [sim.step() for _ in range(1000)]
+    sim = Simulation(m, params=SHIPPED)  # the boat waits at its start until thrust moves it
+    sim.receive(command(mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 1))
+    rows = []
+    for k in range(1000):
+        if k % 100 == 0:
+            sim.receive(override({1: 1700, 3: 1700}))
+        rows.append(sim.step())
     assert sim.measured().x == rows[750][1]  # the state at t = 1.0 - 0.25 s
     assert sim.state.x > sim.measured().x > rows[0][1]
 

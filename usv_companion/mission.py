@@ -172,6 +172,11 @@ class TargetConfig:
         0.0, doc="1-sigma accuracy of the target's reported position", unit="m", ge=0
     )
     mmsi: int | None = spec(None, doc="AIS MMSI the target is reported under", ge=0, le=999999999)
+    ais_class: Literal["A", "B"] = spec(
+        "A",
+        doc="SITL on the firmware: the AIS class the vessel transmits as (A: types 1 and 5; "
+        "B: type 18, which ArduPilot's AP_AIS does not decode)",
+    )
     track_id: int | None = spec(None, doc="radar track id the target is reported under", ge=0)
     max_age_s: float | None = spec(
         None,
