@@ -223,6 +223,11 @@ class Simulation:
             return []
         t, ap = self.t_boot, self.autopilot
         ids = ap.due(t)
+        # EKF_STATUS_REPORT is scheduled as any stream but is not in the autopilot's `SENT`
+        ekf = mavlink.MAVLINK_MSG_ID_EKF_STATUS_REPORT
+        if ap.schedule.due(ekf, ap.last_sent.get(ekf), t):
+            ap.last_sent[ekf] = t
+            ids.append(ekf)
         if not ids and not ap.texts:
             return []
         est: tm.Estimate | None = None
@@ -238,6 +243,8 @@ class Simulation:
                 out.append(tm.local_position_ned(est))
             elif msg_id == mavlink.MAVLINK_MSG_ID_ATTITUDE:
                 out.append(tm.attitude(est))
+            elif msg_id == ekf:
+                out.append(tm.ekf_status_report(t >= self.mission.sitl.ekf_startup_s))
             elif msg_id == mavlink.MAVLINK_MSG_ID_GPS_RAW_INT:
                 out.append(tm.gps_raw_int(est, self.realism))
             elif msg_id == mavlink.MAVLINK_MSG_ID_VFR_HUD:

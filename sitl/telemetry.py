@@ -116,6 +116,27 @@ def gps_raw_int(e: Estimate, realism: RealismConfig) -> Message:
     )
 
 
+#: EKF_STATUS_REPORT flags of Rover 4.7's SITL before EKF3 uses GPS (attitude, horizontal
+#: and vertical velocity, vertical position, constant position mode), and after.
+EKF_FLAGS_NO_GPS = (
+    mavlink.EKF_ATTITUDE | mavlink.EKF_VELOCITY_HORIZ | mavlink.EKF_VELOCITY_VERT
+    | mavlink.EKF_POS_VERT_ABS | mavlink.EKF_CONST_POS_MODE
+)
+EKF_FLAGS_GPS = (
+    mavlink.EKF_ATTITUDE | mavlink.EKF_VELOCITY_HORIZ | mavlink.EKF_VELOCITY_VERT
+    | mavlink.EKF_POS_HORIZ_REL | mavlink.EKF_POS_HORIZ_ABS | mavlink.EKF_POS_VERT_ABS
+    | mavlink.EKF_PRED_POS_HORIZ_REL | mavlink.EKF_PRED_POS_HORIZ_ABS
+)
+
+
+def ekf_status_report(using_gps: bool) -> Message:
+    """EKF_STATUS_REPORT as `NavEKF3_core::send_status_report` (AP_NavEKF3_Outputs.cpp)
+    fills it: the flags of a healthy EKF3 before and after it uses GPS (0x00a7 and 0x033f on
+    Rover 4.7's SITL), small variances."""
+    flags = EKF_FLAGS_GPS if using_gps else EKF_FLAGS_NO_GPS
+    return mavlink.MAVLink_ekf_status_report_message(flags, 0.01, 0.01, 0.01, 0.01, 0.0, 0.0)
+
+
 def vfr_hud(e: Estimate, ap: Autopilot) -> Message:
     """VFR_HUD; throttle is the motors' throttle magnitude in percent
     (`GCS_MAVLINK_Rover::vfr_hud_throttle`)."""

@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import itertools
 import math
+import re
 from pathlib import Path
 from typing import Any
 
@@ -109,10 +110,11 @@ def pwm(m: Any) -> tuple[int, int]:
 
 
 def sent_text(h: Harness, text: str) -> int:
-    """Index in the log of the STATUSTEXT `text` the service sent (first one)."""
+    """Index in the log of the STATUSTEXT `text` the service sent (first one; the message
+    carries a notice's first 50 bytes)."""
     for i, s in enumerate(h.log):
         kind = s.msg.get_type() if s.direction == FROM_SERVICE else None
-        if kind == "STATUSTEXT" and s.msg.text == text:
+        if kind == "STATUSTEXT" and s.msg.text == text[:50]:
             return i
     raise AssertionError(f"{text!r} not sent; notices: {h.texts()}")
 
@@ -140,16 +142,18 @@ def last_state(h: Harness, before: int) -> int:
     return min(last.values())
 
 
-def neutral_within_timeout(h: Harness, until: str | None = None) -> Seen:
-    """The service said "vehicle state timeout: neutral" as a WARNING in the first control
-    period after the state timeout had run out since the last plausible state, sent at most
-    (timeout + one period) worth of moving setpoints after that state, and only neutral
-    ones after the fault (until the notice `until` is sent). The fault's STATUSTEXT."""
+def neutral_within_timeout(
+    h: Harness, until: str | None = None, text: str = STATE_TIMEOUT
+) -> Seen:
+    """The service said `text` ("vehicle state timeout: neutral") as a WARNING in the first
+    control period after the state timeout had run out since the last plausible state, sent
+    at most (timeout + one period) worth of moving setpoints after that state, and only
+    neutral ones after the fault (until the notice `until` is sent). The fault's STATUSTEXT."""
     timeout = h.session.settings.state_timeout_s
-    i_fault = sent_text(h, STATE_TIMEOUT)
+    i_fault = sent_text(h, text)
     fault = h.log[i_fault]
     assert fault.msg.severity == mavlink.MAV_SEVERITY_WARNING
-    assert Seen(fault.t, NOTICE, (mavlink.MAV_SEVERITY_WARNING, STATE_TIMEOUT)) in h.log
+    assert Seen(fault.t, NOTICE, (mavlink.MAV_SEVERITY_WARNING, text)) in h.log
     i_state = last_state(h, i_fault)
     t_state = h.log[i_state].t
     assert timeout < fault.t - t_state <= timeout + h.h + 1e-9
@@ -250,7 +254,15 @@ def test_loss_burst_and_gps_glitch_give_neutral_within_the_timeout(
     h = harness(tmp_path, faults, failsafe=fast)
     h.run_until(18.0)
     assert (h.session.phase, h.session.fault) == ("faulted", "neutral")  # latched
-    fault = neutral_within_timeout(h)
+    text = STATE_TIMEOUT
+    if "gps_glitch_at_s" in faults:
+        # positions kept coming, 50 m off: the fault names the rejection, not a timeout
+        text = next(t for t in h.texts() if t.endswith(": neutral"))
+        found = re.fullmatch(r"rejected state: position jump (\S+) m beyond (\S+): neutral", text)
+        assert found is not None, text
+        jump, allowed = map(float, found.groups())
+        assert 45.0 < jump < 55.0 and allowed < jump
+    fault = neutral_within_timeout(h, text=text)
     assert within(12.0, 1.5, fault.t)  # during the fault
     g = truth(h)
     n = np.hypot(g["n_left"], g["n_right"])
@@ -274,7 +286,8 @@ def test_loss_burst_and_gps_glitch_give_neutral_within_the_timeout(
         )  # fmt: skip
         stream = 1.0 / h.session.link.settings.state_rate_hz
         assert 12.0 <= first.t < 12.0 + stream + 1.0 / PHYSICS_HZ  # the first one after 12 s
-        assert h.log[sent_text(h, "rejected: position jump")].t == first.t
+        first_text = next(t for t in h.texts() if t.startswith("rejected state: position jump"))
+        assert h.log[sent_text(h, first_text)].t == first.t
         assert h.session.counters.rejected["position jump"] > 0
     # it was driving (from the control period after the first setpoint: Rover reads its RC
     # input in its own loop)

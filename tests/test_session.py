@@ -149,6 +149,21 @@ def attitude(t: float, yaw: float = math.pi / 4, yawspeed: float = 0.0) -> Any:
     )
 
 
+#: EKF_STATUS_REPORT flags of Rover's EKF3 using GPS (attitude, velocities, positions).
+EKF_GOOD = 0x033F
+
+
+def ekf_status(flags: int = EKF_GOOD, variance: float = 0.1) -> Any:
+    """EKF_STATUS_REPORT as `NavEKF3_core::send_status_report` fills it."""
+    return wire(
+        mavlink.MAVLink_ekf_status_report_message(flags, variance, variance, 0.1, variance, 0.0)
+    )
+
+
+def gps_raw(fix_type: int = mavlink.GPS_FIX_TYPE_3D_FIX) -> Any:
+    return wire(mavlink.MAVLink_gps_raw_int_message(0, fix_type, 0, 0, 0, 80, 120, 0, 0, 14))
+
+
 def ais(x: float, y: float, tslc: float = 0.0, mmsi: int = 235000001) -> Any:
     lat, lon = ned_to_geodetic(x, y, *ORIGIN)
     return wire(
@@ -183,6 +198,10 @@ class Driver:
         self.state_on = True
         self.ais_on = True
         self.gcs_on = False  # a ground station's heartbeat once a second
+        self.nav_on = True  # EKF_STATUS_REPORT and GPS_RAW_INT at 5 Hz, with these values
+        self.ekf_flags = EKF_GOOD
+        self.variance = 0.1
+        self.fix_type = mavlink.GPS_FIX_TYPE_3D_FIX
         self.params = ROVER_PARAMS if params is None else params
         self._replies: list[Any] = []  # answers to the last tick's parameter reads
 
@@ -202,6 +221,9 @@ class Driver:
             if self.state_on:
                 events += self.s.receive(position(self.t, self.t - 10, self.t - 10), self.t)
                 events += self.s.receive(attitude(self.t), self.t)
+            if k % 4 == 0 and self.nav_on:
+                events += self.s.receive(ekf_status(self.ekf_flags, self.variance), self.t)
+                events += self.s.receive(gps_raw(self.fix_type), self.t)
             if k % 20 == 0 and self.ais_on:
                 events += self.s.receive(ais(0.0, self.t - 20.0), self.t)
             if k % 20 == 0 and self.gcs_on:
@@ -259,12 +281,14 @@ def test_message_intervals_requested_one_at_a_time_retried_and_after_reboot() ->
     assert [m.param1 for m in sent(s.tick(1.01), "COMMAND_LONG")] == [0.0]  # retried
     requested = []
     t = 1.1
-    for _ in range(3):
+    for _ in range(5):
         s.receive(ack(mavlink.MAV_CMD_SET_MESSAGE_INTERVAL), t)
         t += 0.05
         requested += [(m.param1, m.param2) for m in sent(s.tick(t), "COMMAND_LONG")]
-    # the state streams, then AUTOPILOT_VERSION (REQUEST_MESSAGE 148: the AIS speed unit)
-    assert requested == [(33.0, 40000.0), (30.0, 40000.0), (148.0, 0.0)]
+    # the state streams, EKF_STATUS_REPORT and GPS_RAW_INT at 5 Hz, then AUTOPILOT_VERSION
+    # (REQUEST_MESSAGE 148: the AIS speed unit)
+    assert requested == [(33.0, 40000.0), (30.0, 40000.0), (193.0, 200000.0),
+                         (24.0, 200000.0), (148.0, 0.0)]  # fmt: skip
     # the autopilot reboots: its clock starts again from zero
     s.receive(position(100.0, 0.0, 0.0), 2.0)
     events = s.receive(position(0.5, 0.0, 0.0), 2.1)
@@ -277,17 +301,22 @@ def test_message_intervals_requested_one_at_a_time_retried_and_after_reboot() ->
 
 
 @pytest.mark.parametrize(
-    ("msg", "reason"),
+    ("msg", "reason", "detail"),
     [
-        (attitude(1.0, yaw=math.nan), "heading out of range"),
-        (attitude(1.0, yawspeed=10.0), "yaw rate out of range"),
-        (position(1.0, 0.0, 0.0, lat=95 * 10**7), "position out of range"),
-        (position(1.0, 0.0, 0.0, vn=40.0), "speed out of range"),
-        (position(1.0, 500.0, 0.0), "position jump"),
-        (position(0.5, 0.0, 0.0), "out of order"),
+        (attitude(1.0, yaw=math.nan), "heading out of range",
+         "heading nan rad, yaw rate 0 rad/s: not finite"),
+        (attitude(1.0, yawspeed=10.0), "yaw rate out of range",
+         "yaw rate 10 rad/s beyond 3.14"),  # failsafe.plausible_yaw_rate_dps 180
+        (position(1.0, 0.0, 0.0, lat=95 * 10**7), "position out of range",
+         "position lat 95 lon -4 deg beyond 90, 180"),
+        (position(1.0, 0.0, 0.0, vn=40.0), "speed out of range",
+         "speed 40 m/s beyond 15"),  # hypot(40, 1)
+        # 15 m/s over the 0.1 s since the last one, plus the 5 m margin
+        (position(1.0, 500.0, 0.0), "position jump", "position jump 500 m beyond 6.5"),
+        (position(0.5, 0.0, 0.0), "out of order", "position out of order"),
     ],
-)
-def test_bad_values_are_rejected_whole(msg: Any, reason: str) -> None:
+)  # fmt: skip
+def test_bad_values_are_rejected_whole(msg: Any, reason: str, detail: str) -> None:
     s = make_session()
     s.receive(heartbeat(), 0.0)
     s.receive(position(0.9, 0.0, 0.0), 0.9)
@@ -296,7 +325,7 @@ def test_bad_values_are_rejected_whole(msg: Any, reason: str) -> None:
     events = s.receive(msg, 1.0)
     assert s.decoder.current() == before
     assert s.counters.rejected == {reason: 1}
-    assert [n.text for n in notices(events)] == [f"rejected: {reason}"]
+    assert [n.text for n in notices(events)] == [f"rejected state: {detail}"]
 
 
 def test_state_in_mission_ned_with_body_velocities() -> None:
@@ -343,6 +372,59 @@ def test_engages_only_armed_in_mode_with_state_and_target() -> None:
     samples = [e.row for e in events if isinstance(e, Sample)]
     assert samples[0]["t"] == 0.0  # the trajectory clock starts at engagement
     assert samples[1]["t"] == pytest.approx(H)
+
+
+NO_GPS_YET = 0x00A7  # Rover 4.7's SITL before EKF3 uses GPS (constant position mode)
+
+
+@pytest.mark.parametrize(
+    ("change", "why"),
+    [
+        ({"nav_on": False}, "no EKF_STATUS_REPORT from the autopilot yet"),
+        ({"ekf_flags": 0x0400}, "EKF failsafe: not initialised"),
+        ({"ekf_flags": 0}, "EKF has no attitude"),
+        ({"ekf_flags": mavlink.EKF_ATTITUDE}, "EKF has no horizontal velocity"),
+        ({"ekf_flags": NO_GPS_YET}, "EKF has no absolute position"),
+        ({"ekf_flags": EKF_GOOD | mavlink.EKF_CONST_POS_MODE},
+         "EKF failsafe: constant position mode"),
+        ({"variance": 0.8},
+         "EKF failsafe: variance compass 0.8, velocity 0.8, position 0.8 beyond 0.8"),
+        ({"fix_type": 2}, "GPS fix 2D, needs 3D"),
+        ({"fix_type": 1}, "GPS has no fix, needs 3D"),
+        ({"fix_type": 0}, "no GPS, needs 3D"),
+    ],
+)  # fmt: skip
+def test_waits_for_what_the_autopilot_trusts(change: dict[str, Any], why: str) -> None:
+    s = make_session()
+    d = Driver(s)
+    for key, value in change.items():
+        setattr(d, key, value)
+    d.engage()
+    d.run(1.0)
+    assert s.phase == "idle" and s.waiting == f"waiting: {why}"
+    d.nav_on, d.ekf_flags, d.variance, d.fix_type = True, EKF_GOOD, 0.1, 3
+    d.run(0.25)
+    assert s.phase == "engaged"
+
+
+def test_an_ekf_variance_failsafe_and_a_silent_ekf_stream_give_neutral() -> None:
+    for change, text in (
+        # two of three at FS_EKF_THRESH (`Rover::ekf_over_threshold`)
+        ({"variance": 0.9}, "EKF failsafe: variance compass 0.9, velocity 0.9, position 0.9 "
+                            "beyond 0.8: neutral"),
+        ({"nav_on": False}, "no EKF_STATUS_REPORT for 2.05 s: neutral"),  # 5 Hz, last at 0
+    ):  # fmt: skip
+        s = make_session()
+        d = Driver(s)
+        d.engage()
+        assert s.phase == "engaged"
+        for key, value in change.items():
+            setattr(d, key, value)
+        events = d.run(2.5)
+        assert (s.phase, s.fault) == ("faulted", "neutral")
+        assert text in [n.text for n in notices(events)]
+        tail = sent(d.run(0.5), "RC_CHANNELS_OVERRIDE")
+        assert tail and all(m.chan1_raw == 1500 and m.chan3_raw == 1500 for m in tail)
 
 
 def test_trajectory_clock_can_start_at_a_utc_time() -> None:
@@ -464,14 +546,8 @@ def test_target_lost_policy(policy: str, phase: str) -> None:
     d = Driver(s)
     d.engage()
     assert s.phase == "engaged"
-    events = []
-    for _ in range(110):  # AIS stops; the vehicle goes on
-        d.t = round(d.t + H, 9)
-        if round(d.t / H) % 2 == 0:
-            s.receive(heartbeat(True), d.t)
-        s.receive(position(d.t, d.t - 10, d.t - 10), d.t)
-        s.receive(attitude(d.t), d.t)
-        events += s.tick(d.t)
+    d.ais_on = False  # AIS stops; the vehicle goes on
+    events = d.run(5.5)
     assert s.phase == phase
     assert any(f"target ship lost: {'predicting' if policy == 'continue' else policy}" in n.text
                for n in notices(events))  # fmt: skip

@@ -72,7 +72,7 @@ def test_zero_zero_is_no_position_and_not_the_jump_reference() -> None:
     cur = d.current()
     assert cur is not None and cur.state.x == pytest.approx(500.0, abs=0.01)
     # only exactly (0, 0): a position on the equator or the meridian is a position
-    assert d.position(gpi(0.7, round(lat * 1e7), 0), 0.7) == Rejected("position jump")
+    assert d.position(gpi(0.7, round(lat * 1e7), 0), 0.7).reason == "position jump"
 
 
 def test_the_vehicle_state_is_fresh_after_the_ekf_origin_is_set() -> None:
@@ -155,25 +155,25 @@ def test_an_ack_for_the_ground_station_does_not_stand_in_for_a_lost_request() ->
 def test_extra_streams_are_requested_after_the_services_own() -> None:
     assert AIS_STREAM == (301, 1e6)
     link = link_with_request(extra_streams=(AIS_STREAM,))
-    assert link.pending() == [0, 33, 30, 301]
+    assert link.pending() == [0, 33, 30, 193, 24, 301]
     link.ack(ack((1, 191)))
     asked = []
-    for k in range(3):
+    for k in range(5):
         (cmd,) = [e.msg for e in link.send_requests(0.1 * k + 0.05)]
         asked.append(cmd.param1)
         link.ack(ack((1, 191)))
-    assert asked == [33.0, 30.0, 301.0] and cmd.param2 == 1e6
+    assert asked == [33.0, 30.0, 193.0, 24.0, 301.0] and cmd.param2 == 1e6
     assert link.pending() == []
     link.queue_requests()  # heartbeat back or reboot: all again, AIS_VESSEL included
-    assert link.pending() == [0, 33, 30, 301]
+    assert link.pending() == [0, 33, 30, 193, 24, 301]
     assert AutopilotLink(LinkSettings()).settings.extra_streams == ()
 
 
 def test_autopilot_version_is_requested_and_gives_the_ais_unit() -> None:
     link = link_with_request(request_version=True, extra_streams=(AIS_STREAM,))
-    assert link.pending() == [0, 33, 30, 148, 301]
+    assert link.pending() == [0, 33, 30, 193, 24, 148, 301]
     assert link.ais_velocity_unit_mps is None
-    for _ in range(3):
+    for _ in range(5):
         link.ack(ack((1, 191)))
         link.send_requests(1.0)
     (req,) = [e.msg for e in link.send_requests(2.5)]  # retried: not yet acknowledged

@@ -72,8 +72,8 @@ class SitlConfig:
     )
     ekf_startup_s: float = spec(
         2.0,
-        doc="after each boot, GLOBAL_POSITION_INT reports lat = lon = 0 this long, as Rover "
-        "does until its EKF has an origin",
+        doc="after each boot, GLOBAL_POSITION_INT reports lat = lon = 0 and EKF_STATUS_REPORT "
+        "no absolute position this long, as Rover does until its EKF has an origin and uses GPS",
         unit="s",
         ge=0,
         le=600,

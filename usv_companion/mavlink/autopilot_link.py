@@ -19,7 +19,8 @@ and an ack completes that one.
 distinguishable on the wire.) MAV_RESULT_IN_PROGRESS is not an answer yet; any result but
 ACCEPTED is a WARNING notice naming the stream and the MAV_RESULT.
 
-Streams. HEARTBEAT, GLOBAL_POSITION_INT and ATTITUDE, SYSTEM_TIME when wanted, then
+Streams. HEARTBEAT, GLOBAL_POSITION_INT and ATTITUDE, EKF_STATUS_REPORT and GPS_RAW_INT
+(what the autopilot trusts of its navigation, `nav_trust`), SYSTEM_TIME when wanted, then
 `LinkSettings.extra_streams` (e.g. `AIS_STREAM`: Rover's SRn_ADSB defaults to 0, so
 AIS_VESSEL does not flow until asked for).
 
@@ -37,6 +38,7 @@ from typing import Any
 
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
+from usv_companion.mavlink import nav_trust
 from usv_companion.mavlink.decode import REBOOT_BACKSTEP_S
 from usv_companion.mavlink.events import (
     COMPONENT_ID,
@@ -164,6 +166,8 @@ class AutopilotLink:
             _Request(mavlink.MAVLINK_MSG_ID_HEARTBEAT, 1e6 / st.heartbeat_rate_hz),
             _Request(mavlink.MAVLINK_MSG_ID_GLOBAL_POSITION_INT, state_us),
             _Request(mavlink.MAVLINK_MSG_ID_ATTITUDE, state_us),
+            _Request(mavlink.MAVLINK_MSG_ID_EKF_STATUS_REPORT, nav_trust.INTERVAL_US),
+            _Request(mavlink.MAVLINK_MSG_ID_GPS_RAW_INT, nav_trust.INTERVAL_US),
         ]
         if st.wants_system_time:
             self._requests.append(_Request(mavlink.MAVLINK_MSG_ID_SYSTEM_TIME, 1e6))

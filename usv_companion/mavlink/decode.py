@@ -44,9 +44,20 @@ class Limits:
 
 
 class Rejected(NamedTuple):
-    """Why a message was not used."""
+    """Why a message was not used: `reason` is the kind (counted), `detail` what it was
+    (the field, its value and the limit; '' when the kind says it all)."""
 
     reason: str
+    detail: str = ""
+
+    @property
+    def text(self) -> str:
+        """The detail, or the kind without one."""
+        return self.detail or self.reason
+
+
+def _g(v: float) -> str:
+    return f"{v:.3g}"
 
 
 class TimedState(NamedTuple):
@@ -112,6 +123,8 @@ class StateDecoder:
         self._att_boot_s: float | None = None
         self._t_pos = -math.inf
         self._t_att = -math.inf
+        #: The latest rejection of each source: (receive time, what it was).
+        self._rejected: dict[str, tuple[float, str]] = {}
         self.clock = SenderClock()
 
     def from_future(self, boot_s: float, t: float) -> bool:
@@ -122,6 +135,20 @@ class StateDecoder:
     def _order(last_boot_s: float | None, boot_s: float) -> str | None:
         if last_boot_s is not None and boot_s <= last_boot_s:
             return "out of order" if last_boot_s - boot_s < REBOOT_BACKSTEP_S else None
+        return None
+
+    def _reject(self, source: str, t: float, r: Rejected) -> Rejected:
+        self._rejected[source] = (t, r.text)
+        return r
+
+    def rejected_run(self, now: float, timeout_s: float) -> str | None:
+        """What the states were if a source has had nothing accepted for `timeout_s` while
+        its messages kept being rejected (the latest rejection since its last accepted
+        one), else None: a run of rejected states, not a silent autopilot."""
+        for source, t_ok in (("position", self._t_pos), ("attitude", self._t_att)):
+            seen = self._rejected.get(source)
+            if now - t_ok > timeout_s and seen is not None and seen[0] > t_ok:
+                return seen[1]
         return None
 
     def position(self, msg: Any, t: float) -> Rejected | None:
@@ -136,19 +163,23 @@ class StateDecoder:
         vn, ve = msg.vx / 100.0, msg.vy / 100.0
         boot_s = msg.time_boot_ms / 1000.0
         if not _valid_latlon(lat, lon):
-            return Rejected("position out of range")
+            detail = f"position lat {_g(lat)} lon {_g(lon)} deg beyond 90, 180"
+            return self._reject("position", t, Rejected("position out of range", detail))
         lim = self.limits
-        if math.hypot(vn, ve) > lim.plausible_speed_mps:
-            return Rejected("speed out of range")
+        speed = math.hypot(vn, ve)
+        if speed > lim.plausible_speed_mps:
+            detail = f"speed {_g(speed)} m/s beyond {_g(lim.plausible_speed_mps)}"
+            return self._reject("position", t, Rejected("speed out of range", detail))
         if (why := self._order(self._pos_boot_s, boot_s)) is not None:
-            return Rejected(why)
+            return self._reject("position", t, Rejected(why, f"position {why}"))
         x, y = geodetic_to_ned(lat, lon, *self.origin)
         if self._pos is not None and self._pos_boot_s is not None:
             dt = abs(boot_s - self._pos_boot_s)
-            if math.hypot(x - self._pos[0], y - self._pos[1]) > lim.plausible_speed_mps * dt + (
-                lim.jump_margin_m
-            ):
-                return Rejected("position jump")
+            jump = math.hypot(x - self._pos[0], y - self._pos[1])
+            allowed = lim.plausible_speed_mps * dt + lim.jump_margin_m
+            if jump > allowed:
+                detail = f"position jump {_g(jump)} m beyond {_g(allowed)}"
+                return self._reject("position", t, Rejected("position jump", detail))
         self._pos = (x, y, vn, ve)
         self._pos_boot_s = boot_s
         self._t_pos = t
@@ -160,11 +191,15 @@ class StateDecoder:
         psi, r = float(msg.yaw), float(msg.yawspeed)
         boot_s = msg.time_boot_ms / 1000.0
         if not _finite(psi, r) or abs(psi) > 2.0 * math.pi:
-            return Rejected("heading out of range")
+            detail = f"heading {_g(psi)} rad, yaw rate {_g(r)} rad/s: not finite"
+            if _finite(psi, r):
+                detail = f"heading {_g(psi)} rad beyond {_g(2.0 * math.pi)}"
+            return self._reject("attitude", t, Rejected("heading out of range", detail))
         if abs(r) > self.limits.max_yaw_rate_rps:
-            return Rejected("yaw rate out of range")
+            detail = f"yaw rate {_g(r)} rad/s beyond {_g(self.limits.max_yaw_rate_rps)}"
+            return self._reject("attitude", t, Rejected("yaw rate out of range", detail))
         if (why := self._order(self._att_boot_s, boot_s)) is not None:
-            return Rejected(why)
+            return self._reject("attitude", t, Rejected(why, f"attitude {why}"))
         self._att = (psi, r)
         self._att_boot_s = boot_s
         self._t_att = t

@@ -94,6 +94,7 @@ from usv_companion.mavlink.events import (
     Send,
     statustext,
 )
+from usv_companion.mavlink.nav_trust import NavTrust
 from usv_companion.mavlink.output import OutputEncoder
 from usv_companion.mavlink.params import (
     ENGAGE,
@@ -125,7 +126,7 @@ DUE_SLACK_S = 1e-6
 AUTOPILOT_KINDS = frozenset(
     (
         "GLOBAL_POSITION_INT", "ATTITUDE", "COMMAND_ACK", "SYSTEM_TIME", "PARAM_VALUE",
-        "AUTOPILOT_VERSION",
+        "AUTOPILOT_VERSION", "EKF_STATUS_REPORT", "GPS_RAW_INT",
     )
 )
 #: Every message id `receive` acts on (the shell need not decode any other), and RC_CHANNELS,
@@ -193,6 +194,7 @@ class Session:
         self.link = AutopilotLink(settings.link)
         self.preflight = Preflight(settings.preflight, settings.link.request_retry_s)
         self.decoder = StateDecoder(*settings.origin, settings.limits)
+        self.nav = NavTrust()
         self.targets = TargetTable(settings.interests, settings.tracking)
         # the unit of AIS_VESSEL.velocity is the autopilot's version's (4.5: 0.1 knot)
         unit = None if settings.link.request_version else AIS_VELOCITY_CM_S
@@ -294,18 +296,25 @@ class Session:
             if msg.time_unix_usec > 0:  # 0: the autopilot has no GNSS time yet
                 self._utc_minus_now = msg.time_unix_usec / 1e6 - now
             return []
+        if kind == "EKF_STATUS_REPORT":
+            self.nav.ekf(msg, now)
+            return []
+        if kind == "GPS_RAW_INT":
+            self.nav.gps(msg, now)
+            return []
         boot_s = msg.time_boot_ms / 1000.0
         if self.decoder.from_future(boot_s, now):
             return self.rejected("timestamp from the future")
         events: list[SessionEvent] = []
         if self.link.rebooted(boot_s):
             self.decoder.reset()
+            self.nav.reset()
             self.feed.reset_clocks()
             events.append(Notice(WARNING, "autopilot rebooted: requesting streams again"))
             events += self._preflight_events(self.preflight.start())
         decode = self.decoder.position if kind == "GLOBAL_POSITION_INT" else self.decoder.attitude
         r = decode(msg, now)
-        return events + ([] if r is None else self.rejected(r.reason))
+        return events + ([] if r is None else self.rejected(r.reason, f"rejected state: {r.text}"))
 
     def _gcs_heartbeat(self, src: tuple[int, int], now: float) -> list[Event]:
         """A MAV_TYPE_GCS heartbeat: refreshes the ground-station watch if from a GCS id."""
@@ -334,11 +343,12 @@ class Session:
                 out += self._fail("preflight failed: neutral", "neutral")
         return out
 
-    def rejected(self, reason: str) -> list[Event]:
-        """Count one rejected message; the first of each reason is a warning notice, but for
-        the `WAITS` (counted only: a normal start, not bad data)."""
+    def rejected(self, reason: str, text: str = "") -> list[Event]:
+        """Count one rejected message; the first of each reason is a warning notice (`text`,
+        else "rejected: REASON"), but for the `WAITS` (counted only: a normal start, not bad
+        data)."""
         if self.counters.count(reason) and reason not in WAITS:
-            return self._notice(WARNING, f"rejected: {reason}")
+            return self._notice(WARNING, text or f"rejected: {reason}")
         return []
 
     def _reject(self, reason: str | None) -> list[Event]:
@@ -557,7 +567,13 @@ class Session:
             return why
         if self._gcs_stale(now) and self.settings.gcs_lost != "continue":
             return "no ground station heartbeat"
+        nav = self.nav.problem(now)
+        if nav:
+            return f"waiting: {nav}"
         if not self._state_fresh(now):
+            run = self.decoder.rejected_run(now, self.settings.state_timeout_s)
+            if run is not None:
+                return f"rejected state: {run}"
             if self.decoder.current() is None and NO_POSITION_YET in self.counters.rejected:
                 return "waiting for the autopilot's EKF origin"
             return "no fresh vehicle state"
@@ -622,7 +638,13 @@ class Session:
             reason = "disarmed" if not ap.armed else f"mode {mode}"
             return self._leave("idle", f"released: {reason}")
         if not self._state_fresh(now):
+            run = self.decoder.rejected_run(now, self.settings.state_timeout_s)
+            if run is not None:
+                return self._fail(f"rejected state: {run}: neutral", "neutral")
             return self._fail("vehicle state timeout: neutral", "neutral")
+        nav = self.nav.problem(now)
+        if nav:
+            return self._fail(f"{nav}: neutral", "neutral")
         events: list[Event] = []
         if self._gcs_stale(now) and not self._gcs_lost:
             self._gcs_lost = True
