@@ -21,7 +21,8 @@ the controller's step and its row in `control_step`. This module holds the engag
 
 Engagement. The controller drives only while the autopilot's heartbeat is fresh, it is
 armed and in the engagement mode, its parameters have passed the preflight
-(`mavlink.preflight`: read once the autopilot is found and again after it reboots), the
+(`mavlink.preflight`: read once the autopilot is found and again after it reboots), it
+trusts its own navigation (`mavlink.nav_trust`: EKF_STATUS_REPORT and GPS_RAW_INT), the
 vehicle state is fresh and every target of interest has been reported. The pilot hands
 over by arming or switching into the mode while the service runs: after a failsafe, or
 when the service starts with the vehicle already armed in the mode, it waits until it has
@@ -29,8 +30,9 @@ seen the vehicle disarmed or in another mode. The trajectory clock starts and th
 controller is reset at each engagement.
 
 Failsafes latch until the pilot takes over (disarms or leaves the mode). While latched the
-service sends neutral thrust (state timeout, a preflight requirement broken by a parameter
-change, target lost or ground station lost with policy `neutral`), hands back the outputs
+service sends neutral thrust (state timeout, or a run of rejected states named as what they
+were; the autopilot's navigation no longer trusted; a preflight requirement broken by a
+parameter change; target lost or ground station lost with policy `neutral`), hands back the outputs
 (policy `release`) or, when the autopilot's heartbeat is lost, sends nothing; it sends no
 heartbeat of its own.
 
