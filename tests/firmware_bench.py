@@ -1,0 +1,233 @@
+"""ArduPilot's Rover firmware on the bench, for the `firmware` tests.
+
+`Bench` starts the firmware (`sitl.firmware.process`) with its built-in skid-steer toy boat
+(`-M motorboat-skid`: SERVO1/SERVO3 drive it, so the physics never matters to a servo
+probe), a bench-calibrated board (`config/ardupilot/sitl-bench.param`), the shipped
+`rc_skid.param` and the test's own parameters, and talks to it as the ground station
+(system 255) on SERIAL0. Every time is the firmware's simulated time, read from the
+`time_usec` of its SERVO_OUTPUT_RAW, which it streams at 40 Hz (25 ms, the shortest
+interval Rover 4.7 accepts at its 50 Hz loop); every wait is bounded in simulated and in
+wall time. Overrides set with `Bench.override` are sent every `OVERRIDE_PERIOD_S` of
+simulated time while the bench pumps.
+
+Run as a script (`python firmware_bench.py PORT CH1 CH3`) it is a stand-in companion: it
+listens on UDP PORT for the firmware's SERIAL1 and sends RC_CHANNELS_OVERRIDE with these
+channel 1 and 3 PWMs, as the ground station's id, 20 times a second until it is killed.
+"""
+
+from __future__ import annotations
+
+import sys
+import time
+from collections.abc import Callable, Mapping, Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+from pymavlink import mavutil
+from pymavlink.dialects.v20 import ardupilotmega as mavlink
+
+from sitl.firmware.process import BENCH_PARAMS, REPO_ROOT, FirmwareArgs, FirmwareProcess
+
+RC_SKID = REPO_ROOT / "config" / "ardupilot" / "rc_skid.param"
+GCS_SYSID = 255
+#: RC_CHANNELS_OVERRIDE: channels 1-8 at UINT16_MAX are left alone.
+IGNORE = 65535
+#: Simulated seconds between two overrides of the bench.
+OVERRIDE_PERIOD_S = 0.05
+MANUAL, HOLD = 0, 4
+#: The firmware's simulated time runs this much faster than the wall clock.
+SPEEDUP = 3.0
+
+
+def gcs_port(instance: int) -> int:
+    """The UDP port the firmware's SERIAL0 sends to for instance N (one port per instance)."""
+    return 14550 + 10 * instance
+
+
+@dataclass(frozen=True)
+class Servo:
+    """One SERVO_OUTPUT_RAW: simulated time (s) and the port and starboard PWMs."""
+
+    t: float
+    left: int
+    right: int
+
+
+class Bench:
+    """One firmware instance in `workdir`, and the ground station's side of SERIAL0."""
+
+    def __init__(
+        self,
+        firmware: Path,
+        workdir: Path,
+        instance: int,
+        params: Mapping[str, float] | None = None,
+        *,
+        files: Sequence[Path] = (BENCH_PARAMS, RC_SKID),
+        companion_port: int | None = None,
+    ) -> None:
+        workdir.mkdir(parents=True, exist_ok=True)
+        extra = workdir / "test.param"
+        extra.write_text("".join(f"{k} {v:g}\n" for k, v in (params or {}).items()))
+        serials = {0: f"udpclient:127.0.0.1:{gcs_port(instance)}"}
+        if companion_port is not None:
+            serials[1] = f"udpclient:127.0.0.1:{companion_port}"
+        self.conn = mavutil.mavlink_connection(
+            f"udpin:127.0.0.1:{gcs_port(instance)}",
+            source_system=GCS_SYSID, source_component=190, dialect="ardupilotmega",
+        )  # fmt: skip
+        args = FirmwareArgs(
+            firmware, model="motorboat-skid", defaults=[*files, extra], serials=serials,
+            speedup=SPEEDUP, instance=instance,
+        )  # fmt: skip
+        self.process = FirmwareProcess(args, workdir)
+        self.t = 0.0
+        self.servos: list[Servo] = []
+        self.texts: list[tuple[float, str]] = []
+        self.acks: list[tuple[float, int, int]] = []  # (t, command, result)
+        self.param_values: dict[str, tuple[float, int]] = {}  # name -> (value, type)
+        self.rc: Any = None  # the last RC_CHANNELS
+        self.mode: int | None = None
+        self.armed = False
+        self.modes: list[tuple[float, int]] = []  # (t, custom_mode) of every HEARTBEAT
+        self.overriding: tuple[int, int] | None = None
+        self._last_override = -1.0
+
+    # -- receiving -----------------------------------------------------------------------
+
+    def _handle(self, msg: Any) -> None:
+        kind = msg.get_type()
+        if kind == "SERVO_OUTPUT_RAW":
+            self.t = msg.time_usec / 1e6
+            self.servos.append(Servo(self.t, msg.servo1_raw, msg.servo3_raw))
+        elif kind == "HEARTBEAT" and msg.get_srcSystem() == 1 and msg.get_srcComponent() == 1:
+            self.mode = msg.custom_mode
+            self.armed = bool(msg.base_mode & mavlink.MAV_MODE_FLAG_SAFETY_ARMED)
+            self.modes.append((self.t, msg.custom_mode))
+        elif kind == "STATUSTEXT":
+            self.texts.append((self.t, msg.text))
+        elif kind == "COMMAND_ACK":
+            self.acks.append((self.t, msg.command, msg.result))
+        elif kind == "PARAM_VALUE":
+            self.param_values[msg.param_id] = (msg.param_value, msg.param_type)
+        elif kind == "RC_CHANNELS":
+            self.rc = msg
+
+    def pump(self, until: Callable[[], bool], sim_s: float, wall_s: float = 40.0) -> bool:
+        """Receive (and override) until `until()` holds, at most `sim_s` simulated seconds
+        from now and `wall_s` wall seconds; whether it held."""
+        start, deadline = self.t, time.monotonic() + wall_s
+        while not until():
+            if self.t - start > sim_s or time.monotonic() > deadline:
+                return False
+            if not self.process.alive():
+                raise RuntimeError("the firmware exited:\n" + self.process.console()[-2000:])
+            msg = self.conn.recv_match(blocking=True, timeout=0.02)
+            if msg is not None:
+                self._handle(msg)
+            if self.overriding is not None and self.t - self._last_override >= OVERRIDE_PERIOD_S:
+                self._last_override = self.t
+                self.send_override(*self.overriding)
+        return True
+
+    def drain(self) -> None:
+        """Take every message already received."""
+        while (msg := self.conn.recv_match(blocking=False)) is not None:
+            self._handle(msg)
+
+    def run_for(self, sim_s: float) -> None:
+        """Pump for `sim_s` simulated seconds."""
+        end = self.t + sim_s
+        assert self.pump(lambda: self.t >= end, sim_s + 1.0), "the firmware's time stalled"
+
+    # -- sending -------------------------------------------------------------------------
+
+    def send_override(self, ch1: int, ch3: int) -> None:
+        self.conn.mav.rc_channels_override_send(1, 1, ch1, IGNORE, ch3, *[IGNORE] * 5)
+
+    def override(self, channels: tuple[int, int] | None) -> None:
+        """Send (ch1, ch3) every OVERRIDE_PERIOD_S from now on; None stops."""
+        self.overriding = channels
+        self._last_override = -1.0
+
+    def command(self, cmd: int, *params: float) -> int:
+        """COMMAND_LONG to the autopilot; the result of its ACK (bounded wait)."""
+        p = [*params, *[0.0] * (7 - len(params))]
+        n = len(self.acks)
+        self.conn.mav.command_long_send(1, 1, cmd, 0, *p)
+        got = self.pump(lambda: any(a[1] == cmd for a in self.acks[n:]), 3.0, 10.0)
+        assert got, f"no COMMAND_ACK for {cmd}"
+        return next(a[2] for a in self.acks[n:] if a[1] == cmd)
+
+    def set_param(self, name: str, value: float) -> tuple[float, int]:
+        """PARAM_SET; the PARAM_VALUE echoed (value, type)."""
+        self.param_values.pop(name, None)
+        self.conn.mav.param_set_send(1, 1, name.encode(), value, mavlink.MAV_PARAM_TYPE_REAL32)
+        assert self.pump(lambda: name in self.param_values, 3.0, 10.0), f"no echo of {name}"
+        return self.param_values[name]
+
+    def read_param(self, name: str) -> tuple[float, int]:
+        """PARAM_REQUEST_READ by name; (value, type)."""
+        self.param_values.pop(name, None)
+        for _ in range(3):
+            self.conn.mav.param_request_read_send(1, 1, name.encode(), -1)
+            if self.pump(lambda: name in self.param_values, 2.0, 5.0):
+                return self.param_values[name]
+        raise AssertionError(f"no PARAM_VALUE for {name}")
+
+    # -- the sequences the tests share -----------------------------------------------------
+
+    def boot(self) -> None:
+        """Until the firmware streams: SERVO_OUTPUT_RAW at 40 Hz, HEARTBEAT and RC_CHANNELS
+        at 10 Hz."""
+        hb = self.conn.wait_heartbeat(timeout=30)
+        assert hb is not None, "no heartbeat from the firmware:\n" + self.process.console()
+        for msg_id, interval_us in (
+            (mavlink.MAVLINK_MSG_ID_SERVO_OUTPUT_RAW, 25_000),
+            (mavlink.MAVLINK_MSG_ID_HEARTBEAT, 100_000),
+            (mavlink.MAVLINK_MSG_ID_RC_CHANNELS, 100_000),
+        ):
+            result = self.command(mavlink.MAV_CMD_SET_MESSAGE_INTERVAL, msg_id, interval_us)
+            assert result == mavlink.MAV_RESULT_ACCEPTED, (msg_id, result)
+
+        def streaming() -> bool:
+            return len(self.servos) > 40 and self.servos[-1].t - self.servos[-41].t < 1.5
+
+        assert self.pump(streaming, 10.0), "SERVO_OUTPUT_RAW not at 40 Hz"
+
+    def arm_in_manual(self, sim_s: float = 60.0) -> None:
+        """MANUAL, then arm, retried every simulated second until the board's gyros have
+        settled (it refuses "Gyros inconsistent" for the first ~25 s)."""
+        end = self.t + sim_s
+        while self.t < end:
+            if self.mode != MANUAL:
+                self.command(mavlink.MAV_CMD_DO_SET_MODE, 1, MANUAL)
+            elif self.command(mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 1) == 0:
+                assert self.pump(lambda: self.armed, 2.0), "armed, but no armed HEARTBEAT"
+                return
+            self.run_for(1.0)
+        raise AssertionError(f"did not arm: {self.texts[-5:]}")
+
+    def servo_at(self, t: float) -> Servo:
+        """The first SERVO_OUTPUT_RAW at or after t."""
+        return next(s for s in self.servos if s.t >= t)
+
+    def stop(self) -> None:
+        self.conn.close()
+        self.process.stop()
+
+
+def _companion(port: int, ch1: int, ch3: int) -> None:
+    conn = mavutil.mavlink_connection(
+        f"udpin:127.0.0.1:{port}", source_system=GCS_SYSID, source_component=191
+    )
+    conn.wait_heartbeat(timeout=60)
+    while True:
+        conn.mav.rc_channels_override_send(1, 1, ch1, IGNORE, ch3, *[IGNORE] * 5)
+        conn.recv_match(blocking=False)
+        time.sleep(0.05)
+
+
+if __name__ == "__main__":
+    _companion(*(int(a) for a in sys.argv[1:4]))
