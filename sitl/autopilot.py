@@ -21,6 +21,13 @@ What each output does follows its SERVOn_FUNCTION, as `SRV_Channel` and `AP_Moto
 SERVOn_TRIM (or no pulses with MOT_SAFE_DISARM 1). (2) A factory-fresh boat's wiring.
 (3) Untouched by failsafes; without a receiver the last override's PWM stays.
 
+The RC receiver is ArduPilot SITL's simulated one, selected by SIM_RC_FAIL
+(`libraries/SITL/SITL.cpp`; read by `SITL_State::_read_rc_sitl_input` in AP_HAL_SITL):
+0 (the default) a receiver whose sticks sit at 1500 on every channel, so a lapsed override
+hands back to them and MANUAL stays; 1 no receiver, so the last override's PWM stays, the
+radio failsafe follows and arming is refused while it is on; 2 a receiver at 1500 with the
+throttle at 950 (below FS_THR_VALUE: the radio failsafe).
+
 The boat's wiring is fixed: SERVO1 drives the port thruster, SERVO3 the starboard one.
 """
 
@@ -51,6 +58,10 @@ FUNC_THROTTLE = 70
 FUNC_THROTTLE_LEFT = 73
 FUNC_THROTTLE_RIGHT = 74
 FUNC_RCIN1 = 51
+#: The simulated receiver's PWM on every channel (AP_HAL_SITL `SITL_State`: all channels
+#: centred), and its throttle with SIM_RC_FAIL 2 (SITL_RCFail_Throttle950, channel 3).
+RECEIVER_PWM = 1500
+RECEIVER_THROTTLE_950 = 950
 #: Rover's main loop rate (SCHED_LOOP_RATE default), Hz.
 LOOP_HZ = 50
 #: `Rover::radio_failsafe_check`: no valid RC input for this long is a radio failsafe (s).
@@ -197,7 +208,18 @@ class Autopilot:
         return OverrideConfig(
             self.firmware, gcs_sysid=gcs, gcs_sysid_hi=gcs_hi,
             override_time_s=p["RC_OVERRIDE_TIME"], rc_options=int(p["RC_OPTIONS"]),
+            has_receiver=self._receiver_pwm(1) is not None,
         )  # fmt: skip
+
+    def _receiver_pwm(self, ch: int) -> int | None:
+        """The simulated receiver's PWM on channel `ch`, None without one (SIM_RC_FAIL 1:
+        `SITL_State::_read_rc_sitl_input` adds no input)."""
+        fail = int(self.params["SIM_RC_FAIL"])
+        if fail == 0:
+            return RECEIVER_PWM
+        if fail == 2:
+            return RECEIVER_THROTTLE_950 if ch == 3 else RECEIVER_PWM
+        return None
 
     def state(self) -> tuple:
         """Everything a received message can change (for the fuzzer's oracle)."""
@@ -256,16 +278,21 @@ class Autopilot:
         return [_ack(cmd, result, msg), *extra]
 
     def _arm(self, value: float) -> tuple[int, list[Message]]:
-        """MAV_CMD_COMPONENT_ARM_DISARM with Rover's motors pre-arm check
-        (`AP_MotorsUGV::pre_arm_check`, from `AP_Arming_Rover::pre_arm_checks`)."""
+        """MAV_CMD_COMPONENT_ARM_DISARM with two of Rover's checks, run as
+        `AP_Arming_Rover::pre_arm_checks` runs them (each reports, `&` not `&&`):
+        `AP_Arming::manual_transmitter_checks` ("Radio failsafe on" while
+        AP_Notify::flags.failsafe_radio, which `Rover::radio_failsafe_check` sets; "Arm: "
+        as `AP_Arming::check_failed` tags it while `running_arming_checks`), then
+        `AP_MotorsUGV::pre_arm_check` (its own "PreArm: " text)."""
         if value not in (0.0, 1.0):
             return mavlink.MAV_RESULT_DENIED, []
         if value == 1.0 and not self.armed and self._checks_enabled():
             functions = [int(self.params[f"SERVO{n}_FUNCTION"]) for n in range(1, 5)]
-            failure = motors.pre_arm_check(functions)
-            if failure is not None:
+            failures = ["Arm: Radio failsafe on"] if "Radio" in self.failsafe else []
+            failures += [f for f in [motors.pre_arm_check(functions)] if f is not None]
+            if failures:
                 return mavlink.MAV_RESULT_FAILED, [
-                    _statustext(mavlink.MAV_SEVERITY_CRITICAL, failure)
+                    _statustext(mavlink.MAV_SEVERITY_CRITICAL, f) for f in failures
                 ]
         self.armed = value == 1.0
         return mavlink.MAV_RESULT_ACCEPTED, []
@@ -354,14 +381,19 @@ class Autopilot:
             self._compute_outputs(now, 1.0 / LOOP_HZ)
 
     def _read_radio(self, t: float) -> None:
-        """`Rover::read_radio`: after a new override, `RC_Channels::read_input` updates
-        radio_in from every active override (without a receiver a channel keeps its last
-        PWM) and, if one was active, the valid-input time."""
-        if not self._new_overrides:
+        """`Rover::read_radio`: `RC_Channels::read_input` runs after a new override or a
+        receiver frame (the simulated receiver sends one every loop) and updates radio_in
+        (`RC_Channel::update`): an active override, else the receiver's PWM, else (no
+        receiver) the channel keeps its last PWM; if one channel updated, the valid-input
+        time."""
+        receiver = self.overrides.config.has_receiver
+        if not (self._new_overrides or receiver):
             return
         self._new_overrides = False
         for ch in range(1, 17):
             value = self.overrides.value(ch, t)
+            if value is None:
+                value = self._receiver_pwm(ch)
             if value is not None:
                 self.radio_in[ch] = value
         if self.overrides.rc_input_valid(t):

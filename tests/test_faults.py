@@ -40,10 +40,11 @@ RELEASE = (0, 0)
 
 
 def harness(tmp_path: Path, faults: dict[str, float], **over: Any) -> Harness:
-    """The e2e mission with the ship and these faults, flown until the service drives."""
+    """The e2e mission with the ship and these faults, flown until the service drives: a
+    boat without an RC receiver (SIM_RC_FAIL 1), so Rover's radio failsafe stops it."""
     path = mission_file(
         tmp_path, targets=[SHIP], sim={"physics_hz": PHYSICS_HZ},
-        sitl={"faults": faults, "ais_interval_s": 1.0}, **over,
+        sitl={"faults": faults, "ais_interval_s": 1.0, "params": {"SIM_RC_FAIL": 1}}, **over,
     )  # fmt: skip
     h = Harness(load_mission(path), signed=False, seed=0, record=True)
     h.engage()

@@ -262,10 +262,13 @@ def test_more_port_thrust_turns_to_starboard(sitl: SitlFactory) -> None:
 
 def test_the_companion_stopping_and_a_disarm_give_zero_thrust(sitl: SitlFactory) -> None:
     """Overrides stop: 0.5 s later the radio failsafe zeroes the thrust (FS_THR_ENABLE), and
-    after FS_TIMEOUT Rover holds. Disarmed while overriding: zero at once."""
-    client, log, proc = sitl()
-    client.arm()
+    after FS_TIMEOUT Rover holds. Disarmed while overriding: zero at once. A boat without
+    an RC receiver (SIM_RC_FAIL 1), armed while a neutral override is valid RC input."""
+    client, log, proc = sitl({"sitl": {"ekf_startup_s": 0.0, "params": {"SIM_RC_FAIL": 1}}})
     client.interval(mavlink.MAVLINK_MSG_ID_SERVO_OUTPUT_RAW, 10.0)
+    client.rc({1: 1500, 3: 1500})
+    client.recv("SERVO_OUTPUT_RAW")  # a loop has read it: no radio failsafe
+    client.arm()
     start = client.sim_ms
     while client.sim_ms - start < 2000:
         client.rc({1: 1700, 3: 1700})

@@ -43,6 +43,8 @@ def ack_result(replies: list) -> int:
     return ack.result
 
 
+#: SIM_RC_FAIL 1: a boat without an RC receiver (the SITL's default has one, sticks at 1500).
+NO_RECEIVER = {"SIM_RC_FAIL": 1}
 PARAM_FILE = Path(__file__).resolve().parents[1] / "config" / "ardupilot" / "rc_skid.param"
 SHIPPED = read_param_file(PARAM_FILE)
 
@@ -145,7 +147,7 @@ def test_rover_defaults_shape_the_command_dead_zone_and_slew() -> None:
 
 
 def test_overrides_from_the_gcs_id_only_then_the_radio_failsafe_and_hold() -> None:
-    ap = rover(SHIPPED)
+    ap = rover({**SHIPPED, **NO_RECEIVER})
     ap.handle(command(mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 1), 0.0)
     ap.handle(override({1: 1700, 3: 1700}, src=1), 0.02)  # not SYSID_MYGCS: dropped
     ap.update(0.02)
@@ -166,8 +168,45 @@ def test_overrides_from_the_gcs_id_only_then_the_radio_failsafe_and_hold() -> No
     assert ap.texts[-1].text == "Radio Failsafe Cleared"
 
 
+def test_with_the_simulated_receiver_a_lapsed_override_hands_back_to_its_sticks() -> None:
+    """SIM_RC_FAIL 0 (the default): the receiver's 1500 on every channel is valid RC input
+    every loop; an override lapses after RC_OVERRIDE_TIME (1 s shipped) to it, MANUAL stays."""
+    ap = rover(SHIPPED)
+    fly(ap, 0.0, 2.0)  # no override, no radio failsafe: the receiver is there
+    assert ap.failsafe == set() and ap.mode == MANUAL
+    assert ack_result(ap.handle(command(mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 1), 2.0)) == 0
+    fly(ap, 2.0, 3.0, {1: 1700, 3: 1700})
+    assert servos(ap) == (1700, 1700)
+    fly(ap, 3.0, 3.98)  # the last override came at 3.0 s: still in force at 3.98...
+    assert servos(ap) == (1700, 1700)
+    fly(ap, 3.98, 4.02)  # ... and gone 1 s after it: the sticks, at trim
+    assert servos(ap) == (1500, 1500) and ap.radio_in[1] == ap.radio_in[3] == 1500
+    fly(ap, 4.02, 10.0)
+    assert ap.mode == MANUAL and ap.armed and ap.failsafe == set() and ap.texts == []
+
+
+def test_without_a_receiver_arming_needs_overrides_flowing() -> None:
+    """SIM_RC_FAIL 1: no RC input, so the radio failsafe is on 500 ms after boot and
+    `AP_Arming::manual_transmitter_checks` refuses; neutral overrides are valid RC input."""
+    ap = rover({**SHIPPED, **NO_RECEIVER})
+    fly(ap, 0.0, 1.0)
+    replies = ap.handle(command(mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 1), 1.0)
+    assert ack_result(replies) == mavlink.MAV_RESULT_FAILED and not ap.armed
+    texts = [(r.severity, r.text) for r in replies if r.get_type() == "STATUSTEXT"]
+    assert texts == [(mavlink.MAV_SEVERITY_CRITICAL, "Arm: Radio failsafe on")]
+    fly(ap, 1.0, 1.5, {1: 1500, 3: 1500})
+    assert ack_result(ap.handle(command(mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 1), 1.5)) == 0
+    # both checks report, the radio's first (AP_Arming's, then the motors')
+    ap = rover({"SERVO1_FUNCTION": 59, "SERVO3_FUNCTION": 60, **NO_RECEIVER})
+    fly(ap, 0.0, 1.0)
+    replies = ap.handle(command(mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 1), 1.0)
+    assert [r.text for r in replies if r.get_type() == "STATUSTEXT"] == [
+        "Arm: Radio failsafe on", "PreArm: no motor, sail or scripting outputs define",
+    ]  # fmt: skip
+
+
 def test_rc_passthrough_fails_the_motors_pre_arm_check_and_ignores_disarming() -> None:
-    ap = rover({"SERVO1_FUNCTION": 59, "SERVO3_FUNCTION": 60})  # RCIN9, RCIN10
+    ap = rover({"SERVO1_FUNCTION": 59, "SERVO3_FUNCTION": 60, **NO_RECEIVER})  # RCIN9, RCIN10
     replies = ap.handle(command(mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 1), 0.0)
     assert ack_result(replies) == mavlink.MAV_RESULT_FAILED and not ap.armed
     texts = [r.text for r in replies if r.get_type() == "STATUSTEXT"]

@@ -118,6 +118,9 @@ def _specs() -> tuple[ParamSpec, ...]:
         ParamSpec("ARMING_CHECK", 1, INT32, _ARM, "4.5", "ARMING_CHECK_ALL"),
         ParamSpec("ARMING_SKIPCHK", 0, INT32, _ARM, "4.7", "replaces ARMING_CHECK, inverted"),
         ParamSpec("FRAME_CLASS", 1, INT8, _RP, note="1 Rover; the SITL serves 2 (Boat)"),
+        # SIM_RC_FAIL (AP_Int8 rc_fail, SITL::SIM var_info): 0 a receiver with every channel
+        # at 1500, 1 no pulses, 2 every channel at 1500 but throttle (channel 3) at 950.
+        ParamSpec("SIM_RC_FAIL", 0, INT8, "libraries/SITL/SITL.cpp", note="SITL_RCFail"),
     ]
     for firmware, source in (("4.5", "Rover/GCS_Mavlink.cpp"),
                              ("4.7", "libraries/GCS_MAVLink/GCS_MAVLink_Parameters.cpp")):
