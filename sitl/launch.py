@@ -34,7 +34,7 @@ def sitl_argv(
     Rover firmware flies the plant (`sitl --firmware`), `gcs` its SERIAL0 and `companion` its
     SERIAL1 (`outs` is then unused)."""
     argv = [sys.executable, "-m", "sitl", str(mission), "--speedup", repr(float(speedup))]
-    for out in outs:
+    for out in () if firmware is not None else outs:
         argv += ["--out", out]
     if seed is not None:
         argv += ["--seed", str(seed)]

@@ -7,10 +7,12 @@ setpoint n through the mission's thruster map (`output.thrusters`, the ESCs), th
 (tau_x, tau_psi), and `model.rk4_step` with the thrust held over the step. The built-in SITL
 (`sitl.simulation`) and ArduPilot's firmware (`sitl.firmware.physics`) both drive this class.
 
-The boat waits at the plan's start, at rest, until its thrusters first move (the service
-engages), and the scenario's clock starts then: `scenario_time(t)` is the targets' time. So
-the plan (whose clock starts at the engagement) and the vessels share one start on both
-SITLs, however long the autopilot took to be ready, and the encounter is the one `sim` flies.
+The boat waits at the plan's start, at rest, until its thrusters first move while the
+autopilot is armed (the service engages; ArduPilot's firmware also drives SERVO1 to its
+minimum for one loop as it boots, disarmed), and the scenario's clock starts then:
+`scenario_time(t)` is the targets' time. So the plan (whose clock starts at the engagement)
+and the vessels share one start on both SITLs, however long the autopilot took to be ready,
+and the encounter is the one `sim` flies.
 """
 
 from __future__ import annotations
@@ -54,12 +56,12 @@ class Plant:
         """The setpoint an ESC makes of a PWM: no pulses (0) is no thrust."""
         return 0.0 if pwm <= 0 else self.thrusters.normalised_from_pwm(pwm)
 
-    def step(self, pwm_left: int, pwm_right: int, h: float, t: float) -> Applied:
+    def step(self, pwm_left: int, pwm_right: int, h: float, t: float, armed: bool) -> Applied:
         """Advance from plant time t by h seconds under these PWMs; what was applied over the
         step (the state before it is the state the caller read before the call)."""
         n_left, n_right = self.esc(pwm_left), self.esc(pwm_right)
         if self.started_at is None:
-            if n_left == 0.0 and n_right == 0.0:
+            if not armed or (n_left == 0.0 and n_right == 0.0):
                 return Applied(0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
             self.started_at = t
         cmd_left = self.thrusters.thrust_from_normalised(n_left, self.thruster_max_n)

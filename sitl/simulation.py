@@ -138,7 +138,7 @@ class Simulation:
         if not self.down():
             ap.update(self.t_boot)
             self._ais_receiver()
-        applied = self.vessel.step(ap.pwm(LEFT_SERVO), ap.pwm(RIGHT_SERVO), self.h, t)
+        applied = self.vessel.step(ap.pwm(LEFT_SERVO), ap.pwm(RIGHT_SERVO), self.h, t, ap.armed)
         row = (t, *s, *applied, float(ap.armed), float(ap.mode))
         t_scenario = self.vessel.scenario_time(t)
         for target in self.targets:

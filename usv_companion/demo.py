@@ -37,6 +37,10 @@ from usv_companion.offline import COLUMNS, SimResult
 from usv_companion.service import Service
 from usv_companion.service_settings import LiveConfig
 
+#: Simulated seconds ArduPilot's firmware takes before the service can engage: it arms about
+#: 20 s after boot and its EKF uses GPS some 15 s later.
+FIRMWARE_READY_S = 45.0
+
 
 class StatusLine:
     """One live line on stderr: time, distance to the nearest target, error, filter."""
@@ -76,6 +80,14 @@ def read_controller_csv(path: Path) -> dict[str, np.ndarray]:
     return {name: data[:, i] for i, name in enumerate(header)}
 
 
+def nearest_rows(times: np.ndarray, at: np.ndarray) -> np.ndarray:
+    """The index of the row nearest each time in `at`, in sorted `times` (the firmware's
+    physics frames are not evenly spaced while its rate settles)."""
+    right = np.clip(np.searchsorted(times, at), 1, len(times) - 1)
+    left = right - 1
+    return np.where(np.abs(times[left] - at) <= np.abs(times[right] - at), left, right)
+
+
 def ground_truth_result(
     vehicle: VesselParams,
     trajectory: Trajectory,
@@ -89,7 +101,7 @@ def ground_truth_result(
     g = gt.series
     t = ctrl["t"]
     offset = float(np.median(ctrl["vehicle_time_s"] - t))  # SITL time of trajectory t = 0
-    idx = np.clip(np.rint((t + offset) * gt.physics_hz).astype(int), 0, len(g["t"]) - 1)
+    idx = nearest_rows(g["t"], t + offset)
     traj = trajectory
     desired = np.array([[(p := traj.sample(float(tk))).x, p.y] for tk in t]).reshape(-1, 2)
     x, y = g["x"][idx], g["y"][idx]
@@ -145,9 +157,12 @@ async def fly_demo(
     live: LiveConfig | None = None,
     on_live: Callable[[str], None] = lambda url: None,
     follow_clock: bool = False,
+    firmware: Path | None = None,
 ) -> tuple[Service, float]:
     """Run SITL (on `mission_path`) + service (`session`) + pilot until `duration` s of the
-    trajectory are flown; (service, wall s). `params_files` are loaded into the SITL at boot;
+    trajectory are flown; (service, wall s). With `firmware`, ArduPilot's Rover firmware flies
+    the plant (`sitl --firmware`): the pilot on its SERIAL0, the service on its SERIAL1, the
+    service's clock following the firmware's. `params_files` are loaded into the SITL at boot;
     `mission` (the one in force) is written into the service's run folder; `follow_clock`:
     the service's clock keeps the SITL's simulated time (`service_clock`, for the soak).
 
@@ -171,7 +186,8 @@ async def fly_demo(
 
     service = Service(
         session, endpoint, out / "service", speedup, tick, signing=signing, mission=mission,
-        observers=() if view is None else (view.feed,), follow_clock=follow_clock,
+        observers=() if view is None else (view.feed,),
+        follow_clock=follow_clock or firmware is not None,
     )
 
     async def flight() -> tuple[Service, float]:
@@ -186,12 +202,29 @@ async def fly_demo(
             speedup=speedup,
             log_dir=out / "sitl",
             params_files=params_files,
+            firmware=firmware,
+            gcs=f"udpout:127.0.0.1:{pilot_port}",
+            companion=f"udpout:127.0.0.1:{svc_port}",
             stdout=asyncio.subprocess.DEVNULL,
         )
         wall0 = time.monotonic()
+        # the firmware paces itself at `speedup` only as far as the machine keeps up
+        flight_s = (duration if firmware is None else 3.0 * (duration + FIRMWARE_READY_S)) / speedup
+        watch = asyncio.create_task(_until_exit(proc))
         try:
-            await asyncio.wait_for(running, timeout_s + duration / speedup)
+            done, _ = await asyncio.wait(
+                (running, watch),
+                timeout=timeout_s + flight_s,
+                return_when=asyncio.FIRST_COMPLETED,
+            )
+            if running not in done:
+                stop.set()
+                await running
+                if watch in done:
+                    raise RuntimeError(f"the SITL exited (code {proc.returncode}) before the end")
+                raise TimeoutError
         finally:
+            watch.cancel()
             pilot.want_armed = False
             pilot.command(mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 0.0)
             await asyncio.sleep(0.1)
@@ -206,6 +239,11 @@ async def fly_demo(
     return await serve_with(view, flight(), on_live)
 
 
+async def _until_exit(proc: Any) -> None:
+    while proc.poll() is None:
+        await asyncio.sleep(0.2)
+
+
 async def fly_mission(
     mission_path: Path,
     mission: Mission,
@@ -216,10 +254,11 @@ async def fly_mission(
     live: LiveConfig | None = None,
     on_live: Callable[[str], None] = lambda url: None,
     follow_clock: bool = False,
+    firmware: Path | None = None,
 ) -> tuple[Service, float]:
     """`fly_demo` of a mission as loaded: its session, its duration and signing, and the
-    shipped parameter file of its output mode loaded into the SITL; the live page served
-    with `live`."""
+    shipped parameter file of its output mode loaded into the SITL (the built-in one, or
+    ArduPilot's `firmware`); the live page served with `live`."""
     return await fly_demo(
         mission_path,
         assemble.session(mission),
@@ -234,4 +273,5 @@ async def fly_mission(
         live=live,
         on_live=on_live,
         follow_clock=follow_clock,
+        firmware=firmware,
     )

@@ -56,12 +56,15 @@ def sensor_line(
     timestamp_s: float,
     state: VesselState,
     accel_body: tuple[float, float, float],
+    home: tuple[float, float] = (0.0, 0.0),
 ) -> bytes:
     """The JSON reply for a boat level on the water in this state: attitude (0, 0, psi), gyro
-    (0, 0, r), velocity NED, position NED (down 0) and the specific force in body axes (the
-    hull's acceleration minus gravity: z is −g). Compact (no space after a colon: the parser
-    steps over `"key":` by length) and framed by newlines."""
+    (0, 0, r), velocity NED, position NED from `home` (the firmware's -O point, in the
+    plant's frame; down 0) and the specific force in body axes (the hull's acceleration
+    minus gravity: z is −g). Compact (no space after a colon: the parser steps over
+    `"key":` by length) and framed by newlines."""
     x, y, psi, u, v, r = state
+    x, y = x - home[0], y - home[1]
     vn, ve = body_to_ned(psi, u, v)
     ax, ay, _ = accel_body
     fields = {
@@ -79,24 +82,27 @@ class FirmwarePhysics:
 
     def __init__(self, plant: Plant) -> None:
         self.plant = plant
+        self.home = (plant.state.x, plant.state.y)  # the firmware's home: where the boat starts
         self.t = 0.0
         self.frames = 0
         self.last_count: int | None = None
         self.repeats = 0  # frames the firmware resent without a new count (lost replies)
 
-    def answer(self, frame: ServoFrame) -> tuple[bytes, tuple[float, ...]] | None:
-        """Step by 1/frame_rate under the frame's SERVO1/SERVO3 and reply with the new state;
-        (reply, (t, state..., applied...)) of the step. A resent frame (the same count, sent
-        again when a reply was lost) is answered with the current state, without a step, and
-        gives no row."""
+    def answer(
+        self, frame: ServoFrame, armed: bool
+    ) -> tuple[bytes, tuple[float, ...] | None]:
+        """Step by 1/frame_rate under the frame's SERVO1/SERVO3 (`armed`: as the firmware
+        last said) and reply with the new state; (reply, (t, state..., applied...)) of the
+        step. A resent frame (the same count, sent again when a reply was lost) is answered
+        with the current state, without a step, and gives no row."""
         if frame.frame_count == self.last_count:
             self.repeats += 1
-            return sensor_line(self.t, self.plant.state, (0.0, 0.0, 0.0)), None
+            return sensor_line(self.t, self.plant.state, (0.0, 0.0, 0.0), self.home), None
         self.last_count = frame.frame_count
         h = 1.0 / frame.frame_rate_hz
         t0, s0 = self.t, self.plant.state
-        applied = self.plant.step(frame.pwm[LEFT], frame.pwm[RIGHT], h, t0)
+        applied = self.plant.step(frame.pwm[LEFT], frame.pwm[RIGHT], h, t0, armed)
         self.t = t0 + h
         self.frames += 1
         accel = self.plant.body_acceleration(applied.tau_x, applied.tau_psi)
-        return sensor_line(self.t, self.plant.state, accel), (t0, *s0, *applied)
+        return sensor_line(self.t, self.plant.state, accel, self.home), (t0, *s0, *applied)

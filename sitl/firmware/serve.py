@@ -173,10 +173,7 @@ class Bridge:
         frame = parse_servo_frame(data)
         if frame is None:
             return None
-        answered = self.physics.answer(frame)
-        if answered is None:
-            return None
-        reply, row = answered
+        reply, row = self.physics.answer(frame, self.armed > 0)
         self.json_sock.sendto(reply, addr)
         if row is None:
             return None

@@ -20,6 +20,7 @@ import sys
 import time
 from pathlib import Path
 
+from sitl.firmware.process import find_firmware
 from usv_companion.demo import StatusLine, fly_mission, ground_truth_result, read_controller_csv
 from usv_companion.mission import load_mission
 from usv_companion.run_report import print_summary, write_run
@@ -46,6 +47,11 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         help="TCP port of the live page (default 0: any free port)",
     )  # fmt: skip
     p.add_argument("--no-live", action="store_true", help="do not serve the live page")
+    p.add_argument(
+        "--firmware", metavar="PATH",
+        help="fly on ArduPilot's own Rover firmware (an `ardurover` built for the SITL board) "
+        "with the plant as its JSON physics, instead of the built-in SITL",
+    )  # fmt: skip
 
 
 def main(args: argparse.Namespace) -> int:
@@ -58,6 +64,11 @@ def main(args: argparse.Namespace) -> int:
         else Path("runs") / (f"{mission.name}-demo-{time.strftime('%Y%m%d-%H%M%S')}")
     )
     status = StatusLine()
+    firmware = None
+    if args.firmware is not None:
+        firmware = find_firmware(args.firmware)
+        if firmware is None:
+            raise SetupError(f"--firmware {args.firmware}: not an executable file")
     if not 0 <= args.live_port <= 65535:
         raise SetupError(f"--live-port: a TCP port is 0..65535, got {args.live_port}")
     live = None if args.no_live else dataclasses.replace(mission.live, port=args.live_port)
@@ -66,11 +77,16 @@ def main(args: argparse.Namespace) -> int:
             fly_mission(
                 path, mission, out, args.speedup, status, before_stop=status.end, live=live,
                 on_live=lambda url: print(f"live page: {url}", file=sys.stderr, flush=True),
+                firmware=firmware,
             )
         )  # fmt: skip
     except TimeoutError:
         status.end()
         print("error: the service did not fly the mission in time", file=sys.stderr)
+        return 1
+    except RuntimeError as e:
+        status.end()
+        print(f"error: {e}", file=sys.stderr)
         return 1
     status.end()
     ctrl = read_controller_csv(out / "service" / "controller.csv")
@@ -80,6 +96,7 @@ def main(args: argparse.Namespace) -> int:
     )
     summary = write_run(out, mission, result, plots=not args.no_plots)
     summary["speedup"] = args.speedup
+    summary["autopilot"] = "built-in SITL" if firmware is None else f"ArduPilot firmware {firmware}"
     if args.json:
         json.dump(summary, sys.stdout)
         sys.stdout.write("\n")
