@@ -191,6 +191,7 @@ def session_settings(m: Mission, r: Rates, p: Plan) -> SessionSettings:
         ),
         gcs_timeout_s=fs.gcs_timeout_s,
         gcs_lost=fs.gcs_lost,
+        rc_receiver=out.rc_receiver,
         fields=field_params(m),
     )
 

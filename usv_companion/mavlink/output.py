@@ -60,6 +60,13 @@ class OutputConfig:
     thrusters: ThrusterMap = spec(
         ThrusterMap(), doc="setpoint <-> PWM map and deadband of each thruster"
     )
+    rc_receiver: bool = spec(
+        True,
+        doc="whether the autopilot has an RC receiver (the pilot's transmitter); false: the "
+        "service sends neutral overrides while idle once the preflight has passed, so Rover, "
+        "which refuses to arm in its radio failsafe, arms; they stop with the service and "
+        "Rover's radio failsafe holds the boat",
+    )
 
     def check(self) -> None:
         if self.mode in UNSAFE_MODES:

@@ -96,6 +96,7 @@ from usv_companion.mavlink.events import (
     Send,
     statustext,
 )
+from usv_companion.mavlink.idle_neutral import streams_neutral
 from usv_companion.mavlink.nav_trust import NavTrust
 from usv_companion.mavlink.output import OutputEncoder
 from usv_companion.mavlink.params import (
@@ -169,6 +170,8 @@ class SessionSettings:
     preflight: PreflightSettings = PreflightSettings()
     gcs_timeout_s: float = 5.0
     gcs_lost: Literal["neutral", "release", "continue"] = "neutral"
+    #: False: no RC receiver, neutral overrides while idle and ready (`idle_neutral`).
+    rc_receiver: bool = True
     #: The service's own parameters (None: it serves none).
     fields: FieldParams | None = None
 
@@ -610,7 +613,7 @@ class Session:
         return self._notice(NOTICE, f"not engaging: {why}")
 
     def _idle(self, now: float, ready: bool) -> list[Event]:
-        events = self._releasing()
+        events = self._idle_output()
         if not ready:
             return events
         if not self._handover_seen:
@@ -691,6 +694,14 @@ class Session:
         if msg.get_type() == "RC_CHANNELS_OVERRIDE":
             return Send(msg, self.settings.rc_sysid)
         return Send(msg)
+
+    def _idle_output(self) -> list[Event]:
+        """The releases still due, or for a boat without a receiver neutral instead."""
+        s = self.settings
+        if not streams_neutral(s.rc_receiver, self.link.link_ok, self.preflight.state, self.drive):
+            return self._releasing()
+        self._release_left = 0
+        return [self._output(self.encoder.neutral(self.sysid))]
 
     def _releasing(self) -> list[Event]:
         if self._release_left <= 0 or not self.link.link_ok:
