@@ -12,7 +12,17 @@ from typing import Any
 
 import pytest
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
-from test_session import MISSION, Driver, H, heartbeat, make_session, notices, sent, wire
+from test_session import (
+    MISSION,
+    Driver,
+    H,
+    heartbeat,
+    make_session,
+    notices,
+    rover_params,
+    sent,
+    wire,
+)
 
 from usv_companion import assemble, param_store
 from usv_companion.control.robust import SafetyConfig
@@ -258,6 +268,24 @@ def test_writes_are_refused_while_driving_but_usv_engage_0_stops_at_once() -> No
     d.armed = True
     d.run(0.5)
     assert s.phase == "engaged"
+
+
+def test_served_while_the_preflight_fails() -> None:
+    """A factory-fresh autopilot fails the preflight: the operator can still see and set the
+    service's parameters from the ground station (the service never drives meanwhile)."""
+    s = make_session()
+    d = Driver(s, rover_params(param_file=False) | {"FRAME_CLASS": 2})  # a boat
+    d.engage()
+    assert (s.preflight.state, s.phase) == ("failed", "idle")
+    assert s.preflight.failure == "preflight: SERVO1_FUNCTION is 26, needs 73"
+    assert [m.param_id for m in sent(s.receive(request_list(), d.t), "PARAM_VALUE")] == ALL
+    (m,) = sent(s.receive(request_read("USV_STANDOFF"), d.t), "PARAM_VALUE")
+    assert (m.param_id, m.param_value) == ("USV_STANDOFF", 5.0)
+    events = s.receive(param_set("USV_STANDOFF", 8.0), d.t)
+    assert values(events) == [("USV_STANDOFF", 8.0)]
+    assert changed(events) == [{"USV_STANDOFF": 8.0}]
+    d.run(1.0)
+    assert s.phase == "idle" and s.status()["params"]["USV_STANDOFF"] == 8.0
 
 
 def test_writes_only_from_a_ground_station_system_and_to_component_191() -> None:

@@ -415,9 +415,17 @@ class Service:
         self.signing = open_signing(self.signing_config, "service")
         wire = Wire(0, 0, self.signing, self._on_reject, wanted=RECEIVED_IDS)
         tlog = self._open_logs()
-        self.transport = await open_transport(
-            self.endpoint, self._on_message, tlog, self.baud, wire, self._stamp
-        )
+        try:
+            self.transport = await open_transport(
+                self.endpoint, self._on_message, tlog, self.baud, wire, self._stamp
+            )
+        except BaseException:  # e.g. the port in use: the run's logs closed, the error shown
+            if tlog is not None:
+                tlog.close()
+            self._close_logs()
+            if self.signing is not None:
+                self.signing.close()
+            raise
         log.info(
             "listening on %s, control at %g Hz, engagement mode %s, signing %s",
             self.endpoint, self.rate_hz, self.session.mode_name,

@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import asyncio
 import contextlib
+import errno
 import os
 import socket
 import struct
@@ -24,6 +25,7 @@ from typing import Any, BinaryIO
 
 from usv_companion.mavlink.protocol import parse_endpoint
 from usv_companion.mavlink.wire import Wire, for_log
+from usv_companion.schema import SetupError
 
 #: The UDP receive buffer asked for (the kernel caps it at net.core.rmem_max): a loaded
 #: machine may not schedule the service for a while, and datagrams should queue, not drop.
@@ -32,6 +34,21 @@ UDP_RECEIVE_BUFFER_BYTES = 4 * 2**20
 OnMessage = Callable[[Any], None]
 #: The tlog time (µs) of a packet received now (its message, or None) or sent now.
 Stamp = Callable[[Any], int]
+
+
+class LinkError(SetupError):
+    """The link cannot be opened (a UDP port in use, an address not of this machine)."""
+
+
+def listen_error(host: str, port: int, e: OSError) -> LinkError:
+    """The one line for a UDP port that cannot be listened on."""
+    if e.errno == errno.EADDRINUSE:
+        return LinkError(
+            f"UDP port {port} is already in use on {host} (another service, MAVProxy or a "
+            "ground station listening there?): stop it, or listen on another port (--connect, "
+            "link.connect)"
+        )
+    return LinkError(f"cannot listen on UDP {host}:{port}: {e.strerror or e}")
 
 
 def unix_us(msg: Any = None) -> int:
@@ -188,13 +205,18 @@ async def open_transport(
     stamp: Stamp = unix_us,
 ) -> Transport:
     """Open the link an endpoint string names (framed by `wire`, default unsigned; its tlog
-    records timed by `stamp`)."""
+    records timed by `stamp`). LinkError if a udpin port cannot be listened on."""
     kind, host, port = parse_endpoint(endpoint)
     loop = asyncio.get_running_loop()
     if kind in ("udpin", "udpout"):
         proto = UdpTransport(on_message, tlog, wire, stamp)
         if kind == "udpin":
-            udp, _ = await loop.create_datagram_endpoint(lambda: proto, local_addr=(host, port))
+            try:
+                udp, _ = await loop.create_datagram_endpoint(
+                    lambda: proto, local_addr=(host, port)
+                )
+            except OSError as e:
+                raise listen_error(host, port, e) from None
         else:
             udp, _ = await loop.create_datagram_endpoint(lambda: proto, family=socket.AF_INET)
             proto.peer = (host, port)
