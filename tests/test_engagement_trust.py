@@ -116,8 +116,8 @@ def test_armed_before_the_ekf_has_a_position_waits_then_engages(tmp_path: Path) 
     assert h.sim.t < 7.0
     h.run_until(7.9)
     assert h.session.phase == "idle"
-    assert h.session.waiting == "waiting: EKF has no absolute position"
-    assert "not engaging: waiting: EKF has no absolute position" in h.texts()
+    assert h.session.waiting == "EKF has no absolute position"
+    assert "not engaging: EKF has no absolute position" in h.texts()
     t, n = thrust(h)
     assert np.all(n == 0.0)
     h.run_until(12.0)

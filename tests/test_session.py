@@ -380,7 +380,7 @@ NO_GPS_YET = 0x00A7  # Rover 4.7's SITL before EKF3 uses GPS (constant position 
 @pytest.mark.parametrize(
     ("change", "why"),
     [
-        ({"nav_on": False}, "no EKF_STATUS_REPORT from the autopilot yet"),
+        ({"nav_on": False}, "no EKF_STATUS_REPORT yet"),
         ({"ekf_flags": 0x0400}, "EKF failsafe: not initialised"),
         ({"ekf_flags": 0}, "EKF has no attitude"),
         ({"ekf_flags": mavlink.EKF_ATTITUDE}, "EKF has no horizontal velocity"),
@@ -401,7 +401,9 @@ def test_waits_for_what_the_autopilot_trusts(change: dict[str, Any], why: str) -
         setattr(d, key, value)
     d.engage()
     d.run(1.0)
-    assert s.phase == "idle" and s.waiting == f"waiting: {why}"
+    assert s.phase == "idle" and s.waiting == why
+    # the notice fits in one STATUSTEXT
+    assert len(f"not engaging: {why}") <= 50 or why.startswith("EKF failsafe: variance")
     d.nav_on, d.ekf_flags, d.variance, d.fix_type = True, EKF_GOOD, 0.1, 3
     d.run(0.25)
     assert s.phase == "engaged"

@@ -105,7 +105,7 @@ class NavTrust:
         """Why the autopilot's navigation is not to be trusted at `now` ('' if it is)."""
         for name, seen in (("EKF_STATUS_REPORT", self._ekf), ("GPS_RAW_INT", self._gps)):
             if seen is None:
-                return f"no {name} from the autopilot yet"
+                return f"no {name} yet"
             t, why = seen
             if now - t > STALE_S:
                 return f"no {name} for {_g(now - t)} s"

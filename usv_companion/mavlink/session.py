@@ -574,7 +574,7 @@ class Session:
             return "no ground station heartbeat"
         nav = self.nav.problem(now)
         if nav:
-            return f"waiting: {nav}"
+            return nav
         if not self._state_fresh(now):
             run = self.decoder.rejected_run(now, self.settings.state_timeout_s)
             if run is not None:
