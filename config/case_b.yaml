@@ -24,6 +24,10 @@ trajectory:
   start_m: [-25.0, -25.0]
   velocity_mps: [1.0, 1.0]
 initial_state: {}          # on x_d(0), heading 45 deg, surge sqrt(2) m/s, v = r = 0
+tracking:
+  # The paper's vessel holds its velocity exactly: what is uncertain in its AIS reports is
+  # their speed's 0.1 kn resolution (0.026 m/s at most), not a real ship's drift (0.05 m/s).
+  speed_sigma_mps: 0.02
 targets:
   - name: vessel
     r_min_m: 5.0

@@ -14,6 +14,11 @@ from typing import Any
 import pytest
 from hypothesis import settings
 
+# pymavlink's mavutil fixes its dialect when first imported, from $MAVLINK20 (unset: MAVLink 1,
+# the "all" dialect): set it before any test module imports it, so that the order in which
+# modules are collected never changes which messages `mavutil.mavlink` knows.
+os.environ["MAVLINK20"] = "1"
+
 from usv_companion import cli
 
 REPO = Path(__file__).resolve().parents[1]

@@ -153,7 +153,7 @@ def test_an_ack_for_the_ground_station_does_not_stand_in_for_a_lost_request() ->
 
 
 def test_extra_streams_are_requested_after_the_services_own() -> None:
-    assert AIS_STREAM == (301, 1e6)
+    assert AIS_STREAM == (301, 1e5)
     link = link_with_request(extra_streams=(AIS_STREAM,))
     assert link.pending() == [0, 33, 30, 193, 24, 301]
     link.ack(ack((1, 191)))
@@ -162,7 +162,7 @@ def test_extra_streams_are_requested_after_the_services_own() -> None:
         (cmd,) = [e.msg for e in link.send_requests(0.1 * k + 0.05)]
         asked.append(cmd.param1)
         link.ack(ack((1, 191)))
-    assert asked == [33.0, 30.0, 193.0, 24.0, 301.0] and cmd.param2 == 1e6
+    assert asked == [33.0, 30.0, 193.0, 24.0, 301.0] and cmd.param2 == 1e5
     assert link.pending() == []
     link.queue_requests()  # heartbeat back or reboot: all again, AIS_VESSEL included
     assert link.pending() == [0, 33, 30, 193, 24, 301]

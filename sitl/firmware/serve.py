@@ -143,6 +143,7 @@ class Bridge:
         self.ais_sock: socket.socket | None = None
         self.ais_sent = 0
         self.next_radar = 0.0
+        self.rephased = False
         self.armed = 0.0
         self.mode = float("nan")
         args.serials = {
@@ -203,8 +204,14 @@ class Bridge:
                     self.mode = float(msg.custom_mode)
 
     def _sensors(self, t: float, positions: list) -> None:
-        """The AIS transmissions and radar sweeps due at physics time t."""
+        """The AIS transmissions and radar sweeps due at physics time t. When the scenario
+        starts every vessel transmits at once and its slots count from then, so each run
+        meets the encounter with reports of the same ages."""
         tt = self.target_time(t)
+        if not self.rephased and self.physics.plant.started_at is not None:
+            self.rephased = True
+            for v in self.vessels:
+                v.next_position_s = t
         for v, p in zip(self.vessels, positions, strict=True):
             if v.mmsi is not None and t >= v.next_position_s:
                 r = self._measured(v, p)

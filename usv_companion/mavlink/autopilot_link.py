@@ -54,9 +54,13 @@ from usv_companion.mavlink.protocol import ais_velocity_unit_mps, firmware_versi
 
 #: Seconds between our heartbeats.
 HEARTBEAT_PERIOD_S = 1.0
-#: AIS_VESSEL at 1 Hz, as (message id, interval in µs) for `LinkSettings.extra_streams`.
-#: ArduPilot sends one vessel per interval, round robin (AP_AIS::send).
-AIS_STREAM: tuple[int, float] = (mavlink.MAVLINK_MSG_ID_AIS_VESSEL, 1e6)
+#: AIS_VESSEL at 10 Hz, as (message id, interval in µs) for `LinkSettings.extra_streams`.
+#: ArduPilot sends at most one vessel per interval, the next one updated since its last send
+#: (or unsent for 30 s), and nothing else (AP_AIS::send): a fast interval costs nothing while
+#: nothing changes. Its `tslc` is whole seconds (truncated), so a report's age is known only
+#: through how soon it is sent: at 1 Hz a fresh report was up to 1 s older than it said, and
+#: a 1 m/s vessel up to 1 m further on than the service predicted (on the firmware, Case B).
+AIS_STREAM: tuple[int, float] = (mavlink.MAVLINK_MSG_ID_AIS_VESSEL, 1e5)
 
 
 def result_name(result: int) -> str:
