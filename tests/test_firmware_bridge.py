@@ -7,8 +7,11 @@ import dataclasses
 import json
 import math
 import struct
+from collections.abc import Callable
+from pathlib import Path
 
 import pytest
+from conftest import CliResult
 from pyais import decode
 
 from sitl.firmware.nmea import Report, position_sentences, report_interval_s, static_sentences
@@ -126,3 +129,20 @@ def test_position_reports_decode_to_what_was_sent_in_ap_ais_lengths() -> None:
 )  # fmt: skip
 def test_reporting_intervals_of_itu_r_m1371(ais_class: str, mps: float, interval: float) -> None:
     assert report_interval_s(ais_class, mps) == interval
+
+
+def test_sitl_firmware_options_are_checked_before_anything_starts(
+    run_cli: Callable[..., CliResult], repo_root: Path, tmp_path: Path
+) -> None:
+    mission = str(repo_root / "config" / "case_b.yaml")
+    missing = run_cli("sitl", mission, "--firmware", str(tmp_path / "ardurover"))
+    assert missing.code == 2 and "not an executable file" in missing.err
+    alone = run_cli("sitl", mission, "--gcs", "udpout:127.0.0.1:14560")
+    assert alone.code == 2 and "--firmware" in alone.err
+    fake = tmp_path / "fw"
+    fake.write_text("#!/bin/sh\nexit 1\n")
+    fake.chmod(0o755)
+    bad = run_cli("sitl", mission, "--firmware", str(fake), "--companion", "udpin:0.0.0.0:1")
+    assert bad.code == 2 and "udpout:HOST:PORT or tcp:PORT" in bad.err
+    gone = run_cli("sitl", mission, "--firmware", str(fake), "--log", str(tmp_path / "log"))
+    assert gone.code == 1 and "the firmware stopped sending servo frames" in gone.err
