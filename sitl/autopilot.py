@@ -23,10 +23,11 @@ SERVOn_TRIM (or no pulses with MOT_SAFE_DISARM 1). (2) A factory-fresh boat's wi
 
 The RC receiver is ArduPilot SITL's simulated one, selected by SIM_RC_FAIL
 (`libraries/SITL/SITL.cpp`; read by `SITL_State::_read_rc_sitl_input` in AP_HAL_SITL):
-0 (the default) a receiver whose sticks sit at 1500 on every channel, so a lapsed override
-hands back to them and MANUAL stays; 1 no receiver, so the last override's PWM stays, the
-radio failsafe follows and arming is refused while it is on; 2 a receiver at 1500 with the
-throttle at 950 (below FS_THR_VALUE: the radio failsafe).
+0 (the default) a receiver of 8 channels whose sticks sit at 1500 (channels 5-8 at the
+SITL's 1800/1000/1000/1800), so a lapsed override hands back to them and MANUAL stays; 1
+no receiver, so the last override's PWM stays, the radio failsafe follows and arming is
+refused while it is on; 2 a receiver centred but for the throttle at 950 (above the
+default FS_THR_VALUE 910).
 
 The boat's wiring is fixed: SERVO1 drives the port thruster, SERVO3 the starboard one.
 """
@@ -58,10 +59,12 @@ FUNC_THROTTLE = 70
 FUNC_THROTTLE_LEFT = 73
 FUNC_THROTTLE_RIGHT = 74
 FUNC_RCIN1 = 51
-#: The simulated receiver's PWM on every channel (AP_HAL_SITL `SITL_State`: all channels
-#: centred), and its throttle with SIM_RC_FAIL 2 (SITL_RCFail_Throttle950, channel 3).
-RECEIVER_PWM = 1500
-RECEIVER_THROTTLE_950 = 950
+#: The simulated receiver's 8 channels (AP_HAL_SITL `SITL_State`'s pwm_input, as the 4.7
+#: firmware reports them in RC_CHANNELS: chancount 8), and with SIM_RC_FAIL 2
+#: (SITL_RCFail_Throttle950) every one centred but the throttle's; `RCInput::read` of a
+#: channel beyond them is 0.
+RECEIVER_PWM = (1500, 1500, 1500, 1500, 1800, 1000, 1000, 1800)
+RECEIVER_THROTTLE_950 = (1500, 1500, 950, 1500, 1500, 1500, 1500, 1500)
 #: Rover's main loop rate (SCHED_LOOP_RATE default), Hz.
 LOOP_HZ = 50
 #: `Rover::radio_failsafe_check`: no valid RC input for this long is a radio failsafe (s).
@@ -179,6 +182,7 @@ class Autopilot:
         self.failsafe: set[str] = set()  # "Radio", "GCS": Rover's failsafe.bits
         self.triggered: set[str] = set()  # failsafe.triggered
         self.failsafe_since = 0.0
+        self.radio_failed = False  # AP_Notify::flags.failsafe_radio, set by the radio check
         self.gcs_seen: float | None = None
         self.last_valid_rc: float | None = None
         self.texts: list[Message] = []  # STATUSTEXT the loop produced, sent with the streams
@@ -212,14 +216,12 @@ class Autopilot:
         )  # fmt: skip
 
     def _receiver_pwm(self, ch: int) -> int | None:
-        """The simulated receiver's PWM on channel `ch`, None without one (SIM_RC_FAIL 1:
-        `SITL_State::_read_rc_sitl_input` adds no input)."""
-        fail = int(self.params["SIM_RC_FAIL"])
-        if fail == 0:
-            return RECEIVER_PWM
-        if fail == 2:
-            return RECEIVER_THROTTLE_950 if ch == 3 else RECEIVER_PWM
-        return None
+        """The simulated receiver's PWM on channel `ch` (0 beyond its 8), None without one
+        (SIM_RC_FAIL 1: `SITL_State::_read_rc_sitl_input` adds no input)."""
+        sticks = {0: RECEIVER_PWM, 2: RECEIVER_THROTTLE_950}.get(int(self.params["SIM_RC_FAIL"]))
+        if sticks is None:
+            return None
+        return sticks[ch - 1] if ch <= len(sticks) else 0
 
     def state(self) -> tuple:
         """Everything a received message can change (for the fuzzer's oracle)."""
@@ -288,7 +290,7 @@ class Autopilot:
             return mavlink.MAV_RESULT_DENIED, []
         if value == 1.0 and not self.armed and self._checks_enabled():
             functions = [int(self.params[f"SERVO{n}_FUNCTION"]) for n in range(1, 5)]
-            failures = ["Arm: Radio failsafe on"] if "Radio" in self.failsafe else []
+            failures = ["Arm: Radio failsafe on"] if self.radio_failed else []
             failures += [f for f in [motors.pre_arm_check(functions)] if f is not None]
             if failures:
                 return mavlink.MAV_RESULT_FAILED, [
@@ -400,41 +402,48 @@ class Autopilot:
             self.last_valid_rc = t
 
     def _failsafes(self, t: float) -> None:
-        """`Rover::radio_failsafe_check` (Rover/radio.cpp), `gcs_failsafe_check`
-        (Rover/Rover.cpp) and `failsafe_trigger` (Rover/failsafe.cpp)."""
+        """Rover's two checks in its loop's order: `Rover::radio_failsafe_check` (from
+        `read_radio`, Rover/radio.cpp) then `Rover::gcs_failsafe_check` (Rover/Rover.cpp).
+        A disabled check returns before `failsafe_trigger`, so it leaves its bit as it was;
+        the GCS check waits for the GCS to have been seen once."""
         p = self.params
-        events = set()
+        self.radio_failed = False  # AP_Notify::flags.failsafe_radio
         if p["FS_THR_ENABLE"] != 0:
             pwm = self.radio_in.get(int(p["RCMAP_THROTTLE"]), 0)
             stale = self.last_valid_rc is None or millis(t) - millis(self.last_valid_rc) > millis(
                 RADIO_FAILSAFE_S
             )
-            if pwm < p["FS_THR_VALUE"] or stale:
-                events.add("Radio")
-        if (
-            p["FS_GCS_ENABLE"] != 0
-            and self.gcs_seen is not None
-            and millis(t) - millis(self.gcs_seen) > millis(p["FS_GCS_TIMEOUT"])
-        ):
-            events.add("GCS")
-        if events and not self.failsafe:
+            self.radio_failed = pwm < p["FS_THR_VALUE"] or stale
+            self._failsafe_trigger("Radio", self.radio_failed, t)
+        if p["FS_GCS_ENABLE"] != 0 and self.gcs_seen is not None:
+            lost = millis(t) - millis(self.gcs_seen) >= millis(p["FS_GCS_TIMEOUT"])
+            self._failsafe_trigger("GCS", lost, t)
+
+    def _failsafe_trigger(self, name: str, on: bool, t: float) -> None:
+        """`Rover::failsafe_trigger` (Rover/failsafe.cpp): set or clear one bit; its texts
+        name the check that called it, so a GCS failsafe is announced "Radio Failsafe" when
+        the radio check runs first, and "Cleared" comes from the call that clears the last
+        bit."""
+        p = self.params
+        old = set(self.failsafe)
+        if on:
+            self.failsafe.add(name)
+        else:
+            self.failsafe.discard(name)
+        if not old and self.failsafe:
             self.failsafe_since = t
-        if self.triggered and not events:
-            for name in sorted(self.triggered):
-                text = f"{name} Failsafe Cleared"
-                self.texts.append(_statustext(mavlink.MAV_SEVERITY_INFO, text))
-        self.failsafe = events
-        self.triggered &= events
+        if self.triggered and not self.failsafe:
+            self.texts.append(_statustext(mavlink.MAV_SEVERITY_INFO, f"{name} Failsafe Cleared"))
+        self.triggered &= self.failsafe
         if (
             self.triggered
-            or not events
+            or not self.failsafe
             or millis(t) - millis(self.failsafe_since) <= millis(p["FS_TIMEOUT"])
             or self.mode_name in ("RTL", "HOLD")
         ):
             return
-        self.triggered = set(events)
-        for name in sorted(events):
-            self.texts.append(_statustext(mavlink.MAV_SEVERITY_WARNING, f"{name} Failsafe"))
+        self.triggered = set(self.failsafe)
+        self.texts.append(_statustext(mavlink.MAV_SEVERITY_WARNING, f"{name} Failsafe"))
         self.overrides.clear()
         action = int(p["FS_ACTION"])
         if action == 5:  # Terminate
@@ -461,7 +470,7 @@ class Autopilot:
             )  # fmt: skip
             steering, throttle = motors.manual_update(
                 self.motors, steering, throttle, dt, steer_type=steer_type,
-                steering_expo=p["MANUAL_STR_EXPO"],
+                steering_expo=p["MANUAL_STR_EXPO"], firmware=self.firmware,
             )  # fmt: skip
         servo = {n: motors.ServoChannel.from_params(p, n) for n in range(1, 5)}
         functions = {n: int(p[f"SERVO{n}_FUNCTION"]) for n in range(1, 5)}

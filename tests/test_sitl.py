@@ -266,9 +266,13 @@ def test_the_companion_stopping_and_a_disarm_give_zero_thrust(sitl: SitlFactory)
     an RC receiver (SIM_RC_FAIL 1), armed while a neutral override is valid RC input."""
     client, log, proc = sitl({"sitl": {"ekf_startup_s": 0.0, "params": {"SIM_RC_FAIL": 1}}})
     client.interval(mavlink.MAVLINK_MSG_ID_SERVO_OUTPUT_RAW, 10.0)
-    client.rc({1: 1500, 3: 1500})
-    client.recv("SERVO_OUTPUT_RAW")  # a loop has read it: no radio failsafe
-    client.arm()
+    for _ in range(20):  # until a loop has read the override: no radio failsafe
+        client.rc({1: 1500, 3: 1500})
+        client.recv("SERVO_OUTPUT_RAW")
+        if client.command(mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 1) == mavlink.MAV_RESULT_ACCEPTED:
+            break
+    else:
+        raise AssertionError("the SITL did not arm")
     start = client.sim_ms
     while client.sim_ms - start < 2000:
         client.rc({1: 1700, 3: 1700})

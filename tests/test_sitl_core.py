@@ -411,15 +411,16 @@ def test_radar_tracks_come_once_a_sweep_from_the_radar_driver() -> None:
 
 def test_gcs_failsafe_after_the_ground_station_falls_silent_unless_overrides_flow() -> None:
     """FS_GCS_ENABLE: FS_GCS_TIMEOUT (5 s) after the GCS's last heartbeat or override
-    (`Rover::gcs_failsafe_check`), then FS_ACTION after FS_TIMEOUT; overrides from the GCS
+    (`Rover::gcs_failsafe_check`), then FS_ACTION after FS_TIMEOUT (announced "GCS Failsafe"
+    here, FS_THR_ENABLE being 0: the radio check makes no call); overrides from the GCS
     id count as contact, so while a companion sends them the failsafe never comes."""
     gcs_hb = decoded(mavlink.MAVLink_heartbeat_message(6, 8, 0, 0, 0, 3))  # MAV_TYPE_GCS
     ap = rover({**SHIPPED, "FS_GCS_ENABLE": 1, "FS_THR_ENABLE": 0})
     ap.handle(command(mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 1), 0.0)
     ap.handle(gcs_hb, 0.0)
-    fly(ap, 0.0, 5.0)
+    fly(ap, 0.0, 4.98)
     assert ap.failsafe == set()
-    fly(ap, 5.0, 5.04)
+    fly(ap, 4.98, 5.0)  # `last_gcs_update_ms >= gcs_timeout_ms`: on at 5 s exactly
     assert ap.failsafe == {"GCS"} and ap.mode == MANUAL
     fly(ap, 5.04, 6.6)  # FS_TIMEOUT 1.5 s later: Hold
     assert ap.mode == HOLD and ap.texts[-1].text == "GCS Failsafe"

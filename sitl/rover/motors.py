@@ -260,6 +260,7 @@ def manual_update(
     *,
     steer_type: int = PilotSteerType.DEFAULT,
     steering_expo: float = 0.0,
+    firmware: str = "4.5",
 ) -> tuple[float, float]:
     """MANUAL's (steering, throttle) for `set_steering` / `set_throttle`, from `pilot_input`.
 
@@ -268,10 +269,15 @@ def manual_update(
     against `motors.throttle_prev` (nothing is stored), and with PILOT_STEER_TYPE 0 or 2
     the steering flips back when the limited throttle has not yet crossed zero with the
     stick. `ModeManual::update` then applies MANUAL_STR_EXPO (`steering_expo`).
+    The throttle is normalised as `throttle / 100.0f` in 4.5 and `throttle * 0.01f` in 4.7
+    (master): the two differ in the last bit of the saturation sum, and so by 1 us at some
+    saturated outputs (1250/1800 us with the default dead zone: 1899 in 4.5, 1900 on the
+    4.7 firmware).
     """
     steering, throttle = f32(steering), f32(throttle)
     s_norm = constrain(f32(steering / 4500.0), -1.0, 1.0)
-    t_norm = constrain(f32(throttle / 100.0), -1.0, 1.0)
+    t_norm = f32(throttle / 100.0) if firmware == "4.5" else f32(throttle * _F001)
+    t_norm = constrain(t_norm, -1.0, 1.0)
     saturation = f32(abs(s_norm) + abs(t_norm))
     if saturation > 1.0:
         steering = f32(steering / saturation)

@@ -83,8 +83,10 @@ def _specs() -> tuple[ParamSpec, ...]:
             ParamSpec(f"RC{ch}_TRIM", 1500, INT16, _RC),
             ParamSpec(f"RC{ch}_MAX", 1900, INT16, _RC),
             # RC_Channel default 0; Rover::init_rc_in (Rover/radio.cpp) set_default_dead_zone(30)
-            # on steering (RCMAP_ROLL), throttle, pitch and roll/lateral (RCMAP_YAW).
-            ParamSpec(f"RC{ch}_DZ", 30, INT16, "Rover/radio.cpp", note="RC_Channel.cpp default 0"),
+            # on steering (RCMAP_ROLL), throttle and lateral (RCMAP_YAW); pitch keeps 0 (the
+            # 4.7 firmware: RC2_DZ 0, RC1/3/4_DZ 30).
+            ParamSpec(f"RC{ch}_DZ", 0 if ch == 2 else 30, INT16, "Rover/radio.cpp",
+                      note="RC_Channel.cpp default 0"),
             ParamSpec(f"RC{ch}_REVERSED", 0, INT8, _RC),
         ]
     s += [
