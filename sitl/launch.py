@@ -73,13 +73,14 @@ def start_sitl(
         mission, outs, speedup, seed, log_dir, duration_s, params_files, firmware, gcs, companion
     )
     if sys.platform.startswith("linux"):
-        popen.setdefault("preexec_fn", _die_with_parent)
+        popen.setdefault("preexec_fn", die_with_parent)
     return subprocess.Popen(argv, **popen)  # type: ignore[call-overload]
 
 
-def _die_with_parent() -> None:
-    """In the child before exec: prctl(PR_SET_PDEATHSIG, SIGTERM) (linux/prctl.h)."""
-    ctypes.CDLL(None, use_errno=True).prctl(1, signal.SIGTERM, 0, 0, 0)
+def die_with_parent(sig: int = signal.SIGTERM) -> None:
+    """In a child before exec (Linux): it is sent `sig` when its parent dies
+    (prctl(PR_SET_PDEATHSIG, sig), linux/prctl.h)."""
+    ctypes.CDLL(None, use_errno=True).prctl(1, sig, 0, 0, 0)
 
 
 def stop_sitl(proc: subprocess.Popen, timeout_s: float = 5.0) -> int:

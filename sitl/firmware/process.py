@@ -8,12 +8,16 @@ port by 10·N (`-I N`): the JSON physics port 9002, the TCP serial ports 5760 + 
 
 from __future__ import annotations
 
+import functools
 import os
 import signal
 import subprocess
+import sys
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
+
+from ..launch import die_with_parent
 
 #: Where the tests and the README look for the firmware when USV_ARDUPILOT_FIRMWARE is unset:
 #: `../shared/ardupilot/ardurover` from the repository root.
@@ -71,6 +75,8 @@ class FirmwareProcess:
         self.workdir.mkdir(parents=True, exist_ok=True)
         self.log_path = self.workdir / "firmware.log"
         self._log = open(self.log_path, "wb")  # noqa: SIM115 - closed in stop()
+        # killed with its parent: a firmware waiting on its JSON physics ignores SIGTERM
+        orphan = functools.partial(die_with_parent, signal.SIGKILL)
         self.proc = subprocess.Popen(
             args.argv(),
             cwd=self.workdir,
@@ -78,6 +84,7 @@ class FirmwareProcess:
             stdout=self._log,
             stderr=subprocess.STDOUT,
             start_new_session=True,
+            preexec_fn=orphan if sys.platform.startswith("linux") else None,
         )
 
     def alive(self) -> bool:
