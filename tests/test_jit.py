@@ -119,3 +119,40 @@ def test_campaign_rows_are_the_same_with_and_without_numba() -> None:
         timeout=600,
     )  # fmt: skip
     assert json.loads(out.stdout) == json.loads(json.dumps(compiled))
+
+
+@pytest.mark.skipif(not available(), reason="numba is not installed (the fast extra)")
+def test_a_warm_cache_loads_the_kernel_and_any_source_change_misses_it(tmp_path) -> None:
+    """First start compiles into the digest's folder; the next loads it (no compilation:
+    numba reports the cache hit); editing a function the kernel calls, in another module,
+    changes the folder, so a stale kernel is never loaded."""
+    script = (
+        "from usv_companion.control import backup\n"
+        "backup.warm_up()\n"
+        "k = backup._search.compiled\n"
+        "print(sum(k.stats.cache_hits.values()), sum(k.stats.cache_misses.values()))\n"
+    )
+    env = {**os.environ, "USV_COMPANION_CACHE_DIR": str(tmp_path), "USV_COMPANION_JIT": "1"}
+
+    def start() -> tuple[int, int]:
+        out = subprocess.run([sys.executable, "-c", script], env=env, capture_output=True,
+                             text=True, check=True).stdout.split()  # fmt: skip
+        return int(out[0]), int(out[1])
+
+    assert start() == (0, 2)  # two signatures compiled (one plant, five) and saved
+    (folder,) = tmp_path.iterdir()
+    assert start() == (2, 0)  # both loaded
+    from usv_companion import jit, model
+
+    digest = jit.source_digest(backup._search.py_func)
+    assert folder.name == digest
+    original = model.wrap_angle
+    try:
+        def wrap_angle(a: float) -> float:  # the same name, another body
+            return a
+
+        wrap_angle.__module__, wrap_angle.__qualname__ = original.__module__, "wrap_angle"
+        jit._KNOWN[jit._KNOWN.index(original)] = wrap_angle
+        assert jit.source_digest(backup._search.py_func) != digest
+    finally:
+        jit._KNOWN[jit._KNOWN.index(wrap_angle)] = original

@@ -348,6 +348,9 @@ def test_the_unit_file_is_a_notify_service_with_a_watchdog() -> None:
     assert svc["WorkingDirectory"] == "/var/lib/usv-companion"
     assert svc["ProtectSystem"] == "strict"
     assert "/var/lib/usv-companion" in svc["ReadWritePaths"].split()
+    env = dict(kv.split("=", 1) for kv in shlex.split(svc["Environment"]))
+    cache = env["USV_COMPANION_CACHE_DIR"]  # the compiled check's cache, writable by the unit
+    assert cache == install.CACHE and cache.startswith(svc["ReadWritePaths"] + "/")
     for hides_the_uart in ("PrivateDevices", "DevicePolicy", "DeviceAllow", "ProtectClock"):
         assert hides_the_uart not in svc
     assert unit["Install"]["WantedBy"] == "multi-user.target"
@@ -404,10 +407,12 @@ def test_install_dry_run_prints_the_steps_and_touches_nothing(
         "apt-get install -y python3-venv",
         "useradd --system --user-group --groups dialout",
         f"python3 -m venv {prefix}/venv",
-        f"{prefix}/venv/bin/pip install '{REPO}[serial]'",
+        f"{prefix}/venv/bin/pip install --only-binary numba,llvmlite '{REPO}[serial,fast]' || {{",
+        "install: no numba wheel for this machine: the backup check will run as Python",
+        f"  {prefix}/venv/bin/pip install '{REPO}[serial]'\n}}",
         f"install -m 0640 -o root -g usv-companion {mission} /etc/usv-companion/mission.yaml",
         "install -d -m 0750 -o usv-companion -g usv-companion /var/lib/usv-companion "
-        "/var/lib/usv-companion/runs",
+        "/var/lib/usv-companion/runs /var/lib/usv-companion/numba",
         "/etc/mavlink-router/main.conf",
         "cat > /etc/systemd/system/usv-companion.service <<'UNIT'",
         f"ExecStart={prefix}/venv/bin/usv-companion run /etc/usv-companion/mission.yaml",

@@ -12,19 +12,33 @@ int where a float was, a tuple of another length), which takes seconds: callers 
 the same types every time, and warm it up before a control loop starts
 (`backup.warm_up`). The module constants a kernel reads are fixed when it compiles: a
 test that patches one runs the kernel's `py_func`.
+
+Compiled once, not every start: kernels are cached on disk (numba's `cache=True`) under
+`cache_root()` ($USV_COMPANION_CACHE_DIR, else $NUMBA_CACHE_DIR, else the user's cache
+folder), in a folder named by a digest of the source of the kernel and of every `jitable`
+function, numba's and Python's versions. numba itself checks only the kernel's own file,
+so a change to a function it calls in another module would load a stale kernel; with the
+digest any change compiles anew into a fresh folder. A cache folder that cannot be written
+compiles in memory, as without a cache.
 """
 
 from __future__ import annotations
 
+import hashlib
+import inspect
 import os
+import sys
 from collections.abc import Callable
 from functools import lru_cache
+from pathlib import Path
 from typing import Any, Generic, TypeVar
 
 F = TypeVar("F", bound=Callable[..., Any])
 
 #: The functions a kernel may call, registered with numba when the first kernel compiles.
 _JITABLE: list[Callable[..., Any]] = []
+#: Every `jitable` function (the cache digest's sources).
+_KNOWN: list[Callable[..., Any]] = []
 
 
 @lru_cache(maxsize=1)
@@ -42,6 +56,7 @@ def available() -> bool:
 def jitable(f: F) -> F:
     """Mark a pure float function that a kernel calls; from Python it is `f` itself."""
     _JITABLE.append(f)
+    _KNOWN.append(f)
     return f
 
 
@@ -65,14 +80,48 @@ class Kernel(Generic[F]):
         return run(*args)
 
 
+def cache_root() -> Path:
+    """Where compiled kernels are kept: $USV_COMPANION_CACHE_DIR, else $NUMBA_CACHE_DIR,
+    else ~/.cache/usv-companion/numba ($XDG_CACHE_HOME honoured)."""
+    chosen = os.environ.get("USV_COMPANION_CACHE_DIR") or os.environ.get("NUMBA_CACHE_DIR")
+    if chosen:
+        return Path(chosen)
+    xdg = os.environ.get("XDG_CACHE_HOME") or str(Path.home() / ".cache")
+    return Path(xdg) / "usv-companion" / "numba"
+
+
+def source_digest(f: Callable[..., Any]) -> str:
+    """A digest of what a compiled `f` depends on: its source and every `jitable`
+    function's, numba's and Python's versions (the name of its cache folder)."""
+    import numba
+
+    h = hashlib.sha256(f"{numba.__version__} {sys.version}".encode())
+    for g in (f, *sorted(_KNOWN, key=lambda g: (g.__module__, g.__qualname__))):
+        h.update(g.__module__.encode() + b"." + g.__qualname__.encode())
+        h.update(inspect.getsource(g).encode())
+    return h.hexdigest()[:16]
+
+
+
+
 def _compiled(f: Callable[..., Any]) -> Callable[..., Any]:
-    """numba's dispatcher of `f`, the `jitable` functions registered first (once)."""
-    from numba import njit
+    """numba's dispatcher of `f`, the `jitable` functions registered first (once), cached
+    on disk under `cache_root()` / `source_digest(f)` when that folder can be written."""
+    from numba import config, njit
     from numba.extending import register_jitable
 
     while _JITABLE:
         register_jitable(_JITABLE.pop())
-    return njit(f)
+    folder = cache_root() / source_digest(f)
+    try:
+        folder.mkdir(parents=True, exist_ok=True)
+        writable = os.access(folder, os.W_OK)
+    except OSError:
+        writable = False
+    if not writable:
+        return njit(f)
+    config.CACHE_DIR = str(folder)  # read when numba locates the cache, at first compile
+    return njit(cache=True)(f)
 
 
 def kernel(f: F) -> Kernel[F]:

@@ -7,11 +7,16 @@ the system is touched; the output is a shell script that does the same):
 1. `apt-get install python3-venv` (bookworm's Python is 3.11; PEP 668 reserves the system's
    site-packages for Debian's packages, hence a venv);
 2. the system user `usv-companion` (no login, no home directory, group dialout for the UART);
-3. a venv in PREFIX/venv (default /opt/usv-companion/venv) and `pip install SOURCE[serial]`
-   (a copy of this checkout: the venv does not depend on it afterwards);
+3. a venv in PREFIX/venv (default /opt/usv-companion/venv) and `pip install SOURCE[serial,fast]`
+   (a copy of this checkout: the venv does not depend on it afterwards), numba and llvmlite
+   from wheels only (they publish aarch64 wheels for CPython 3.11); where there is none it
+   says so and installs `SOURCE[serial]`: the backup check then runs as Python, several
+   times slower (docs/BENCHMARKS.md);
 4. /etc/usv-companion/ (root-owned, readable by the service's group), with FILE copied to
    /etc/usv-companion/mission.yaml unless that file exists, and checked (`usv-companion check`);
-5. /var/lib/usv-companion/runs/ (the service's run folders, owned by its user);
+5. /var/lib/usv-companion/runs/ (the service's run folders) and /var/lib/usv-companion/numba/
+   (the compiled check's cache, `USV_COMPANION_CACHE_DIR` in the unit: compiled at the first
+   start, loaded at the next), owned by its user;
 6. with --router, deploy/mavlink-router/main.conf to /etc/mavlink-router/main.conf unless that
    file exists (mavlink-router itself is built from its sources, see its README);
 7. deploy/usv-companion.service to /etc/systemd/system/ (PREFIX in place of /opt/usv-companion),
@@ -34,6 +39,8 @@ USER = "usv-companion"
 DEFAULT_PREFIX = "/opt/usv-companion"
 ETC = "/etc/usv-companion"
 STATE = "/var/lib/usv-companion"
+#: The compiled check's cache (USV_COMPANION_CACHE_DIR in the unit; usv_companion/jit.py).
+CACHE = f"{STATE}/numba"
 UNIT_NAME = "usv-companion.service"
 UNIT_PATH = f"/etc/systemd/system/{UNIT_NAME}"
 ROUTER_CONF = "/etc/mavlink-router/main.conf"
@@ -79,9 +86,13 @@ def steps(
             f"--home-dir {STATE} --no-create-home --shell /usr/sbin/nologin {USER}",
         ),
         Step(
-            f"venv in {venv} with the package and pyserial",
+            f"venv in {venv} with the package, pyserial and numba (the compiled check)",
             f"{q(python)} -m venv {q(venv)}\n"
-            f"{q(venv + '/bin/pip')} install {q(str(source) + '[serial]')}",
+            f"{q(venv + '/bin/pip')} install --only-binary numba,llvmlite "
+            f"{q(str(source) + '[serial,fast]')} || {{\n"
+            f"  echo 'install: no numba wheel for this machine: the backup check will run as "
+            f"Python (slower)' >&2\n"
+            f"  {q(venv + '/bin/pip')} install {q(str(source) + '[serial]')}\n}}",
         ),
     ]
     conf = f"install -d -m 0750 -o root -g {USER} {ETC}"
@@ -97,8 +108,8 @@ def steps(
     out.append(Step(f"configuration in {ETC}/ (the mission: {ETC}/mission.yaml)", conf))
     out.append(
         Step(
-            f"run folders in {STATE}/runs/",
-            f"install -d -m 0750 -o {USER} -g {USER} {STATE} {STATE}/runs",
+            f"run folders in {STATE}/runs/, the compiled check's cache in {CACHE}/",
+            f"install -d -m 0750 -o {USER} -g {USER} {STATE} {STATE}/runs {CACHE}",
         )
     )
     if router:
