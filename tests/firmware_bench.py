@@ -47,11 +47,29 @@ def gcs_port(instance: int) -> int:
 
 @dataclass(frozen=True)
 class Servo:
-    """One SERVO_OUTPUT_RAW: simulated time (s) and the port and starboard PWMs."""
+    """One SERVO_OUTPUT_RAW: simulated time (s) and the PWMs of SERVO1..SERVO4."""
 
     t: float
-    left: int
-    right: int
+    outputs: tuple[int, int, int, int]
+
+    @property
+    def left(self) -> int:
+        return self.outputs[0]
+
+    @property
+    def right(self) -> int:
+        return self.outputs[2]
+
+    @property
+    def pair(self) -> tuple[int, int]:
+        """(SERVO1, SERVO3): the port and starboard thrusters."""
+        return self.outputs[0], self.outputs[2]
+
+
+def override_values(channels: Mapping[int, int]) -> list[int]:
+    """The 18 raw fields of an RC_CHANNELS_OVERRIDE setting `channels`, the others left
+    alone (UINT16_MAX on 1-8, 0 on 9-18)."""
+    return [channels.get(ch, IGNORE if ch <= 8 else 0) for ch in range(1, 19)]
 
 
 class Bench:
@@ -91,17 +109,23 @@ class Bench:
         self.mode: int | None = None
         self.armed = False
         self.modes: list[tuple[float, int]] = []  # (t, custom_mode) of every HEARTBEAT
-        self.overriding: tuple[int, int] | None = None
+        self.overriding: dict[int, int] | None = None
+        self.heartbeat: Any = None  # the last HEARTBEAT of the autopilot
+        self.kinds: set[str] = set()  # every message type received
+        self.positions: list[tuple[float, int, int]] = []  # (t, lat, lon) of GLOBAL_POSITION_INT
         self._last_override = -1.0
 
     # -- receiving -----------------------------------------------------------------------
 
     def _handle(self, msg: Any) -> None:
         kind = msg.get_type()
+        self.kinds.add(kind)
         if kind == "SERVO_OUTPUT_RAW":
             self.t = msg.time_usec / 1e6
-            self.servos.append(Servo(self.t, msg.servo1_raw, msg.servo3_raw))
+            raw = (msg.servo1_raw, msg.servo2_raw, msg.servo3_raw, msg.servo4_raw)
+            self.servos.append(Servo(self.t, raw))
         elif kind == "HEARTBEAT" and msg.get_srcSystem() == 1 and msg.get_srcComponent() == 1:
+            self.heartbeat = msg
             self.mode = msg.custom_mode
             self.armed = bool(msg.base_mode & mavlink.MAV_MODE_FLAG_SAFETY_ARMED)
             self.modes.append((self.t, msg.custom_mode))
@@ -113,6 +137,8 @@ class Bench:
             self.param_values[msg.param_id] = (msg.param_value, msg.param_type)
         elif kind == "RC_CHANNELS":
             self.rc = msg
+        elif kind == "GLOBAL_POSITION_INT":
+            self.positions.append((self.t, msg.lat, msg.lon))
 
     def pump(self, until: Callable[[], bool], sim_s: float, wall_s: float = 40.0) -> bool:
         """Receive (and override) until `until()` holds, at most `sim_s` simulated seconds
@@ -128,7 +154,7 @@ class Bench:
                 self._handle(msg)
             if self.overriding is not None and self.t - self._last_override >= OVERRIDE_PERIOD_S:
                 self._last_override = self.t
-                self.send_override(*self.overriding)
+                self.send_override(self.overriding)
         return True
 
     def drain(self) -> None:
@@ -143,12 +169,20 @@ class Bench:
 
     # -- sending -------------------------------------------------------------------------
 
-    def send_override(self, ch1: int, ch3: int) -> None:
-        self.conn.mav.rc_channels_override_send(1, 1, ch1, IGNORE, ch3, *[IGNORE] * 5)
+    def send_override(self, channels: Mapping[int, int], sysid: int = GCS_SYSID) -> None:
+        """One RC_CHANNELS_OVERRIDE from system `sysid`."""
+        self.conn.mav.srcSystem = sysid
+        self.conn.mav.rc_channels_override_send(1, 1, *override_values(channels))
+        self.conn.mav.srcSystem = GCS_SYSID
 
-    def override(self, channels: tuple[int, int] | None) -> None:
-        """Send (ch1, ch3) every OVERRIDE_PERIOD_S from now on; None stops."""
-        self.overriding = channels
+    def send_heartbeat(self) -> None:
+        """One HEARTBEAT of the ground station (MAV_TYPE_GCS)."""
+        self.conn.mav.heartbeat_send(mavlink.MAV_TYPE_GCS, mavlink.MAV_AUTOPILOT_INVALID, 0, 0, 0)
+
+    def override(self, channels: Mapping[int, int] | None) -> None:
+        """Send `channels` (channel -> PWM) every OVERRIDE_PERIOD_S from now on; None
+        stops."""
+        self.overriding = None if channels is None else dict(channels)
         self._last_override = -1.0
 
     def command(self, cmd: int, *params: float) -> int:
@@ -167,26 +201,28 @@ class Bench:
         assert self.pump(lambda: name in self.param_values, 3.0, 10.0), f"no echo of {name}"
         return self.param_values[name]
 
-    def read_param(self, name: str) -> tuple[float, int]:
-        """PARAM_REQUEST_READ by name; (value, type)."""
+    def read_param(self, name: str) -> tuple[float, int] | None:
+        """PARAM_REQUEST_READ by name; (value, type), None if the firmware has no such
+        parameter (no answer to three requests)."""
         self.param_values.pop(name, None)
         for _ in range(3):
             self.conn.mav.param_request_read_send(1, 1, name.encode(), -1)
-            if self.pump(lambda: name in self.param_values, 2.0, 5.0):
+            if self.pump(lambda: name in self.param_values, 0.5, 5.0):
                 return self.param_values[name]
-        raise AssertionError(f"no PARAM_VALUE for {name}")
+        return None
 
     # -- the sequences the tests share -----------------------------------------------------
 
     def boot(self) -> None:
         """Until the firmware streams: SERVO_OUTPUT_RAW at 40 Hz, HEARTBEAT and RC_CHANNELS
-        at 10 Hz."""
+        at 10 Hz, GLOBAL_POSITION_INT at 5 Hz."""
         hb = self.conn.wait_heartbeat(timeout=30)
         assert hb is not None, "no heartbeat from the firmware:\n" + self.process.console()
         for msg_id, interval_us in (
             (mavlink.MAVLINK_MSG_ID_SERVO_OUTPUT_RAW, 25_000),
             (mavlink.MAVLINK_MSG_ID_HEARTBEAT, 100_000),
             (mavlink.MAVLINK_MSG_ID_RC_CHANNELS, 100_000),
+            (mavlink.MAVLINK_MSG_ID_GLOBAL_POSITION_INT, 200_000),
         ):
             result = self.command(mavlink.MAV_CMD_SET_MESSAGE_INTERVAL, msg_id, interval_us)
             assert result == mavlink.MAV_RESULT_ACCEPTED, (msg_id, result)
@@ -224,7 +260,7 @@ def _companion(port: int, ch1: int, ch3: int) -> None:
     )
     conn.wait_heartbeat(timeout=60)
     while True:
-        conn.mav.rc_channels_override_send(1, 1, ch1, IGNORE, ch3, *[IGNORE] * 5)
+        conn.mav.rc_channels_override_send(1, 1, *override_values({1: ch1, 3: ch3}))
         conn.recv_match(blocking=False)
         time.sleep(0.05)
 

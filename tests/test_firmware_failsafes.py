@@ -35,14 +35,14 @@ def _driving(bench: Bench) -> subprocess.Popen:
     """Armed in MANUAL (neutral overrides from the ground station meanwhile), then driven
     at DRIVE by the stand-in companion alone."""
     bench.boot()
-    bench.override(TRIM)
+    bench.override({1: TRIM[0], 3: TRIM[1]})
     bench.arm_in_manual()
     companion = subprocess.Popen(
         [sys.executable, str(Path(__file__).with_name("firmware_bench.py")),
          str(COMPANION_PORT), *map(str, DRIVE)],
     )  # fmt: skip
     bench.override(None)
-    assert bench.pump(lambda: (bench.servos[-1].left, bench.servos[-1].right) == DRIVE, 10.0)
+    assert bench.pump(lambda: bench.servos[-1].pair == DRIVE, 10.0)
     bench.run_for(1.0)
     return companion
 
@@ -51,7 +51,7 @@ def _kill(bench: Bench, companion: subprocess.Popen) -> float:
     """SIGKILL the companion while it drives; the simulated time it was killed at (the
     last SERVO_OUTPUT_RAW before it, still driving)."""
     bench.drain()
-    assert (bench.servos[-1].left, bench.servos[-1].right) == DRIVE
+    assert bench.servos[-1].pair == DRIVE
     killed_at = bench.t
     companion.send_signal(signal.SIGKILL)
     companion.wait(5)
@@ -59,8 +59,8 @@ def _kill(bench: Bench, companion: subprocess.Popen) -> float:
 
 
 def _first_trim_after(bench: Bench, t0: float) -> float:
-    assert bench.pump(lambda: (bench.servos[-1].left, bench.servos[-1].right) == TRIM, 3.0)
-    return next(s.t for s in bench.servos if s.t > t0 and (s.left, s.right) == TRIM)
+    assert bench.pump(lambda: bench.servos[-1].pair == TRIM, 3.0)
+    return next(s.t for s in bench.servos if s.t > t0 and s.pair == TRIM)
 
 
 @pytest.mark.parametrize("receiver", [False, True], ids=["no receiver", "receiver"])
@@ -77,7 +77,7 @@ def test_the_companion_killed_while_driving(
         assert trim_at - killed_at <= RC_OVERRIDE_TIME_S + 0.5
         bench.run_for(5.0)
         after = [s for s in bench.servos if s.t >= trim_at]
-        assert all((s.left, s.right) == TRIM for s in after)
+        assert all(s.pair == TRIM for s in after)
         if receiver:  # the transmitter's sticks, at trim, are in charge; MANUAL stays
             assert bench.mode == MANUAL and bench.armed
             assert all(mode == MANUAL for t, mode in bench.modes if t >= killed_at)
@@ -109,7 +109,7 @@ def test_a_disarm_from_the_ground_station_gives_trim_at_once(
         trim_at = _first_trim_after(bench, sent_at)
         assert trim_at - sent_at <= 0.1  # the next loops: a 50 Hz stream sample or two
         bench.run_for(1.0)
-        assert not bench.armed and (bench.servos[-1].left, bench.servos[-1].right) == TRIM
+        assert not bench.armed and bench.servos[-1].pair == TRIM
         assert companion.poll() is None  # still sending: the disarm alone stopped the boat
     finally:
         if companion is not None and companion.poll() is None:

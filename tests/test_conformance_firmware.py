@@ -1,0 +1,506 @@
+"""Differential conformance: the built-in SITL's Rover against ArduPilot's own Rover firmware.
+
+Each test sends the same inputs to both, as the ground station (system 255), and compares
+what comes back: servo outputs, COMMAND_ACKs, STATUSTEXTs, HEARTBEATs, PARAM_VALUEs. One
+row of docs/ARDUPILOT.md's table "The behaviours the service relies on" per test. The
+firmware runs its skid-steer toy boat (`-M motorboat-skid`: in MANUAL the physics does not
+matter to the servos) with `sitl-bench.param` and `rc_skid.param`, booted once for the
+module (`firmware_bench.Bench`); the built-in SITL's `Autopilot` is driven in-process with
+the same parameter file as Rover 4.7, one 50 Hz loop at a time (`BuiltIn`). Every test
+starts from the same baseline, set over MAVLink on both; times are simulated seconds.
+Where the firmware and the port differ, the test pins the difference and the table says
+why.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Iterator, Mapping
+from pathlib import Path
+from typing import Any, Protocol
+
+import pytest
+from firmware_bench import (
+    GCS_SYSID,
+    HOLD,
+    MANUAL,
+    OVERRIDE_PERIOD_S,
+    RC_SKID,
+    Bench,
+    Servo,
+    override_values,
+)
+from pymavlink.dialects.v20 import ardupilotmega as mavlink
+from test_sitl_core import decoded
+
+from sitl.autopilot import LOOP_HZ, Autopilot, ParamTable
+from usv_companion.param_file import read_param_file
+
+pytestmark = pytest.mark.firmware
+
+INSTANCE = 5
+SHIPPED = read_param_file(RC_SKID)
+#: What every test starts from, on both sides: the shipped file, the receiver, no GCS
+#: failsafe, SERVO2 unassigned.
+BASELINE = {
+    **SHIPPED, "SIM_RC_FAIL": 0, "FS_GCS_ENABLE": 0, "SERVO2_FUNCTION": 0, "RC1_DZ": 0,
+    "RC3_DZ": 0, "MANUAL_STR_EXPO": 0, "PILOT_STEER_TYPE": 1, "MOT_STR_THR_MIX": 0.5,
+}  # fmt: skip
+ACCEPTED, DENIED, FAILED, UNSUPPORTED = 0, 2, 4, 3
+
+
+class Side(Protocol):
+    """What a test drives: the firmware's `Bench` or the port's `BuiltIn`."""
+
+    t: float
+    servos: list[Servo]
+    texts: list[tuple[float, str]]
+    modes: list[tuple[float, int]]
+    mode: int | None
+    armed: bool
+    heartbeat: Any
+
+    def override(self, channels: Mapping[int, int] | None) -> None: ...
+    def send_override(self, channels: Mapping[int, int], sysid: int = GCS_SYSID) -> None: ...
+    def send_heartbeat(self) -> None: ...
+    def command(self, cmd: int, *params: float) -> int: ...
+    def set_param(self, name: str, value: float) -> tuple[float, int]: ...
+    def read_param(self, name: str) -> tuple[float, int] | None: ...
+    def run_for(self, sim_s: float) -> None: ...
+
+
+class BuiltIn:
+    """The built-in SITL's autopilot (Rover 4.7) driven in-process with the Bench's API."""
+
+    def __init__(self, params: Mapping[str, float]) -> None:
+        self.ap = Autopilot(ParamTable("4.7", params))
+        self.loops = 0
+        self.t = 0.0
+        self.servos: list[Servo] = []
+        self.texts: list[tuple[float, str]] = []
+        self.modes: list[tuple[float, int]] = []
+        self.mode: int | None = self.ap.mode
+        self.armed = False
+        self.heartbeat: Any = self.ap.heartbeat()
+        self.overriding: dict[int, int] | None = None
+        self._last_override = -1.0
+        self.replies: list[Any] = []
+
+    def _take(self, replies: list[Any]) -> None:
+        self.replies += replies
+        for r in replies:
+            if r.get_type() == "STATUSTEXT":
+                self.texts.append((self.t, r.text))
+
+    def _send(self, msg: Any, sysid: int = GCS_SYSID) -> list[Any]:
+        replies = self.ap.handle(decoded(msg, sysid), self.t)
+        self._take(replies)
+        return replies
+
+    def send_override(self, channels: Mapping[int, int], sysid: int = GCS_SYSID) -> None:
+        raw = override_values(channels)
+        self._send(mavlink.MAVLink_rc_channels_override_message(1, 1, *raw), sysid)
+
+    def override(self, channels: Mapping[int, int] | None) -> None:
+        self.overriding = None if channels is None else dict(channels)
+        self._last_override = -1.0
+
+    def send_heartbeat(self) -> None:
+        self._send(mavlink.MAVLink_heartbeat_message(mavlink.MAV_TYPE_GCS, 8, 0, 0, 0, 3))
+
+    def command(self, cmd: int, *params: float) -> int:
+        p = [*params, *[0.0] * (7 - len(params))]
+        replies = self._send(mavlink.MAVLink_command_long_message(1, 1, cmd, 0, *p))
+        return next(r.result for r in replies if r.get_type() == "COMMAND_ACK")
+
+    def set_param(self, name: str, value: float) -> tuple[float, int]:
+        msg = mavlink.MAVLink_param_set_message(1, 1, name.encode(), value, 9)
+        (echo,) = self._send(msg)
+        return echo.param_value, echo.param_type
+
+    def read_param(self, name: str) -> tuple[float, int]:
+        (value,) = self._send(mavlink.MAVLink_param_request_read_message(1, 1, name.encode(), -1))
+        return value.param_value, value.param_type
+
+    def run_for(self, sim_s: float) -> None:
+        end = self.t + sim_s
+        while (self.loops + 1) / LOOP_HZ <= end + 1e-9:
+            self.loops += 1
+            self.t = self.loops / LOOP_HZ
+            if self.overriding is not None and self.t - self._last_override >= OVERRIDE_PERIOD_S:
+                self._last_override = self.t
+                self.send_override(self.overriding)
+            self.ap.update(self.t)
+            self._take(self.ap.texts)
+            self.ap.texts = []
+            self.servos.append(Servo(self.t, tuple(self.ap.pwm(n) for n in range(1, 5))))
+            self.heartbeat = self.ap.heartbeat()
+            self.mode, self.armed = self.ap.mode, self.ap.armed
+            self.modes.append((self.t, self.ap.mode))
+
+
+@pytest.fixture(scope="module")
+def firmware(ardurover: Path, tmp_path_factory: pytest.TempPathFactory) -> Iterator[Bench]:
+    """One firmware for the module, booted and armed once (its gyros settle first)."""
+    bench = Bench(ardurover, tmp_path_factory.mktemp("conformance"), INSTANCE, {"SIM_RC_FAIL": 0})
+    try:
+        bench.boot()
+        bench.arm_in_manual()
+        assert bench.command(mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 0) == ACCEPTED
+        yield bench
+    finally:
+        bench.stop()
+
+
+@pytest.fixture
+def sides(firmware: Bench) -> tuple[Bench, BuiltIn]:
+    """(firmware, built-in), both disarmed in MANUAL at BASELINE with no override."""
+    fw = firmware
+    fw.override(None)
+    if fw.armed:
+        fw.command(mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 0)
+    for name, value in BASELINE.items():
+        fw.set_param(name, value)
+    fw.run_for(1.5)  # earlier overrides lapse (RC_OVERRIDE_TIME 1 s)
+    if fw.mode != MANUAL:
+        assert fw.command(mavlink.MAV_CMD_DO_SET_MODE, 1, MANUAL) == ACCEPTED
+    fw.run_for(0.2)
+    assert not fw.armed and fw.mode == MANUAL
+    port = BuiltIn(SHIPPED)
+    for name, value in BASELINE.items():
+        port.set_param(name, value)
+    port.run_for(0.2)
+    return fw, port
+
+
+def both(sides: tuple[Bench, BuiltIn], probe: Callable[[Side], Any]) -> tuple[Any, Any]:
+    """The probe's result on the firmware and on the built-in SITL."""
+    fw, port = sides
+    return probe(fw), probe(port)
+
+
+def arm(side: Side) -> None:
+    assert side.command(mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 1) == ACCEPTED
+    side.run_for(0.2)
+    assert side.armed
+
+
+def steady(side: Side, channels: Mapping[int, int], sim_s: float = 0.3) -> tuple[int, int]:
+    """(SERVO1, SERVO3) after `channels` has been overridden for `sim_s`."""
+    side.override(channels)
+    side.run_for(sim_s)
+    return side.servos[-1].pair
+
+
+def first_after(side: Side, t0: float, test: Callable[[Servo], bool]) -> float:
+    return next(s.t for s in side.servos if s.t > t0 and test(s))
+
+
+# -- RC overrides: the GCS id, expiry ---------------------------------------------------------
+
+
+def test_overrides_only_from_the_gcs_id_and_they_expire(sides: tuple[Bench, BuiltIn]) -> None:
+    def probe(side: Side) -> tuple[Any, ...]:
+        arm(side)
+        for _ in range(10):  # from system 7, not MAV_GCS_SYSID: dropped
+            side.send_override({1: 1700, 3: 1700}, sysid=7)
+            side.run_for(0.05)
+        other = side.servos[-1].pair
+        driven = steady(side, {1: 1700, 3: 1600}, 1.0)
+        side.override(None)
+        last = side.t
+        side.run_for(2.0)
+        back = first_after(side, last, lambda s: s.pair == (1500, 1500)) - last
+        return other, driven, side.servos[-1].pair, side.mode, round(back, 1)
+
+    fw, port = both(sides, probe)
+    # a lapsed override (RC_OVERRIDE_TIME 1 s) hands back to the receiver's sticks at trim
+    assert fw == port == ((1500, 1500), (1700, 1600), (1500, 1500), MANUAL, 1.0)
+
+
+# -- MANUAL: PWM -> control_in -> skid mixer -> PWM -------------------------------------------
+
+GRID = [(1500, 1700), (1515, 1700), (1700, 1300), (1300, 1300), (1600, 1500), (1900, 1900),
+        (1100, 1700), (1530, 1530), (1545, 1440), (1250, 1800)]  # fmt: skip
+
+
+@pytest.mark.parametrize(
+    "params",
+    [
+        {"PILOT_STEER_TYPE": 1},
+        {"PILOT_STEER_TYPE": 0, "RC1_DZ": 30, "RC3_DZ": 30},
+        {"PILOT_STEER_TYPE": 3},
+        {"PILOT_STEER_TYPE": 2, "MANUAL_STR_EXPO": 0.5},
+        {"PILOT_STEER_TYPE": 0, "MOT_THR_MIN": 10, "MOT_THR_MAX": 80},
+        {"PILOT_STEER_TYPE": 0, "MOT_THST_EXPO": 0.4, "MOT_THST_ASYM": 2, "MOT_STR_THR_MIX": 0.2},
+    ],
+    ids=["paddles", "default-dz", "steer-3", "steer-2-expo", "thr-min-max", "expo-asym-mix"],
+)
+def test_manual_outputs_over_a_grid_of_sticks(
+    sides: tuple[Bench, BuiltIn], params: dict[str, float]
+) -> None:
+    def probe(side: Side) -> list[tuple[int, int]]:
+        for name, value in params.items():
+            side.set_param(name, value)
+        arm(side)
+        return [steady(side, {1: s, 3: t}) for s, t in GRID]
+
+    fw, port = both(sides, probe)
+    assert fw == port
+
+
+def test_slew_from_rest_and_trim_when_disarmed(sides: tuple[Bench, BuiltIn]) -> None:
+    """MOT_SLEWRATE 100 %/s: full throttle from rest takes a second; a disarm gives trim."""
+
+    def probe(side: Side) -> tuple[Any, ...]:
+        side.set_param("MOT_SLEWRATE", 100)
+        arm(side)
+        start = side.t
+        full = steady(side, {1: 1900, 3: 1900}, 1.5)
+        ramp = first_after(side, start, lambda s: s.pair == (1900, 1900)) - start
+        assert side.command(mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 0) == ACCEPTED
+        side.run_for(0.1)
+        return full, round(ramp, 2), side.servos[-1].pair
+
+    (fw_full, fw_ramp, fw_off), (port_full, port_ramp, port_off) = both(sides, probe)
+    assert fw_full == port_full == (1900, 1900) and fw_off == port_off == (1500, 1500)
+    assert port_ramp == 1.0 and fw_ramp == pytest.approx(1.0, abs=0.1)  # the stream's samples
+
+
+# -- arming checks ------------------------------------------------------------------------------
+
+
+def test_the_motors_pre_arm_check(sides: tuple[Bench, BuiltIn]) -> None:
+    """Only one skid output: "PreArm: check skid steering config" (AP_MotorsUGV)."""
+
+    def probe(side: Side) -> tuple[int, list[str]]:
+        side.set_param("SERVO3_FUNCTION", 0)
+        side.run_for(1.0)
+        n = len(side.texts)
+        result = side.command(mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 1)
+        side.run_for(0.2)
+        if side.armed:
+            side.command(mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 0)
+        side.set_param("SERVO3_FUNCTION", 74)
+        side.run_for(1.0)
+        return result, [text for _, text in side.texts[n:] if "PreArm" in text or "Arm:" in text]
+
+    fw, port = both(sides, probe)
+    assert fw == port == (FAILED, ["PreArm: check skid steering config"])
+
+
+def test_without_a_receiver_arming_is_refused_until_overrides_flow(
+    sides: tuple[Bench, BuiltIn],
+) -> None:
+    def probe(side: Side) -> tuple[Any, ...]:
+        side.set_param("SIM_RC_FAIL", 1)
+        side.run_for(1.0)
+        n = len(side.texts)
+        refused = side.command(mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 1)
+        side.run_for(0.1)
+        texts = [text for _, text in side.texts[n:]]
+        side.override({1: 1500, 3: 1500})
+        side.run_for(0.5)
+        accepted = side.command(mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 1)
+        side.run_for(0.1)
+        side.command(mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 0)
+        side.set_param("SIM_RC_FAIL", 0)
+        return refused, texts, accepted
+
+    fw, port = both(sides, probe)
+    assert fw == port == (FAILED, ["Arm: Radio failsafe on"], ACCEPTED)
+
+
+# -- RCIN outputs, commands ----------------------------------------------------------------------
+
+
+def test_rcin_outputs_copy_the_rc_input_in_any_mode(sides: tuple[Bench, BuiltIn]) -> None:
+    """SERVO2 as RCIN9: the override's PWM disarmed and in HOLD; the receiver's once it
+    lapses; without a receiver the last override's PWM stays."""
+
+    def probe(side: Side) -> tuple[int, ...]:
+        side.set_param("SERVO2_FUNCTION", 59)
+        side.override({9: 1900})
+        side.run_for(0.3)
+        disarmed = side.servos[-1].outputs[1]
+        side.command(mavlink.MAV_CMD_DO_SET_MODE, 1, HOLD)
+        side.run_for(0.3)
+        in_hold = side.servos[-1].outputs[1]
+        side.override(None)
+        side.run_for(1.5)
+        lapsed = side.servos[-1].outputs[1]
+        side.set_param("SIM_RC_FAIL", 1)
+        side.override({9: 1300})
+        side.run_for(0.3)
+        side.override(None)
+        side.run_for(2.0)
+        kept = side.servos[-1].outputs[1]
+        side.set_param("SIM_RC_FAIL", 0)
+        side.set_param("SERVO2_FUNCTION", 0)
+        return disarmed, in_hold, lapsed, kept
+
+    fw, port = both(sides, probe)
+    # the SITL's receiver has 8 channels: RCIN9 reads 0 once the override lapses
+    assert fw == port == (1900, 1900, 0, 1300)
+
+
+def test_commands_rover_lacks_are_unsupported(sides: tuple[Bench, BuiltIn]) -> None:
+    def probe(side: Side) -> tuple[int, ...]:
+        return (
+            side.command(mavlink.MAV_CMD_DO_SET_ACTUATOR, 0.5, 0.5, 0, 0, 0, 0, 0),
+            side.command(mavlink.MAV_CMD_DO_SET_MODE, 1, 4),
+            side.command(mavlink.MAV_CMD_DO_SET_MODE, 1, MANUAL),
+        )
+
+    fw, port = both(sides, probe)
+    assert fw == port == (UNSUPPORTED, ACCEPTED, ACCEPTED)
+
+
+# -- failsafes ------------------------------------------------------------------------------------
+
+
+def test_the_radio_failsafe_without_a_receiver(sides: tuple[Bench, BuiltIn]) -> None:
+    """Overrides stop: MANUAL's input zeroed 500 ms after the last, "Radio Failsafe" and
+    HOLD FS_TIMEOUT (1.5 s) later, CRITICAL while it lasts."""
+
+    def probe(side: Side) -> tuple[Any, ...]:
+        side.set_param("SIM_RC_FAIL", 1)
+        side.override({1: 1500, 3: 1500})
+        side.run_for(0.5)
+        arm(side)
+        steady(side, {1: 1700, 3: 1700}, 1.0)
+        side.override(None)
+        last = side.t
+        n = len(side.texts)
+        side.run_for(3.0)
+        zero = first_after(side, last, lambda s: s.pair == (1500, 1500)) - last
+        hold = next(t for t, mode in side.modes if t > last and mode == HOLD) - last
+        texts = [text for _, text in side.texts[n:]]
+        status = side.heartbeat.system_status
+        side.command(mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 0)
+        side.set_param("SIM_RC_FAIL", 0)
+        return zero, hold, texts, status
+
+    (fw_zero, fw_hold, *fw_rest), (port_zero, port_hold, *port_rest) = both(sides, probe)
+    assert fw_rest == port_rest == [["Radio Failsafe"], mavlink.MAV_STATE_CRITICAL]
+    # the firmware's times carry its stream's and the bench's sampling (<= 0.1 s)
+    assert port_zero == pytest.approx(0.5, abs=0.03) and fw_zero == pytest.approx(0.5, abs=0.1)
+    assert port_hold == pytest.approx(2.0, abs=0.03) and fw_hold == pytest.approx(2.0, abs=0.15)
+
+
+def test_the_gcs_failsafe_is_refreshed_by_overrides(sides: tuple[Bench, BuiltIn]) -> None:
+    """FS_GCS_ENABLE 1, one GCS heartbeat: the overrides keep it quiet; FS_GCS_TIMEOUT (5 s)
+    after the last one the GCS bit, and FS_TIMEOUT (1.5 s) later HOLD, announced by the
+    radio check's call to `failsafe_trigger`: "Radio Failsafe"; a heartbeat clears it."""
+
+    def probe(side: Side) -> tuple[Any, ...]:
+        side.set_param("FS_GCS_ENABLE", 1)
+        side.send_heartbeat()  # the GCS seen: the check starts
+        arm(side)
+        n = len(side.texts)
+        steady(side, {1: 1600, 3: 1600}, 7.0)
+        quiet = [text for _, text in side.texts[n:] if "Failsafe" in text]
+        side.override(None)
+        last = side.t
+        n = len(side.texts)
+        side.run_for(8.0)
+        hold = next(t for t, mode in side.modes if t > last and mode == HOLD) - last
+        status = side.heartbeat.system_status
+        side.send_heartbeat()
+        side.run_for(0.5)
+        texts = [text for _, text in side.texts[n:] if "Failsafe" in text]
+        side.command(mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 0)
+        side.set_param("FS_GCS_ENABLE", 0)
+        return quiet, texts, status, hold
+
+    fw, port = both(sides, probe)
+    assert (
+        fw[:3]
+        == port[:3]
+        == ([], ["Radio Failsafe", "GCS Failsafe Cleared"], mavlink.MAV_STATE_CRITICAL)
+    )
+    assert port[3] == pytest.approx(6.5, abs=0.05) and fw[3] == pytest.approx(6.5, abs=0.2)
+
+
+# -- streams, heartbeat, parameters ------------------------------------------------------------
+
+
+def test_set_message_interval_rules(sides: tuple[Bench, BuiltIn]) -> None:
+    att, gpi = mavlink.MAVLINK_MSG_ID_ATTITUDE, mavlink.MAVLINK_MSG_ID_GLOBAL_POSITION_INT
+    cases = [
+        (9999, 100_000, 0),  # no such ap_message: DENIED
+        (att, 100_000, 1),  # param3 != 0: DENIED in 4.7
+        (att, -5, 0),  # negative other than -1: DENIED in 4.7
+        (att, 10_000, 0),  # faster than 0.8 x the 50 Hz loop: DENIED in 4.7
+        (att, 100_000, 0),
+        (att, -1, 0),
+        (att, 0, 0),  # back to the default
+        (gpi, 200_000, 0),
+    ]
+
+    def probe(side: Side) -> list[int]:
+        return [
+            side.command(mavlink.MAV_CMD_SET_MESSAGE_INTERVAL, m, us, p3) for m, us, p3 in cases
+        ]
+
+    fw, port = both(sides, probe)
+    assert fw == port == [DENIED, DENIED, DENIED, DENIED, ACCEPTED, ACCEPTED, ACCEPTED, ACCEPTED]
+
+
+def test_heartbeat_fields(sides: tuple[Bench, BuiltIn]) -> None:
+    def probe(side: Side) -> list[tuple[int, int, int]]:
+        out = []
+
+        def look() -> None:
+            side.run_for(0.3)
+            hb = side.heartbeat
+            out.append((hb.custom_mode, hb.base_mode, hb.system_status))
+
+        look()  # MANUAL, disarmed
+        arm(side)
+        look()  # MANUAL, armed
+        side.command(mavlink.MAV_CMD_DO_SET_MODE, 1, HOLD)
+        look()  # HOLD, armed
+        side.command(mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 0)
+        look()  # HOLD, disarmed
+        return out
+
+    fw, port = both(sides, probe)
+    assert fw == port == [(0, 65, 4), (0, 193, 4), (4, 129, 3), (4, 1, 3)]
+
+
+def test_parameter_defaults_types_and_rounding(sides: tuple[Bench, BuiltIn]) -> None:
+    """Every parameter the port serves, read from both (the shipped file loaded on both);
+    PARAM_SET of an integer rounds as AP_Param::set_float."""
+    fw, port = sides
+    names = list(port.ap.params.values)
+    fw_values = {n: fw.read_param(n) for n in names}
+    port_values = {n: port.read_param(n) for n in names}
+    differ = {n for n in names if fw_values[n] != port_values[n]}
+    # this firmware (May 2025 master) predates MAV_GCS_SYSID_HI and ARMING_SKIPCHK (it has
+    # ARMING_CHECK, 1) and has three MAVLink links (MAV1..MAV3), the port serves four
+    assert differ == {"MAV_GCS_SYSID_HI", "ARMING_SKIPCHK"} | {n for n in names if "MAV4_" in n}
+    assert all(fw_values[n] is None for n in differ)
+    assert fw.read_param("ARMING_CHECK") == (1.0, mavlink.MAV_PARAM_TYPE_INT32)
+    assert fw.set_param("MOT_SLEWRATE", 50.7) == port.set_param("MOT_SLEWRATE", 50.7) == (50, 4)
+    fw.set_param("MOT_SLEWRATE", 0)
+
+
+def test_position_is_zero_until_there_is_one(firmware: Bench) -> None:
+    """GLOBAL_POSITION_INT from boot: lat = lon = 0 until the autopilot has a position, then
+    never 0 again; the service takes (0, 0) as no fix. The port's rule (test_sitl_core::
+    test_position_is_zero_until_the_ekf_has_an_origin) gates it on the EKF origin; the
+    firmware's first position comes earlier, with its GPS fix (AHRS on DCM), about 10 s
+    before "EKF3 IMU0 origin set"."""
+    texts = firmware.texts
+    gps = next(t for t, text in texts if text.startswith("GPS 1: detected"))
+    origin = next(t for t, text in texts if text == "EKF3 IMU0 origin set")
+    first = next(t for t, lat, lon in firmware.positions if lat != 0 or lon != 0)
+    assert all(lat == lon == 0 for t, lat, lon in firmware.positions if t < first)
+    assert all(lat != 0 and lon != 0 for t, lat, lon in firmware.positions if t >= first)
+    assert gps < first < origin - 5.0
+
+
+def test_the_firmware_never_sends_follow_target(firmware: Bench) -> None:
+    """Every message type the module's firmware sent: FOLLOW_TARGET is not among them (the
+    built-in SITL's radar tracks come from the radar driver's component instead)."""
+    assert "SERVO_OUTPUT_RAW" in firmware.kinds and "FOLLOW_TARGET" not in firmware.kinds
