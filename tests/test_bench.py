@@ -32,7 +32,9 @@ def test_quick_bench_writes_json_and_prints_every_part(
     loop = r["service_loop"]
     assert loop["measured"] and loop["engaged"] and loop["setpoints"] > 0
     assert r["campaign"]["measured"] and set(r["campaign"]["per_minute"]) == {"1", "2"}
-    for part in ("### 1.", "### 2.", "### 3.", "### 4.", "### 5."):
+    start = r["startup"]
+    assert start["warm_s"] > 0 and start["cold_s"] > 0 and start["warm_runs"] == 1
+    for part in ("### 1.", "### 2.", "### 3.", "### 4.", "### 5.", "### 7."):
         assert part in res.out
     text = doc.read_text()
     assert "usv-companion bench" in text and "## Machine" in text and "### 1." in text
@@ -70,8 +72,10 @@ def test_report_marks_missed_targets_and_missing_rows() -> None:
             "note": "not measured (the service did not engage within 20 s)",
         },
         "campaign": {"measured": True, "scenarios": 4, "per_minute": {"1": 300.0, "2": 550.0}},
+        "startup": {"compiled": True, "cold_s": 6.9, "warm_s": 3.4, "warm_runs": 3},
     }
     text = benchmarks.report(r)
+    assert "cold cache 6.90 s, warm cache 3.40 s (median of 3; target ≤ 3 s: **missed**)" in text
     assert "| A | MPC-CBF | n/a |" in text
     assert "1 target: 20.0 µs mean (target ≤ 10: **missed**)" in text
     assert "100 targets: 50.0 µs mean (target ≤ 100: met)" in text

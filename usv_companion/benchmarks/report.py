@@ -23,6 +23,7 @@ TARGETS = {
     "loop_latency_p50_ms": 0.5,
     "service_cpu_percent_max": 3.0,
     "campaign_2_workers_per_min": 300.0,
+    "warm_start_s": 3.0,
 }
 
 
@@ -127,7 +128,21 @@ def report(r: dict[str, Any]) -> str:
     ]
     if "pi" in r:
         lines += ["### 6. On a Raspberry Pi 4 core (emulated)", "", *_pi_lines(r["pi"]), ""]
+    if "startup" in r:
+        lines += ["### 7. Start-up (a new process: imports, the check compiled or loaded)", "",
+                  *_startup_lines(r["startup"]), ""]  # fmt: skip
     return "\n".join(lines)
+
+
+def _startup_lines(s: dict[str, Any]) -> list[str]:
+    limit = TARGETS["warm_start_s"]
+    how = "compiled (numba)" if s["compiled"] else "Python (numba not installed)"
+    return [
+        f"- the check {how}: cold cache {_fmt(s['cold_s'])} s, warm cache "
+        f"{_fmt(s['warm_s'])} s (median of {s['warm_runs']}; target ≤ {limit:g} s: "
+        f"{_verdict(s['warm_s'] <= limit)}). READY also waits for the autopilot's first "
+        "heartbeat.",
+    ]
 
 
 def _pi_lines(pi: dict[str, Any]) -> list[str]:
