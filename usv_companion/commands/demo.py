@@ -2,8 +2,9 @@
 
 Starts the SITL as a child process (with --firmware PATH, ArduPilot's own Rover firmware
 flying the plant as its JSON physics: `sitl --firmware`), the service and a pilot (a ground
-station that arms and switches mode) in this process, shows one live status line, then prints the summary
-(`sim`'s JSON keys, from the SITL's ground truth) and writes the figures into --out
+station that arms and switches mode) in this process, shows one live status line, then
+prints the summary (`sim`'s JSON keys, from the SITL's ground truth) and writes the figures
+into --out
 (default runs/<mission>-demo-<time>/). Everything it started is stopped before it exits.
 
 While it flies it serves the live page (map and charts, `usv_companion.live`) on the
