@@ -314,6 +314,10 @@ def test_message_intervals_requested_one_at_a_time_retried_and_after_reboot() ->
         # 15 m/s over the 0.1 s since the last one, plus the 5 m margin
         (position(1.0, 500.0, 0.0), "position jump", "position jump 500 m beyond 6.5"),
         (position(0.5, 0.0, 0.0), "out of order", "position out of order"),
+        # the autopilot's clock is the session's (0.9 s stamped, received at 0.9 s): 3.5 s
+        # stamped, received at 1.0 s, is 2.5 s ahead
+        (attitude(3.5), "timestamp from the future",
+         "attitude time 2.5 s ahead of its clock, beyond 1"),
     ],
 )  # fmt: skip
 def test_bad_values_are_rejected_whole(msg: Any, reason: str, detail: str) -> None:

@@ -127,9 +127,14 @@ class StateDecoder:
         self._rejected: dict[str, tuple[float, str]] = {}
         self.clock = SenderClock()
 
-    def from_future(self, boot_s: float, t: float) -> bool:
-        """Whether a time_boot_ms (s) received at t is ahead of the autopilot's clock."""
-        return self.clock.future(boot_s, t)
+    def future(self, source: str, boot_s: float, t: float) -> Rejected | None:
+        """A rejection if the time_boot_ms (s) of a `source` ("position", "attitude")
+        message received at t is ahead of the autopilot's clock, else None."""
+        if not self.clock.future(boot_s, t):
+            return None
+        ahead = boot_s + self.clock.offset - t
+        detail = f"{source} time {_g(ahead)} s ahead of its clock, beyond {_g(FUTURE_TOLERANCE_S)}"
+        return self._reject(source, t, Rejected("timestamp from the future", detail))
 
     @staticmethod
     def _order(last_boot_s: float | None, boot_s: float) -> str | None:

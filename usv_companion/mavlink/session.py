@@ -308,8 +308,9 @@ class Session:
             self.nav.gps(msg, now)
             return []
         boot_s = msg.time_boot_ms / 1000.0
-        if self.decoder.from_future(boot_s, now):
-            return self.rejected("timestamp from the future")
+        source = "position" if kind == "GLOBAL_POSITION_INT" else "attitude"
+        if (r := self.decoder.future(source, boot_s, now)) is not None:
+            return self.rejected(r.reason, f"rejected state: {r.text}")
         events: list[SessionEvent] = []
         if self.link.rebooted(boot_s):
             self.decoder.reset()
