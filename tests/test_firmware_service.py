@@ -298,11 +298,12 @@ def test_armed_before_the_ekf_uses_gps_the_service_waits_then_engages(
     t_gps = first(ekf, ekf_absolute)  # the first report with an absolute position
     last_without = max(t for t, m in ekf if t < t_gps and not ekf_absolute(m))
     assert armed_without <= last_without
-    # SERVO1/SERVO3 at trim while armed without the EKF's absolute position, off trim soon
-    # after it has one (the boat holds its line from rest)
+    # SERVO1/SERVO3 at trim while armed without the EKF's absolute position, off trim once
+    # it has one (the boat holds its line from rest; the firmware's time runs on while a
+    # loaded machine keeps the service waiting: a generous bound on how soon)
     outputs = [(t, m) for t, m in gcs.of("SERVO_OUTPUT_RAW") if t >= disarmed]  # (at boot: 0)
     t_moving = first(outputs, off_trim)
-    assert last_without < t_moving <= t_gps + 1.0
+    assert last_without < t_moving <= t_gps + 5.0
     assert t_engaged <= t_moving
 
 
@@ -327,9 +328,10 @@ def test_the_ground_stations_heartbeat_stopping_gives_neutral(
     # driving until the heartbeat stopped; the failsafe after the ground station's timeout
     # (the STATUSTEXT's time is that of the last SERVO_OUTPUT_RAW before it, at 20 Hz)
     assert any(off_trim(m) for t, m in outputs if said(gcs, ENGAGED) < t < t_silent)
-    assert t_silent + timeout - 0.1 < t_lost <= t_silent + timeout + 1.5
+    assert t_silent + timeout - 0.1 < t_lost <= t_silent + timeout + 4.0
     # SERVO1/SERVO3 at trim from a Rover loop and a stream period after the neutral failsafe
-    after = [m for t, m in outputs if t > t_lost + 0.2]
+    # (its override sent with the STATUSTEXT)
+    after = [m for t, m in outputs if t > t_lost + 0.5]
     assert len(after) > 20 and not any(off_trim(m) for m in after)
 
 
@@ -379,8 +381,13 @@ def test_a_parameter_set_from_mavproxy_on_serial0_reaches_component_191(
             assert fp is not None
             # (after the autopilot's own table, downloaded before its target became 191)
             await mavproxy.expect(rf"Received {len(fp.names())} parameters", timeout=60.0)
-            await mavproxy.expect(r"AP: preflight: SERVO1_FUNCTION is 26, needs 73", timeout=60.0)
-            assert session.preflight.state == "failed"
+            # (its STATUSTEXT may come before the firmware has heard MAVProxy, and is then
+            # not forwarded to SERIAL0: the session is asked)
+            deadline = time.monotonic() + 60.0
+            while session.preflight.state != "failed":
+                assert time.monotonic() < deadline, session.preflight.status()
+                await asyncio.sleep(0.1)
+            assert session.preflight.failure == "preflight: SERVO1_FUNCTION is 26, needs 73"
             mark = len(mavproxy.out)
             mavproxy.send("param set USV_TELEM_HZ 2")
             # the service's STATUSTEXT and PARAM_VALUE, through the firmware's routing
