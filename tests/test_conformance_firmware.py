@@ -293,11 +293,11 @@ def test_without_a_receiver_arming_is_refused_until_overrides_flow(
 ) -> None:
     def probe(side: Side) -> tuple[Any, ...]:
         side.set_param("SIM_RC_FAIL", 1)
-        side.run_for(1.0)
+        side.run_for(1.5)  # the receiver's last frame is stale on both
         n = len(side.texts)
         refused = side.command(mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 1)
         side.run_for(0.1)
-        texts = [text for _, text in side.texts[n:]]
+        texts = [text for _, text in side.texts[n:] if text.startswith(("Arm", "PreArm"))]
         side.override({1: 1500, 3: 1500})
         side.run_for(0.5)
         accepted = side.command(mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 1)
