@@ -33,6 +33,11 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--no-plots", action="store_true", help="skip the PNG figures")
     p.add_argument("--safety", choices=("robust", "paper"), help="override safety.mode")
     p.add_argument("--controller", choices=("rcbf", "mpc_cbf"), help="override controller")
+    p.add_argument(
+        "--lookahead",
+        action="store_true",
+        help="track the plan detoured round the circles it foresees (safety.lookahead: true)",
+    )
 
 
 def apply_overrides(m: Mission, rate: float | None, duration: float | None) -> Mission:
@@ -52,6 +57,10 @@ def default_out_dir(name: str) -> Path:
 def main(args: argparse.Namespace) -> int:
     mission = apply_overrides(load_mission(args.mission), args.rate, args.duration)
     mission = mission.with_safety_mode(args.safety)
+    if args.lookahead:
+        mission = dataclasses.replace(
+            mission, safety=dataclasses.replace(mission.safety, lookahead=True)
+        )
     if args.controller:
         mission = dataclasses.replace(mission, controller=args.controller)
     result = run_offline(mission)

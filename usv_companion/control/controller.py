@@ -35,6 +35,7 @@ from usv_companion.control.guard import (
     guard_rows,
     through_lag,
 )
+from usv_companion.control.lookahead import detour
 from usv_companion.control.robust import (
     SafetyConfig,
     heading_demand,
@@ -197,6 +198,15 @@ class Controller:
         d = self.trajectory.sample(t)
         ex, ey, cmd_vx, cmd_vy = tracking_command(g, s.x, s.y, d)
         if robust:
+            ref = d
+            if cfg.lookahead:  # the tracking follows the detour; ex, ey stay the plan's
+                ref = detour(
+                    d, s.x, s.y, guard_targets, cfg.lookahead_margin_m, cfg.lookahead_fillet_m,
+                    cfg.lookahead_astern_s,
+                )  # fmt: skip
+                ex_r, ey_r, cmd_vx, cmd_vy = tracking_command(g, s.x, s.y, ref)
+            else:
+                ex_r, ey_r = ex, ey
             speed = math.hypot(cmd_vx, cmd_vy)
             if speed > cfg.max_speed_mps:
                 cmd_vx, cmd_vy = (
@@ -205,11 +215,11 @@ class Controller:
                 )
             gaps = merged(s.x, s.y, targets, cfg.min_gap_m, cfg.gap_horizon_s, _PAIRS_OF)
             filt = per_target_filter(
-                s.x, s.y, ex, ey, (cmd_vx, cmd_vy), (d.vx, d.vy), targets, g, cfg, gaps
+                s.x, s.y, ex_r, ey_r, (cmd_vx, cmd_vy), (ref.vx, ref.vy), targets, g, cfg, gaps
             )
             vx, vy = filt.vx, filt.vy
             prev = s.psi if self._v_hat is None else self._v_hat.value
-            released = not filt.active and math.hypot(ex, ey) < cfg.astern_release_m
+            released = not filt.active and math.hypot(ex_r, ey_r) < cfg.astern_release_m
             psi_d, self._astern = heading_demand(
                 prev, s.psi, vx, vy, self._astern, cfg, released
             )

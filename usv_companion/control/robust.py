@@ -137,6 +137,25 @@ class SafetyConfig:
         0.1, doc="robust: below this commanded speed the heading demand is held", unit="m/s",
         gt=0,
     )  # fmt: skip
+    lookahead: bool = spec(
+        False, doc="robust: track the plan detoured round every predicted circle "
+        "(`control/lookahead.py`; docs/SAFETY.md, not yet the default: campaigns pending); "
+        "the filter, the guard and the backup layer unchanged",
+    )  # fmt: skip
+    lookahead_margin_m: float = spec(
+        0.0, doc="robust, lookahead: the detour's radius is the guard radius + this (the "
+        "filter's rate limit holds the boat 0.1-0.2 m outside its plan circle on the way in)",
+        unit="m", ge=0, le=5,
+    )  # fmt: skip
+    lookahead_fillet_m: float = spec(
+        40.0, doc="robust, lookahead: radius of the arcs that leave and rejoin the plan (a "
+        "larger one leaves earlier and closes in more slowly)", unit="m", gt=0, le=200,
+    )  # fmt: skip
+    lookahead_astern_s: float = spec(
+        1.0, doc="robust, lookahead: a plan through a moving target's centre is detoured "
+        "astern of it; the side is biased by this times the target's speed across",
+        unit="s", ge=0, le=10,
+    )  # fmt: skip
     backup: bool = spec(
         True, doc="robust: send a command only while a checked backup manoeuvre follows it "
         "(docs/SAFETY.md, `control/backup.py`)",

@@ -1,0 +1,196 @@
+"""The look-ahead nominal stage (`safety.lookahead`, issue 27, off by default).
+
+Its geometry checked independently of how it is built (the detour keeps its circle, is
+tangent where it changes arcs, the reference and its velocity are continuous and the
+velocity is the reference's derivative), and the paper's Cases A, B and C with the
+setting on at 10, 20 and 50 Hz: min distance in [5.0, 5.3] m, max tracking error against
+the original plan at most 5.0 m in A and C and 7.3 m in B, back on the plan bow first.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import math
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from usv_companion import assemble
+from usv_companion.control.barrier import TargetState
+from usv_companion.control.lookahead import detour, profile
+from usv_companion.control.robust import SafetyConfig
+from usv_companion.control.trajectory import LineTrajectory, PathBuilder, Trajectory
+from usv_companion.mission import load_mission
+from usv_companion.offline import SimResult
+
+CONFIG = Path(__file__).resolve().parents[1] / "config"
+R_MIN = 5.0
+RATES_HZ = (10, 20, 50)
+MAX_ERROR_M = {"a": 5.0, "b": 7.3, "c": 5.0}
+FILLET = 40.0
+
+
+def test_off_by_default() -> None:
+    assert SafetyConfig().lookahead is False
+    for case in "abc":
+        assert load_mission(CONFIG / f"case_{case}.yaml").safety.lookahead is False
+
+
+# --- geometry -----------------------------------------------------------------------------
+
+
+@pytest.mark.parametrize("b", [-2.0, 0.0, 0.5, 0.707, 3.0, 5.0])
+@pytest.mark.parametrize("fillet", [2.0, 10.0, FILLET])
+def test_the_detour_keeps_its_circle_and_deviates_by_r_minus_b_at_most(
+    b: float, fillet: float
+) -> None:
+    radius = 5.1
+    a = np.linspace(-80.0, 80.0, 40001)
+    lat = np.array([profile(x, b, radius, fillet)[0] for x in a])
+    assert np.all(lat >= 0.0)
+    # the circle is centred b below the line: the detour's points keep its radius
+    assert np.all(np.hypot(a, b + lat) >= radius - 1e-9)
+    assert np.max(lat) == pytest.approx(max(radius - b, 0.0), abs=1e-9)
+    assert profile(0.0, b, radius, fillet)[0] == pytest.approx(max(radius - b, 0.0))
+
+
+@pytest.mark.parametrize("b", [0.0, 0.707, 3.0])
+def test_the_detour_is_c1_and_tangent_to_its_circle_where_it_meets_it(b: float) -> None:
+    radius, fillet = 5.1, 10.0
+    a1 = math.sqrt((radius - b) * (radius + b + 2 * fillet))
+    joint = a1 * radius / (radius + fillet)
+    eps = 1e-7
+    for x in (-a1, -joint, joint, a1):
+        lo, hi = profile(x - eps, b, radius, fillet), profile(x + eps, b, radius, fillet)
+        assert lo[0] == pytest.approx(hi[0], abs=1e-6)  # the offset is continuous
+        assert lo[1] == pytest.approx(hi[1], abs=1e-4)  # so is its slope
+    # at the joint the curve touches the circle: on it, its tangent normal to the radius
+    lat, slope, _ = profile(joint, b, radius, fillet)
+    assert math.hypot(joint, b + lat) == pytest.approx(radius, abs=1e-9)
+    assert joint * 1.0 + (b + lat) * slope == pytest.approx(0.0, abs=1e-9)
+    # the slope is the offset's derivative, and its derivative in b too
+    for x in np.linspace(-a1 + 0.01, a1 - 0.01, 97):
+        lat, slope, d_b = profile(x, b, radius, fillet)
+        num_a = profile(x + 1e-6, b, radius, fillet)[0] - profile(x - 1e-6, b, radius, fillet)[0]
+        num_b = profile(x, b + 1e-6, radius, fillet)[0] - profile(x, b - 1e-6, radius, fillet)[0]
+        assert slope == pytest.approx(num_a / 2e-6, rel=1e-4, abs=1e-5)
+        assert d_b == pytest.approx(num_b / 2e-6, rel=1e-4, abs=1e-5)
+
+
+def _curved() -> Trajectory:
+    return PathBuilder(-30.0, -4.0, 0.0).line(20.0).arc(25.0, 1.2).line(30.0).build(1.5)
+
+
+CASES = {
+    "line, buoy": (LineTrajectory(-25.0, -25.0, 1.0, 1.0), TargetState(0.5, -0.5, 0, 0, 5.1)),
+    "line, crossing": (LineTrajectory(-25.0, -25.0, 1.0, 1.0), TargetState(0, -25, 0, 1, 5.1)),
+    "arc, buoy": (_curved(), TargetState(4.0, 4.0, 0.0, 0.0, 5.1)),
+    "arc, moving": (_curved(), TargetState(-5.0, 10.0, 0.2, -0.3, 5.1)),
+}
+
+
+@pytest.mark.parametrize("name", list(CASES))
+def test_the_reference_and_its_velocity_are_continuous_and_consistent(name: str) -> None:
+    """Sampled every millisecond over the encounter, with the boat on the reference: no
+    jump in the reference or its velocity, and the velocity is the reference's own
+    derivative (central differences), on lines, arcs and past the joints between them."""
+    traj, tg = CASES[name]
+    dt = 1e-3
+    ts = np.arange(0.0, 50.0, dt)
+    pos, vel = np.empty((len(ts), 2)), np.empty((len(ts), 2))
+    boat = (traj.sample(0.0).x, traj.sample(0.0).y)
+    moved = False
+    for i, t in enumerate(ts):
+        target = tg._replace(x=tg.x + tg.vx * t, y=tg.y + tg.vy * t)
+        ref = detour(traj.sample(t), boat[0], boat[1], [target], 0.0, FILLET, 1.0)
+        pos[i], vel[i] = (ref.x, ref.y), (ref.vx, ref.vy)
+        moved |= ref != traj.sample(t)
+        boat = (ref.x, ref.y)
+    assert moved
+    step = np.hypot(*np.diff(pos, axis=0).T)
+    assert np.max(step) < 5.0 * dt * np.max(np.hypot(*vel.T))
+    assert np.max(np.hypot(*np.diff(vel, axis=0).T)) < 0.01
+    central = (pos[2:] - pos[:-2]) / (2 * dt)
+    assert np.max(np.hypot(*(central - vel[1:-1]).T)) < 1e-3
+
+
+@pytest.mark.parametrize("name", ["line, buoy", "line, crossing"])
+def test_on_a_straight_plan_the_reference_keeps_the_circle(name: str) -> None:
+    traj, tg = CASES[name]
+    for t in np.arange(0.0, 50.0, 0.01):
+        target = tg._replace(x=tg.x + tg.vx * t, y=tg.y + tg.vy * t)
+        d = traj.sample(t)
+        ref = detour(d, d.x, d.y, [target], 0.0, FILLET, 1.0)
+        assert math.hypot(ref.x - target.x, ref.y - target.y) >= tg.radius - 1e-9
+
+
+def test_a_plan_through_a_moving_target_is_detoured_astern_of_it() -> None:
+    """Case B's geometry: the plan meets the target's centre; the reference passes behind
+    it (west of a target going east), on the same side at every instant."""
+    traj, tg = CASES["line, crossing"]
+    for t in np.arange(10.0, 40.0, 0.5):
+        target = tg._replace(y=tg.y + tg.vy * t)
+        d = traj.sample(t)
+        ref = detour(d, d.x, d.y, [target], 0.0, FILLET, 1.0)
+        assert ref.y - d.y <= 0.0
+    d = traj.sample(25.0)
+    ref = detour(d, d.x, d.y, [tg._replace(y=0.0)], 0.0, FILLET, 1.0)
+    assert ref.y == pytest.approx(-tg.radius)
+
+
+def test_far_targets_and_targets_moving_with_the_plan_leave_it_alone() -> None:
+    d = LineTrajectory(0.0, 0.0, 1.0, 0.0).sample(0.0)
+    assert detour(d, 0.0, 0.0, [TargetState(0.0, 90.0, 0.0, 0.0, 5.0)], 0.0, FILLET, 1.0) == d
+    assert detour(d, 0.0, 0.0, [TargetState(3.0, 0.0, 1.0, 0.0, 5.0)], 0.0, FILLET, 1.0) == d
+
+
+# --- the paper's cases with the setting on ---------------------------------------------------
+
+
+@pytest.fixture(scope="module", params=[(c, r) for c in "abc" for r in RATES_HZ], ids=str)
+def run(request: pytest.FixtureRequest) -> tuple[str, SimResult]:
+    """(case, the run of that case at that rate with `safety.lookahead: true`)."""
+    case, rate = request.param
+    m = load_mission(CONFIG / f"case_{case}.yaml")
+    safety = dataclasses.replace(m.safety, lookahead=True)
+    sim = dataclasses.replace(m.sim, rate_hz=float(rate))
+    return case, assemble.run_offline(dataclasses.replace(m, safety=safety).with_sim(sim))
+
+
+def test_with_the_lookahead_the_boat_keeps_5_0_to_5_3_m(run: tuple[str, SimResult]) -> None:
+    assert R_MIN <= run[1].min_distance <= R_MIN + 0.3
+
+
+def test_with_the_lookahead_the_tracking_error_meets_issue_27(run: tuple[str, SimResult]) -> None:
+    """Against the original plan: A and C within 5.0 m (the MPC-CBF: 4.58 m in A), B
+    within 7.3 m."""
+    case, res = run
+    assert np.max(res.series["tracking_error"]) <= MAX_ERROR_M[case]
+
+
+def test_with_the_lookahead_the_boat_ends_on_its_plan_bow_first(run: tuple[str, SimResult]) -> None:
+    s = run[1].series
+    late = s["t"] > s["t"][-1] - 5.0
+    assert np.all(s["tracking_error"][late] < 0.05)
+    assert np.all(s["u"][late] > 1.3)
+
+
+def test_with_the_lookahead_the_boat_never_backs_out_nor_needs_the_backup(
+    run: tuple[str, SimResult],
+) -> None:
+    """The nominal command already goes round: surge stays ahead through the encounter
+    and the backup layer never has to send its manoeuvre (it still checks every step)."""
+    s = run[1].series
+    assert np.min(s["u"]) > 0.5
+    assert not np.any(s["backup"])
+
+
+def test_the_sim_flag_turns_it_on(tmp_path: Path) -> None:
+    cmd = [sys.executable, "-m", "usv_companion", "sim", str(CONFIG / "case_a.yaml")]
+    cmd += ["--json", "--no-plots", "--lookahead", "--out", str(tmp_path)]
+    out = subprocess.run(cmd, capture_output=True, text=True, check=True)
+    assert json.loads(out.stdout)["max_tracking_error_m"] <= 5.0

@@ -1,0 +1,115 @@
+"""The look-ahead nominal stage: the plan detoured round each predicted circle (issue 27).
+
+The paper's tracking command (23)-(24) follows x_d(t) of (58) or Table I, and the filter
+(4)-(8) on the barrier (34) bends it only once the boat is at the boundary; the boat is
+then held back and turns round to regain its plan. This stage gives the tracking command
+a reference x_r(t) that already goes round every circle it can see, so that (23)-(24) are
+applied to x_r and xdot_r instead of x_d and xdot_d. It is nominal only: the filter, the
+guard and the backup layer of the robust mode see its command as they see the plan's
+(docs/SAFETY.md, "Looking ahead").
+
+Geometry, per target, in the target's frame (constant velocity v_0, as the filter's
+dB/dx0~ . xdot_0 term of (35) assumes): the plan point relative to the target,
+q = x_d - x_0, moves with w = xdot_d - v_0. Along the line through q with direction w,
+a = q . w/|w| is the signed distance to the closest approach and b the line's offset
+from the target on the side the detour takes. The detour leaves that line on a fillet
+arc of radius `fillet` tangent to it, runs on the circle of radius R round the target,
+and rejoins the line on a second fillet: a C^1 curve, the graph of l(a) >= 0 with
+
+    l = R - b at a = 0,  l = 0 for |a| >= a_1,  a_1^2 = (R - b)(R + b + 2 fillet).
+
+The reference is x_r = x_d + l(a) n, n the unit normal of w on the detour's side; its
+velocity xdot_r = xdot_d + d/dt (l n) is exact (the plan's acceleration gives the
+turning of w). The deviation from the plan is l, at most R - b: the least any path that
+keeps R can have where the plan passes b from the target's centre. Several targets add
+their offsets. The side: the one the relative line already passes on, biased astern of a
+moving target and towards the side the boat already is on, so that a line through the
+centre (Case B) does not flip with noise.
+
+Pure: the plan point, the boat's position and the predicted targets in, the reference
+out; no clock, no state.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+
+from usv_companion.control.barrier import TargetState
+from usv_companion.control.trajectory import TrajectoryPoint
+
+#: Below this relative speed (m/s) the line of relative motion has no direction: the
+#: target moves with the plan, and no detour is made round it.
+_MIN_RELATIVE_SPEED = 1e-3
+
+
+def profile(a: float, b: float, radius: float, fillet: float) -> tuple[float, float, float]:
+    """(l, dl/da, dl/db): the detour's offset from the relative line at signed distance a
+    past the closest approach, for a line passing b from the centre of a circle of
+    `radius`, the fillets of radius `fillet`.
+
+    Fillet, circle, fillet; l = 0 outside |a| < a_1. C^1 in a: the fillet and the circle
+    meet on the line joining their centres, with the same tangent.
+    """
+    b = max(b, -fillet)
+    if b >= radius:
+        return 0.0, 0.0, 0.0
+    a1 = math.sqrt((radius - b) * (radius + b + 2.0 * fillet))
+    if abs(a) >= a1:
+        return 0.0, 0.0, 0.0
+    joint = a1 * radius / (radius + fillet)
+    if abs(a) <= joint:
+        root = math.sqrt(radius * radius - a * a)
+        return root - b, -a / root, -1.0
+    side = 1.0 if a > 0 else -1.0
+    u = a - side * a1
+    root = math.sqrt(max(fillet * fillet - u * u, 1e-18))
+    slope = u / root
+    return fillet - root, slope, slope * side * (b + fillet) / a1
+
+
+def detour(
+    d: TrajectoryPoint,
+    x: float,
+    y: float,
+    targets: Sequence[TargetState],
+    clearance: float,
+    fillet: float,
+    astern_bias_s: float,
+) -> TrajectoryPoint:
+    """The plan point `d` moved onto the detour round every target of `targets`, each
+    kept at its radius + `clearance`; (x, y) the boat's position.
+
+    The returned point's position and velocity are the detour's; its acceleration, which
+    the robust mode's tracking command does not read, is the plan's. A side is chosen per
+    target by the sign of b_+ + o - astern_bias_s * (v_0 . n_+) (b_+ the offset of the
+    relative line, o the boat's offset from the plan, both along n_+, the normal of w
+    turned +90 degrees).
+    """
+    off_x = off_y = vel_x = vel_y = 0.0
+    for tg in targets:
+        wx, wy = d.vx - tg.vx, d.vy - tg.vy
+        speed = math.hypot(wx, wy)
+        if speed < _MIN_RELATIVE_SPEED:
+            continue
+        tx, ty = wx / speed, wy / speed
+        nx, ny = -ty, tx
+        qx, qy = d.x - tg.x, d.y - tg.y
+        b_plus = qx * nx + qy * ny
+        score = b_plus + (x - d.x) * nx + (y - d.y) * ny - astern_bias_s * (tg.vx * nx + tg.vy * ny)
+        side = 1.0 if score >= 0.0 else -1.0
+        a = qx * tx + qy * ty
+        offset, l_a, l_b = profile(a, side * b_plus, tg.radius + clearance, fillet)
+        if offset == 0.0 and l_a == 0.0:
+            continue
+        turn = (nx * d.ax + ny * d.ay) / speed  # the rate at which w turns (rad/s)
+        a_dot = speed + b_plus * turn
+        b_dot = -a * turn
+        l_dot = l_a * a_dot + l_b * side * b_dot
+        off_x += side * offset * nx
+        off_y += side * offset * ny
+        vel_x += side * (l_dot * nx - offset * turn * tx)  # d/dt (l n), n' = -turn w/|w|
+        vel_y += side * (l_dot * ny - offset * turn * ty)
+    if off_x == 0.0 and off_y == 0.0 and vel_x == 0.0 and vel_y == 0.0:
+        return d
+    return d._replace(x=d.x + off_x, y=d.y + off_y, vx=d.vx + vel_x, vy=d.vy + vel_y)
