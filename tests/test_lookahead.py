@@ -14,6 +14,7 @@ import json
 import math
 import subprocess
 import sys
+from collections.abc import Sequence
 from pathlib import Path
 
 import numpy as np
@@ -23,7 +24,12 @@ from usv_companion import assemble
 from usv_companion.control.barrier import TargetState
 from usv_companion.control.lookahead import detour, profile
 from usv_companion.control.robust import SafetyConfig
-from usv_companion.control.trajectory import LineTrajectory, PathBuilder, Trajectory
+from usv_companion.control.trajectory import (
+    LineTrajectory,
+    PathBuilder,
+    Trajectory,
+    TrajectoryPoint,
+)
 from usv_companion.mission import load_mission
 from usv_companion.offline import SimResult
 
@@ -194,3 +200,21 @@ def test_the_sim_flag_turns_it_on(tmp_path: Path) -> None:
     cmd += ["--json", "--no-plots", "--lookahead", "--out", str(tmp_path)]
     out = subprocess.run(cmd, capture_output=True, text=True, check=True)
     assert json.loads(out.stdout)["max_tracking_error_m"] <= 5.0
+
+
+def test_the_safety_layers_do_not_rely_on_the_detour(monkeypatch: pytest.MonkeyPatch) -> None:
+    """A look-ahead stage gone wrong, whose reference sits on the buoy's centre: the
+    filter, the guard and the backup layer still keep r_min (they see its command as any
+    other nominal command)."""
+
+    def into_the_buoy(
+        d: TrajectoryPoint, x: float, y: float, targets: Sequence[TargetState], *_: float
+    ) -> TrajectoryPoint:
+        return d._replace(x=targets[0].x, y=targets[0].y, vx=0.0, vy=0.0) if targets else d
+
+    monkeypatch.setattr("usv_companion.control.controller.detour", into_the_buoy)
+    m = load_mission(CONFIG / "case_a.yaml")
+    m = dataclasses.replace(m, safety=dataclasses.replace(m.safety, lookahead=True))
+    res = assemble.run_offline(m.with_sim(dataclasses.replace(m.sim, rate_hz=20.0)))
+    assert np.mean(res.series["nearest_distance"] < 6.0) > 0.5  # it held the boat at the buoy
+    assert res.min_distance >= R_MIN
