@@ -49,7 +49,7 @@ def test_off_by_default() -> None:
 # --- geometry -----------------------------------------------------------------------------
 
 
-@pytest.mark.parametrize("b", [-2.0, 0.0, 0.5, 0.707, 3.0, 5.0])
+@pytest.mark.parametrize("b", [-1.0, 0.0, 0.5, 0.707, 3.0, 5.0])
 @pytest.mark.parametrize("fillet", [2.0, 10.0, FILLET])
 def test_the_detour_keeps_its_circle_and_deviates_by_r_minus_b_at_most(
     b: float, fillet: float
@@ -85,6 +85,21 @@ def test_the_detour_is_c1_and_tangent_to_its_circle_where_it_meets_it(b: float) 
         num_b = profile(x, b + 1e-6, radius, fillet)[0] - profile(x, b - 1e-6, radius, fillet)[0]
         assert slope == pytest.approx(num_a / 2e-6, rel=1e-4, abs=1e-5)
         assert d_b == pytest.approx(num_b / 2e-6, rel=1e-4, abs=1e-5)
+
+
+@pytest.mark.parametrize("b", [-5.0, -2.0, -1.0001])
+def test_a_line_far_beyond_the_centre_is_detoured_as_if_half_a_fillet_beyond(b: float) -> None:
+    radius, fillet = 5.1, 2.0
+    for a in np.linspace(-20.0, 20.0, 4001):
+        assert profile(a, b, radius, fillet) == (*profile(a, -1.0, radius, fillet)[:2], 0.0)
+
+
+def test_a_plan_whose_relative_line_misses_the_circle_is_left_alone() -> None:
+    """Even with the boat far off its plan on the target's side."""
+    d = LineTrajectory(0.0, 0.0, 1.0, 0.0).sample(0.0)
+    tg = TargetState(3.0, 8.0, 0.0, 0.0, 5.0)
+    assert detour(d, 0.0, 30.0, [tg], 0.0, FILLET, 1.0) == d
+    assert detour(d, 0.0, 30.0, [tg._replace(y=4.0)], 0.0, FILLET, 1.0) != d
 
 
 def _curved() -> Trajectory:

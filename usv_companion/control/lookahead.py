@@ -49,9 +49,14 @@ def profile(a: float, b: float, radius: float, fillet: float) -> tuple[float, fl
     `radius`, the fillets of radius `fillet`.
 
     Fillet, circle, fillet; l = 0 outside |a| < a_1. C^1 in a: the fillet and the circle
-    meet on the line joining their centres, with the same tangent.
+    meet on the line joining their centres, with the same tangent. A line passing more
+    than half a fillet beyond the centre (b < -fillet / 2: the side is the boat's, not
+    the line's) is detoured as if it passed there (dl/db = 0): with b <= -fillet the
+    construction has no joint.
     """
-    b = max(b, -fillet)
+    held = b < -0.5 * fillet
+    if held:
+        b = -0.5 * fillet
     if b >= radius:
         return 0.0, 0.0, 0.0
     a1 = math.sqrt((radius - b) * (radius + b + 2.0 * fillet))
@@ -60,12 +65,12 @@ def profile(a: float, b: float, radius: float, fillet: float) -> tuple[float, fl
     joint = a1 * radius / (radius + fillet)
     if abs(a) <= joint:
         root = math.sqrt(radius * radius - a * a)
-        return root - b, -a / root, -1.0
+        return root - b, -a / root, 0.0 if held else -1.0
     side = 1.0 if a > 0 else -1.0
     u = a - side * a1
     root = math.sqrt(max(fillet * fillet - u * u, 1e-18))
     slope = u / root
-    return fillet - root, slope, slope * side * (b + fillet) / a1
+    return fillet - root, slope, 0.0 if held else slope * side * (b + fillet) / a1
 
 
 def detour(
@@ -96,10 +101,13 @@ def detour(
         nx, ny = -ty, tx
         qx, qy = d.x - tg.x, d.y - tg.y
         b_plus = qx * nx + qy * ny
+        radius = tg.radius + clearance
+        if abs(b_plus) >= radius:  # the line of relative motion misses the circle
+            continue
         score = b_plus + (x - d.x) * nx + (y - d.y) * ny - astern_bias_s * (tg.vx * nx + tg.vy * ny)
         side = 1.0 if score >= 0.0 else -1.0
         a = qx * tx + qy * ty
-        offset, l_a, l_b = profile(a, side * b_plus, tg.radius + clearance, fillet)
+        offset, l_a, l_b = profile(a, side * b_plus, radius, fillet)
         if offset == 0.0 and l_a == 0.0:
             continue
         turn = (nx * d.ax + ny * d.ay) / speed  # the rate at which w turns (rad/s)
