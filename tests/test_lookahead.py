@@ -21,6 +21,7 @@ import numpy as np
 import pytest
 
 from usv_companion import assemble
+from usv_companion.commands.campaign import load_spec
 from usv_companion.control.barrier import TargetState
 from usv_companion.control.lookahead import detour, profile
 from usv_companion.control.robust import SafetyConfig
@@ -208,6 +209,11 @@ def test_with_the_lookahead_the_boat_never_backs_out_nor_needs_the_backup(
     s = run[1].series
     assert np.min(s["u"]) > 0.5
     assert not np.any(s["backup"])
+
+
+def test_the_campaign_flag_turns_it_on() -> None:
+    assert load_spec(str(CONFIG / "campaign.yaml")).safety.lookahead is False
+    assert load_spec(str(CONFIG / "campaign.yaml"), lookahead=True).safety.lookahead is True
 
 
 def test_the_sim_flag_turns_it_on(tmp_path: Path) -> None:

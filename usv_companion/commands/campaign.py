@@ -35,14 +35,17 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--scheduler", metavar="ADDR",
                    help="run on this Dask scheduler, e.g. tcp://127.0.0.1:8786")  # fmt: skip
     p.add_argument("--safety", choices=("robust", "paper"), help="override safety.mode")
+    p.add_argument("--lookahead", action="store_true",
+                   help="safety.lookahead: true (docs/SAFETY.md, not yet the default)")  # fmt: skip
     p.add_argument("--out", metavar="DIR", help="output folder (default: runs/campaign-<time>)")
     p.add_argument("--json", action="store_true", help="print one JSON object")
     p.add_argument("--scenario", type=int, metavar="ID", help="rerun this scenario alone")
     p.add_argument("--no-plots", action="store_true", help="skip the figures")
 
 
-def load_spec(path: str, safety: str | None = None) -> CampaignSpec:
-    """Read a campaign spec; errors name the file and key like mission errors."""
+def load_spec(path: str, safety: str | None = None, lookahead: bool = False) -> CampaignSpec:
+    """Read a campaign spec; errors name the file and key like mission errors. `safety`
+    overrides safety.mode; `lookahead` sets safety.lookahead."""
     data = read_yaml(path)
     try:
         spec = load(CampaignSpec, data)
@@ -50,6 +53,8 @@ def load_spec(path: str, safety: str | None = None) -> CampaignSpec:
         raise MissionError(f"{path}: {e}") from None
     if safety is not None:
         spec = dataclasses.replace(spec, safety=dataclasses.replace(spec.safety, mode=safety))
+    if lookahead:
+        spec = dataclasses.replace(spec, safety=dataclasses.replace(spec.safety, lookahead=True))
     return spec
 
 
@@ -132,7 +137,7 @@ def rerun(spec: CampaignSpec, seed: int, index: int, out: Path, plots: bool) -> 
 
 
 def main(args: argparse.Namespace) -> int:
-    spec = load_spec(args.spec, args.safety)
+    spec = load_spec(args.spec, args.safety, args.lookahead)
     mode = spec.safety.mode
     out = (
         Path(args.out) if args.out else Path("runs") / f"campaign-{time.strftime('%Y%m%d-%H%M%S')}"
@@ -152,7 +157,8 @@ def main(args: argparse.Namespace) -> int:
     wall = time.perf_counter() - t0
     out.mkdir(parents=True, exist_ok=True)
     write_rows(out / "scenarios.csv", rows)
-    summary = {"campaign": spec.name, "safety": mode, "seed": args.seed, **aggregate(rows),
+    summary = {"campaign": spec.name, "safety": mode, "lookahead": spec.safety.lookahead,
+               "seed": args.seed, **aggregate(rows),
                "wall_time_s": round(wall, 2),
                "scenarios_per_minute": round(60.0 * len(rows) / max(wall, 1e-9), 1),
                "out_dir": str(out)}  # fmt: skip
