@@ -8,6 +8,8 @@ See docs/SAFETY.md for the reasoning. In short, on top of the paper's stages:
    the heading-unstable slow crawl;
 4. the DSC time constant no shorter than a few sample periods (noise gain);
 5. the dynamic-level guard of `guard.py` on (tau_x, tau_psi), on the guard circle.
+With `lookahead` (off by default), the tracking command before 3. follows the plan detoured
+round every predicted circle (`lookahead.py`); nothing after it changes.
 """
 
 from __future__ import annotations
