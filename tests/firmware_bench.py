@@ -28,6 +28,8 @@ from pymavlink import mavutil
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
 from sitl.firmware.process import BENCH_PARAMS, REPO_ROOT, FirmwareArgs, FirmwareProcess
+from sitl.firmware.serve import reserve_instance
+from usv_companion.harness.pilot import free_udp_port
 
 RC_SKID = REPO_ROOT / "config" / "ardupilot" / "rc_skid.param"
 GCS_SYSID = 255
@@ -40,9 +42,15 @@ MANUAL, HOLD = 0, 4
 SPEEDUP = 3.0
 
 
-def gcs_port(instance: int) -> int:
-    """The UDP port the firmware's SERIAL0 sends to for instance N (one port per instance)."""
-    return 14550 + 10 * instance
+def _reserve() -> tuple[int, Any]:
+    """A free firmware instance, held (`sitl.firmware.serve.reserve_instance`): 4 or 5,
+    else one from 7 up (6 is test_firmware_service's), so that two test runs at once (two
+    engineers, one machine) never share the ports of one; the UDP ports its serials send to
+    are free ones (`free_udp_port`), never a fixed port some other process may hold."""
+    try:
+        return reserve_instance(4, 6)
+    except OSError:
+        return reserve_instance(7, 40)
 
 
 @dataclass(frozen=True)
@@ -73,26 +81,28 @@ def override_values(channels: Mapping[int, int]) -> list[int]:
 
 
 class Bench:
-    """One firmware instance in `workdir`, and the ground station's side of SERIAL0."""
+    """One firmware instance, reserved for it, in `workdir`, and the ground station's
+    side of SERIAL0; with `companion`, SERIAL1 sends to UDP `companion_port` (free)."""
 
     def __init__(
         self,
         firmware: Path,
         workdir: Path,
-        instance: int,
         params: Mapping[str, float] | None = None,
         *,
         files: Sequence[Path] = (BENCH_PARAMS, RC_SKID),
-        companion_port: int | None = None,
+        companion: bool = False,
     ) -> None:
         workdir.mkdir(parents=True, exist_ok=True)
         extra = workdir / "test.param"
         extra.write_text("".join(f"{k} {v:g}\n" for k, v in (params or {}).items()))
-        serials = {0: f"udpclient:127.0.0.1:{gcs_port(instance)}"}
-        if companion_port is not None:
-            serials[1] = f"udpclient:127.0.0.1:{companion_port}"
+        instance, self._reserved = _reserve()
+        gcs_port, self.companion_port = free_udp_port(), free_udp_port()
+        serials = {0: f"udpclient:127.0.0.1:{gcs_port}"}
+        if companion:
+            serials[1] = f"udpclient:127.0.0.1:{self.companion_port}"
         self.conn = mavutil.mavlink_connection(
-            f"udpin:127.0.0.1:{gcs_port(instance)}",
+            f"udpin:127.0.0.1:{gcs_port}",
             source_system=GCS_SYSID, source_component=190, dialect="ardupilotmega",
         )  # fmt: skip
         args = FirmwareArgs(
@@ -252,6 +262,7 @@ class Bench:
     def stop(self) -> None:
         self.conn.close()
         self.process.stop()
+        self._reserved.close()
 
 
 def _companion(port: int, ch1: int, ch3: int) -> None:

@@ -37,7 +37,6 @@ from usv_companion.param_file import read_param_file
 
 pytestmark = pytest.mark.firmware
 
-INSTANCE = 5
 SHIPPED = read_param_file(RC_SKID)
 #: What every test starts from, on both sides: the shipped file, the receiver, no GCS
 #: failsafe, SERVO2 unassigned.
@@ -141,7 +140,7 @@ class BuiltIn:
 @pytest.fixture(scope="module")
 def firmware(ardurover: Path, tmp_path_factory: pytest.TempPathFactory) -> Iterator[Bench]:
     """One firmware for the module, booted and armed once (its gyros settle first)."""
-    bench = Bench(ardurover, tmp_path_factory.mktemp("conformance"), INSTANCE, {"SIM_RC_FAIL": 0})
+    bench = Bench(ardurover, tmp_path_factory.mktemp("conformance"), {"SIM_RC_FAIL": 0})
     try:
         bench.boot()
         bench.arm_in_manual()

@@ -8,7 +8,9 @@ RC_CHANNELS. `rc_skid.param` sets RC_OVERRIDE_TIME 1 s. Without a receiver (SIM_
 the boat arms only while overrides flow (the ground station sends neutral ones, as the
 service does for such a boat), the radio failsafe zeroes MANUAL's input and FS_ACTION 2
 holds the boat; with the simulated receiver (SIM_RC_FAIL 0) the override lapses to its
-sticks at trim and MANUAL stays.
+sticks at trim and MANUAL stays. The last test runs the service itself (`usv-companion run`,
+`output.rc_receiver: false`) on a boat without a receiver: its idle neutral overrides let
+the pilot arm, and killed, the radio failsafe holds the boat.
 """
 
 from __future__ import annotations
@@ -19,13 +21,12 @@ import sys
 from pathlib import Path
 
 import pytest
-from firmware_bench import HOLD, MANUAL, Bench, gcs_port
+from firmware_bench import HOLD, MANUAL, SPEEDUP, Bench
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
+from test_firmware_service import mission_file
 
 pytestmark = pytest.mark.firmware
 
-INSTANCE = 4
-COMPANION_PORT = gcs_port(INSTANCE) + 1
 TRIM = (1500, 1500)
 DRIVE = (1700, 1700)
 RC_OVERRIDE_TIME_S = 1.0  # rc_skid.param
@@ -39,11 +40,18 @@ def _driving(bench: Bench) -> subprocess.Popen:
     bench.arm_in_manual()
     companion = subprocess.Popen(
         [sys.executable, str(Path(__file__).with_name("firmware_bench.py")),
-         str(COMPANION_PORT), *map(str, DRIVE)],
+         str(bench.companion_port), *map(str, DRIVE)],
     )  # fmt: skip
-    bench.override(None)
-    assert bench.pump(lambda: bench.servos[-1].pair == DRIVE, 10.0)
-    bench.run_for(1.0)
+    try:  # the ground station's neutral overrides until the companion's come (its start
+        # can take seconds on a loaded machine), then the companion's alone
+        assert bench.pump(lambda: bench.servos[-1].pair == DRIVE, 120.0, 60.0)
+        bench.override(None)
+        bench.run_for(1.0)
+        assert bench.servos[-1].pair == DRIVE
+    except BaseException:
+        companion.kill()
+        companion.wait(5)
+        raise
     return companion
 
 
@@ -67,8 +75,7 @@ def _first_trim_after(bench: Bench, t0: float) -> float:
 def test_the_companion_killed_while_driving(
     ardurover: Path, tmp_path: Path, receiver: bool
 ) -> None:
-    bench = Bench(ardurover, tmp_path, INSTANCE, {"SIM_RC_FAIL": 0 if receiver else 1},
-                  companion_port=COMPANION_PORT)  # fmt: skip
+    bench = Bench(ardurover, tmp_path, {"SIM_RC_FAIL": 0 if receiver else 1}, companion=True)
     companion = None
     try:
         companion = _driving(bench)
@@ -98,8 +105,7 @@ def test_the_companion_killed_while_driving(
 def test_a_disarm_from_the_ground_station_gives_trim_at_once(
     ardurover: Path, tmp_path: Path
 ) -> None:
-    bench = Bench(ardurover, tmp_path, INSTANCE, {"SIM_RC_FAIL": 1},
-                  companion_port=COMPANION_PORT)  # fmt: skip
+    bench = Bench(ardurover, tmp_path, {"SIM_RC_FAIL": 1}, companion=True)
     companion = None
     try:
         companion = _driving(bench)
@@ -115,4 +121,39 @@ def test_a_disarm_from_the_ground_station_gives_trim_at_once(
         if companion is not None and companion.poll() is None:
             companion.kill()
             companion.wait(5)
+        bench.stop()
+
+
+def test_the_service_lets_a_boat_without_a_receiver_arm_and_its_death_holds_it(
+    ardurover: Path, tmp_path: Path
+) -> None:
+    bench = Bench(ardurover, tmp_path / "firmware", {"SIM_RC_FAIL": 1}, companion=True)
+    mission = mission_file(tmp_path, output={"rc_receiver": False})
+    service = subprocess.Popen(
+        [sys.executable, "-m", "usv_companion", "run", str(mission),
+         "--connect", f"udpin:127.0.0.1:{bench.companion_port}", "--out", str(tmp_path / "run"),
+         "--time-scale", f"{SPEEDUP:g}"],
+        stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
+    )  # fmt: skip
+    try:
+        bench.boot()
+        bench.arm_in_manual()  # refused ("Arm: Radio failsafe on") until the service's overrides
+        assert bench.pump(lambda: bench.rc is not None and bench.rc.chan3_raw == 1500, 5.0)
+        bench.run_for(2.0)
+        assert bench.armed and bench.mode == MANUAL and bench.servos[-1].pair == TRIM
+        assert "Arm: Radio failsafe on" in [text for _, text in bench.texts]  # before them
+        bench.drain()
+        killed_at = bench.t
+        service.send_signal(signal.SIGKILL)
+        service.wait(5)
+        assert bench.pump(lambda: bench.mode == HOLD, RC_OVERRIDE_TIME_S + 2.5)
+        hold_at = next(t for t, mode in bench.modes if t >= killed_at and mode == HOLD)
+        assert hold_at - killed_at <= 0.5 + 1.5 + 0.5  # 0.5 s, FS_TIMEOUT, the stream's slack
+        bench.run_for(0.5)  # the STATUSTEXT of that loop may come after its HEARTBEAT
+        assert "Radio Failsafe" in [text for t, text in bench.texts if t >= killed_at]
+        assert bench.servos[-1].pair == TRIM
+    finally:
+        if service.poll() is None:
+            service.kill()
+            service.wait(5)
         bench.stop()
