@@ -14,19 +14,21 @@ What is asserted is what the firmware reports on SERIAL0, the ground station's p
 SERVO_OUTPUT_RAW (its `time_usec` is the simulated clock), EKF_STATUS_REPORT, STATUSTEXT
 (the service's, component 191, carried by the firmware's routing), PARAM_VALUE. Every wait is
 bounded in simulated and in wall time, every process started here is stopped here, and no
-assertion is on a wall-clock time. Each test has UDP ports of its own (free ones).
+assertion is on a wall-clock time. Each test has UDP ports of its own (free ones) and a
+firmware instance held for it.
 """
 
 from __future__ import annotations
 
 import asyncio
+import contextlib
 import math
 import os
 import subprocess
 import sys
 import time
-from collections.abc import AsyncIterator, Callable
-from contextlib import asynccontextmanager
+from collections.abc import AsyncIterator, Callable, Iterator
+from contextlib import asynccontextmanager, contextmanager
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -36,6 +38,7 @@ import yaml
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
 from sitl.firmware.process import BENCH_PARAMS, REPO_ROOT, FirmwareArgs, FirmwareProcess
+from sitl.firmware.serve import reserve_instance
 from sitl.launch import start_sitl, stop_sitl
 from usv_companion import assemble
 from usv_companion.harness.pilot import free_udp_port, until_bound
@@ -45,8 +48,6 @@ from usv_companion.service import Service
 pytestmark = pytest.mark.firmware
 
 RC_SKID = REPO_ROOT / "config" / "ardupilot" / "rc_skid.param"
-#: The firmware's instance for the motorboat-skid tests (ports of its own: 5760 + 10·N).
-INSTANCE = 6
 GCS_SYSID = 255
 MANUAL = 0
 TRIM = (1500, 1500)
@@ -74,6 +75,31 @@ def mission_file(tmp: Path, **over: Any) -> Path:
     return path
 
 
+@contextmanager
+def motorboat(
+    ardurover: Path, workdir: Path, files: tuple[Path, ...], gcs: int, companion: int
+) -> Iterator[FirmwareProcess]:
+    """The firmware's motorboat-skid, SERIAL0 and SERIAL1 sending to these UDP ports (given
+    SERIAL0, it does not wait for a TCP client there), on an instance held for it
+    (`reserve_instance`: 6, else one from 40 up, so that two test runs at once, or
+    test_firmware_failsafes' benches and `sitl --firmware`'s bridges, never share the TCP
+    ports of one: 5760 + 10·N + n)."""
+    try:
+        instance, held = reserve_instance(6, 7)
+    except OSError:
+        instance, held = reserve_instance(40, 60)
+    args = FirmwareArgs(
+        ardurover, model="motorboat-skid", home=(*ORIGIN, 0.0, 0.0), defaults=files,
+        serials={0: f"udpclient:127.0.0.1:{gcs}", 1: f"udpclient:127.0.0.1:{companion}"},
+        instance=instance,
+    )  # fmt: skip
+    try:
+        with FirmwareProcess(args, workdir) as firmware:
+            yield firmware
+    finally:
+        held.close()
+
+
 def preflight(mission: Path, port: int, timeout_s: float) -> subprocess.CompletedProcess[str]:
     """`usv-companion preflight` listening for the firmware's SERIAL1 on `port`."""
     argv = [sys.executable, "-m", "usv_companion", "preflight", str(mission),
@@ -89,15 +115,8 @@ def preflight(mission: Path, port: int, timeout_s: float) -> subprocess.Complete
 def test_preflight_on_the_firmware(
     ardurover: Path, tmp_path: Path, files: tuple[Path, ...], code: int, named: str | None
 ) -> None:
-    port, gcs = free_udp_port(), free_udp_port()
-    # SERIAL0 given (to a port nobody reads): by default the firmware waits for a TCP client
-    # there before it starts
-    args = FirmwareArgs(
-        ardurover, model="motorboat-skid", home=(*ORIGIN, 0.0, 0.0), defaults=files,
-        serials={0: f"udpclient:127.0.0.1:{gcs}", 1: f"udpclient:127.0.0.1:{port}"},
-        instance=INSTANCE,
-    )  # fmt: skip
-    with FirmwareProcess(args, tmp_path / "firmware"):
+    port, gcs = free_udp_port(), free_udp_port()  # (SERIAL0: nobody reads it)
+    with motorboat(ardurover, tmp_path / "firmware", files, gcs, port):
         done = preflight(mission_file(tmp_path), port, 40.0)
     assert done.returncode == code, done.stdout + done.stderr
     table = done.stdout
@@ -355,7 +374,7 @@ def test_a_parameter_set_from_mavproxy_on_serial0_reaches_component_191(
         stop = asyncio.Event()
         running = asyncio.create_task(service.run(stop))
         mavproxy: MavProxy | None = None
-        firmware: FirmwareProcess | None = None
+        firmware = contextlib.ExitStack()
         try:
             await until_bound(service, running)
             proc = await asyncio.create_subprocess_exec(
@@ -369,13 +388,9 @@ def test_a_parameter_set_from_mavproxy_on_serial0_reaches_component_191(
             )  # fmt: skip
             mavproxy = MavProxy(proc)
             await mavproxy.expect(r"Waiting for heartbeat")  # its port is bound
-            args = FirmwareArgs(
-                ardurover, model="motorboat-skid", home=(*ORIGIN, 0.0, 0.0),
-                defaults=(BENCH_PARAMS,), instance=INSTANCE,
-                serials={0: f"udpclient:127.0.0.1:{gcs_port}",
-                         1: f"udpclient:127.0.0.1:{service_port}"},
-            )  # fmt: skip
-            firmware = FirmwareProcess(args, tmp_path / "firmware")
+            firmware.enter_context(
+                motorboat(ardurover, tmp_path / "firmware", (BENCH_PARAMS,), gcs_port, service_port)
+            )
             session = service.session
             fp = session.settings.fields
             assert fp is not None
@@ -402,7 +417,6 @@ def test_a_parameter_set_from_mavproxy_on_serial0_reaches_component_191(
                 await mavproxy.stop()
             stop.set()
             await asyncio.wait_for(running, 30.0)
-            if firmware is not None:
-                firmware.stop()
+            firmware.close()
 
     asyncio.run(body())
