@@ -95,7 +95,7 @@ def test_ais_is_asked_for_and_used(tmp_path: Path) -> None:
     sent = [s.msg for s in h.log if s.direction == FROM_SERVICE]
     asked = [m for m in sent if m.get_type() == "COMMAND_LONG"
              and m.command == mavlink.MAV_CMD_SET_MESSAGE_INTERVAL and m.param1 == 301]  # fmt: skip
-    assert asked and asked[0].param2 == 1e6
+    assert asked and asked[0].param2 == 1e5  # 10 Hz: autopilot_link.AIS_STREAM
     got = [s.msg for s in h.log if s.direction == TO_SERVICE and s.msg.get_type() == "AIS_VESSEL"]
     assert len(got) >= 30  # one a second (the ship reports every second here)
     assert h.session.link.ais_velocity_unit_mps == pytest.approx(1852.0 / 36000.0)  # 4.5
