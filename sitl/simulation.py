@@ -9,10 +9,12 @@ The autopilot is a stock Rover (`sitl.autopilot`) booted with Rover's defaults, 
 parameters given (a parameter file, `sitl.params`). Its AIS receiver hears each target with
 an mmsi every `sitl.ais_interval_s` and keeps AP_AIS's vessel list (`sitl.rover.ais`);
 AIS_VESSEL goes out only when asked for. Until `sitl.ekf_startup_s` after each boot,
-GLOBAL_POSITION_INT says lat = lon = 0, as Rover's does before its EKF has an origin.
+GLOBAL_POSITION_INT says lat = lon = 0, as Rover's does before its EKF has an origin, and
+EKF_STATUS_REPORT has no absolute position (EKF3's flags 0x00a7, then 0x033f).
 
 The plant (`sitl.plant.Plant`) is driven by SERVO1 / SERVO3 PWM; the row logs the thrust
-that was applied over the step.
+that was applied over the step. The boat and the targets wait at their start until the
+thrusters first move while armed (`Plant.scenario_time`).
 """
 
 from __future__ import annotations
