@@ -435,8 +435,9 @@ SHIP_FLAGS = 6231
 
 def test_ais_vessel_fields_4_7():
     f = ais.ais_vessel_fields(SHIP, now=105.5, firmware="4.7")
-    # lat 51.5 deg = 30 900 000 (1/10000 min) x 1e7/600000 = 515 000 000 degE7
-    assert (f["lat"], f["lon"]) == (515000000, -1000000)
+    # lat 51.5 deg = 30 900 000 (1/10000 min) x 16.666666030883789 (the float scale the
+    # firmware uses, tests/test_conformance_ais.py) = 514 999 980.3 -> 514 999 980 degE7
+    assert (f["lat"], f["lon"]) == (514999980, -999999)
     assert (f["COG"], f["heading"]) == (23450, 23500)  # 234.5 deg, 235 deg in cdeg
     # 12.3 kn x 0.5144445 (1/1.94384449f) x 100 = 632.77 -> 632 cm/s
     assert f["velocity"] == 632

@@ -220,10 +220,10 @@ class Bridge:
                 cog = nmea.course_deg(r.vn, r.ve)
                 report = nmea.Report(v.mmsi, lat, lon, sog, cog, cog, v.sigma_m < 10.0,
                                      int(tt) % 60)  # fmt: skip
-                self._ais(nmea.position_sentences(report, v.ais_class))
-                v.next_position_s = t + nmea.report_interval_s(v.ais_class, sog)
-            if v.mmsi is not None and v.ais_class == "A" and t >= v.next_static_s:
-                self._ais(nmea.static_sentences(v.mmsi, v.name, 5, 5, 2, 2))
+                if self._ais(nmea.position_sentences(report, v.ais_class)):
+                    v.next_position_s = t + nmea.report_interval_s(v.ais_class, sog)
+            static = v.mmsi is not None and v.ais_class == "A" and t >= v.next_static_s
+            if static and self._ais(nmea.static_sentences(v.mmsi, v.name, 5, 5, 2, 2)):
                 v.next_static_s = t + nmea.STATIC_INTERVAL_S
         if t >= self.next_radar and self.monitor_peer is not None:
             self.next_radar = t + self.mission.sitl.radar_interval_s
@@ -240,20 +240,23 @@ class Bridge:
         return tm.TargetReport(v.name, v.mmsi, v.track_id, p.x + noise[0], p.y + noise[1],
                                p.vx, p.vy, v.sigma_m)  # type: ignore[attr-defined]  # fmt: skip
 
-    def _ais(self, sentences: list[str]) -> None:
-        """Write sentences into the AIS receiver's serial port (lost while it is not up yet,
-        as a receiver that is not yet powered hears nothing)."""
+    def _ais(self, sentences: list[str]) -> bool:
+        """Write sentences into the AIS receiver's serial port; False while it is not up
+        yet (the firmware opens it a moment after boot): the report is then sent again at
+        the next frame, as the receiver would hear the vessel's next transmission."""
         if self.ais_sock is None:
             try:
                 self.ais_sock = socket.create_connection(("127.0.0.1", self.ais_port), 0.2)
             except OSError:
-                return
+                return False
         try:
             self.ais_sock.sendall("".join(s + "\r\n" for s in sentences).encode("ascii"))
-            self.ais_sent += len(sentences)
         except OSError:
             self.ais_sock.close()
             self.ais_sock = None
+            return False
+        self.ais_sent += len(sentences)
+        return True
 
     def close(self) -> int | None:
         code = self.process.stop()

@@ -73,10 +73,15 @@ class AisVessel:
 
 
 def _scale_lat_lon(raw: int, firmware: str) -> int:
-    """1/10000 min -> degE7: 4.5 float constant, 4.7 ``AP_AIS::scale_lat_lon`` (double)."""
+    """1/10000 min -> degE7: 4.5 float constant, 4.7 ``AP_AIS::scale_lat_lon``.
+
+    4.7: the product is taken in double but its scale, (1/600000) * 1e7, is a float
+    (16.666666030883789, ArduPilot builds with -fsingle-precision-constant): measured on the
+    firmware (tests/test_conformance_ais.py), raw 30216755 gives 503612564 (50.36 deg N: the
+    exact scale gives 503612583, 0.21 m further north) and -2484506 gives -41408431."""
     if firmware == "4.5":
         return int(raw * (f32(1.0 / 600000.0) * 1e7))
-    ret = raw * ((1.0 / 600000.0) * 1e7)
+    ret = raw * float(f32(f32(1.0 / 600000.0) * f32(1e7)))
     return 0x7FFFFFFF if not -(2**31) <= ret <= 2**31 - 1 else int(ret)
 
 
