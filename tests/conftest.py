@@ -38,6 +38,19 @@ class CliResult:
     err: str
 
 
+def write_mission(tmp: Path, data: dict[str, Any], over: dict[str, Any]) -> Path:
+    """`tmp/mission.yaml` of `data` with `over` merged in, one level deep (a mapping
+    updates the section, anything else replaces it)."""
+    import yaml
+
+    data = dict(data)
+    for key, value in over.items():
+        data[key] = {**data[key], **value} if isinstance(data.get(key), dict) else value
+    path = tmp / "mission.yaml"
+    path.write_text(yaml.safe_dump(data))
+    return path
+
+
 @pytest.fixture(scope="session")
 def repo_root() -> Path:
     """The repository's root folder (config/, README.md)."""

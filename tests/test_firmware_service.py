@@ -23,7 +23,6 @@ from __future__ import annotations
 import asyncio
 import contextlib
 import math
-import os
 import subprocess
 import sys
 import time
@@ -34,7 +33,7 @@ from pathlib import Path
 from typing import Any
 
 import pytest
-import yaml
+from conftest import write_mission
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
 from sitl.firmware.process import BENCH_PARAMS, REPO_ROOT, FirmwareArgs, FirmwareProcess
@@ -68,11 +67,7 @@ def mission_file(tmp: Path, **over: Any) -> Path:
         "sim": {"rate_hz": 20.0, "duration_s": 600.0},
         "sitl": {"firmware": "4.7"},
     }
-    for key, value in over.items():
-        data[key] = {**data[key], **value} if isinstance(data.get(key), dict) else value
-    path = tmp / "mission.yaml"
-    path.write_text(yaml.safe_dump(data))
-    return path
+    return write_mission(tmp, data, over)
 
 
 @contextmanager
@@ -361,7 +356,7 @@ def test_a_parameter_set_from_mavproxy_on_serial0_reaches_component_191(
     SERIAL1 of a factory-fresh board (its preflight fails: the parameters are served
     anyway). No physics matters: the firmware's motorboat-skid."""
     pytest.importorskip("MAVProxy")
-    from test_params_mavproxy import MAVPROXY, MavProxy
+    from test_params_mavproxy import MavProxy
 
     async def body() -> None:
         mission = mission_file(tmp_path)
@@ -377,16 +372,7 @@ def test_a_parameter_set_from_mavproxy_on_serial0_reaches_component_191(
         firmware = contextlib.ExitStack()
         try:
             await until_bound(service, running)
-            proc = await asyncio.create_subprocess_exec(
-                sys.executable, str(MAVPROXY), f"--master=udpin:127.0.0.1:{gcs_port}",
-                "--target-system=1", "--target-component=191", f"--source-system={GCS_SYSID}",
-                "--default-modules=param", "--no-state", "--streamrate=-1",
-                "--cmd=set param_ftp 0",
-                stdin=asyncio.subprocess.PIPE, stdout=asyncio.subprocess.PIPE,
-                stderr=asyncio.subprocess.STDOUT, cwd=tmp_path,
-                env={**os.environ, "PYTHONUNBUFFERED": "1"},
-            )  # fmt: skip
-            mavproxy = MavProxy(proc)
+            mavproxy = await MavProxy.start(gcs_port, tmp_path, GCS_SYSID)
             await mavproxy.expect(r"Waiting for heartbeat")  # its port is bound
             firmware.enter_context(
                 motorboat(ardurover, tmp_path / "firmware", (BENCH_PARAMS,), gcs_port, service_port)

@@ -98,6 +98,21 @@ class MavProxy:
         self.out = ""
         self.reader = asyncio.create_task(self._read())
 
+    @classmethod
+    async def start(cls, gcs_port: int, cwd: Path, sysid: int = 255) -> MavProxy:
+        """MAVProxy listening on udp GCS_PORT as ground station `sysid`, talking to the
+        service (component 191), its param module only, no streams asked for."""
+        proc = await asyncio.create_subprocess_exec(
+            sys.executable, str(MAVPROXY), f"--master=udpin:127.0.0.1:{gcs_port}",
+            "--target-system=1", "--target-component=191", f"--source-system={sysid}",
+            "--default-modules=param", "--no-state", "--streamrate=-1",
+            "--cmd=set param_ftp 0",
+            stdin=asyncio.subprocess.PIPE, stdout=asyncio.subprocess.PIPE,
+            stderr=asyncio.subprocess.STDOUT, cwd=cwd,
+            env={**os.environ, "PYTHONUNBUFFERED": "1"},
+        )  # fmt: skip
+        return cls(proc)
+
     async def _read(self) -> None:
         assert self.proc.stdout is not None
         while chunk := await self.proc.stdout.read(4096):
@@ -187,16 +202,7 @@ async def rig(tmp_path: Path) -> AsyncIterator[Rig]:
     r: Rig | None = None
     sitl = None
     try:
-        proc = await asyncio.create_subprocess_exec(
-            sys.executable, str(MAVPROXY), f"--master=udpin:127.0.0.1:{gcs_port}",
-            "--target-system=1", "--target-component=191", "--source-system=255",
-            "--default-modules=param", "--no-state", "--streamrate=-1",
-            "--cmd=set param_ftp 0",
-            stdin=asyncio.subprocess.PIPE, stdout=asyncio.subprocess.PIPE,
-            stderr=asyncio.subprocess.STDOUT, cwd=tmp_path,
-            env={**os.environ, "PYTHONUNBUFFERED": "1"},
-        )  # fmt: skip
-        r = Rig(mission_path, router, MavProxy(proc), service_port)
+        r = Rig(mission_path, router, await MavProxy.start(gcs_port, tmp_path), service_port)
         await r.start_service()
         await r.mavproxy.expect(r"Waiting for heartbeat")  # its port is bound
         # every local port is bound before the SITL takes ephemeral ones

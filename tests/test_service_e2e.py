@@ -18,7 +18,7 @@ from typing import Any
 
 import numpy as np
 import pytest
-import yaml
+from conftest import write_mission
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
 from sitl.groundtruth import load_ground_truth
@@ -49,11 +49,7 @@ def mission_file(tmp: Path, **over: Any) -> Path:
         # stall that long; the timeout tests read the value from the mission
         "failsafe": {"state_timeout_s": 1.5},
     }
-    for key, value in over.items():
-        data[key] = {**data[key], **value} if isinstance(data.get(key), dict) else value
-    path = tmp / "mission.yaml"
-    path.write_text(yaml.safe_dump(data))
-    return path
+    return write_mission(tmp, data, over)
 
 
 @dataclass
