@@ -34,6 +34,7 @@ from pathlib import Path
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
 from usv_companion import assemble
+from usv_companion.control.trajectory import TrajectoryPoint
 from usv_companion.geo import ned_to_geodetic
 from usv_companion.mavlink import protocol
 from usv_companion.mission import Mission
@@ -203,7 +204,7 @@ class Bridge:
                     self.armed = float(bool(msg.base_mode & mavlink.MAV_MODE_FLAG_SAFETY_ARMED))
                     self.mode = float(msg.custom_mode)
 
-    def _sensors(self, t: float, positions: list) -> None:
+    def _sensors(self, t: float, positions: list[TrajectoryPoint]) -> None:
         """The AIS transmissions and radar sweeps due at physics time t. When the scenario
         starts every vessel transmits at once and its slots count from then, so each run
         meets the encounter with reports of the same ages."""
@@ -232,13 +233,12 @@ class Bridge:
                     msg = tm.radar_track(self._measured(v, p), t, self.origin)
                     self.monitor.sendto(msg.pack(self.wire), self.monitor_peer)
 
-    def _measured(self, v: _Vessel, p: object) -> tm.TargetReport:
+    def _measured(self, v: _Vessel, p: TrajectoryPoint) -> tm.TargetReport:
         """A target as its sensor sees it: its position with the declared accuracy's noise."""
-        noise = (self.rng.gauss(0.0, v.sigma_m), self.rng.gauss(0.0, v.sigma_m))
-        if not v.sigma_m:
-            noise = (0.0, 0.0)
-        return tm.TargetReport(v.name, v.mmsi, v.track_id, p.x + noise[0], p.y + noise[1],
-                               p.vx, p.vy, v.sigma_m)  # type: ignore[attr-defined]  # fmt: skip
+        dx = self.rng.gauss(0.0, v.sigma_m) if v.sigma_m else 0.0
+        dy = self.rng.gauss(0.0, v.sigma_m) if v.sigma_m else 0.0
+        return tm.TargetReport(v.name, v.mmsi, v.track_id, p.x + dx, p.y + dy, p.vx, p.vy,
+                               v.sigma_m)  # fmt: skip
 
     def _ais(self, sentences: list[str]) -> bool:
         """Write sentences into the AIS receiver's serial port; False while it is not up
