@@ -238,13 +238,20 @@ def decode(msg: Any, firmware: str, t: float = 200.0) -> Report | Rejected:
     return ais_report(msg, t, ORIGIN, Limits(), UNITS[firmware])
 
 
+def north_m(firmware: str) -> float:
+    """Where the service finds the vessel 120 m north of the origin: Rover 4.7 scales AIS
+    positions by a float constant (tests/test_conformance_ais.py), 3.8e-8 of the latitude
+    short of it: 1.9e-6 deg, 0.21 m south at 50 deg N (not compensated by the service)."""
+    return 120.0 - (0.21 if firmware == "4.7" else 0.0)
+
+
 @pytest.mark.parametrize("firmware", ["4.5", "4.7"])
 def test_a_moving_vessel_from_both_firmwares(firmware: str) -> None:
     msg = from_rover(vessel(), firmware)
     r = decode(msg, firmware)
     assert isinstance(r, Report) and r.velocity_known
     assert (r.ident, r.t_obs) == (235000001, 195.0)  # tslc 5 s
-    assert (r.x, r.y) == pytest.approx((120.0, -40.0), abs=0.1)
+    assert (r.x, r.y) == pytest.approx((north_m(firmware), -40.0), abs=0.1)
     # 12.3 kn due east (COG 90 deg)
     assert (r.vx, r.vy) == pytest.approx((0.0, 12.3 * KNOT), abs=0.01)
     a = parse_ais_vessel(msg, UNITS[firmware])
@@ -262,7 +269,8 @@ def test_unavailable_course_speed_and_heading(firmware: str) -> None:
     # not: zero velocity, sigma growing at the speed
     r = decode(from_rover(vessel(cog=3600, sog=50), firmware), firmware)
     assert isinstance(r, Report) and not r.velocity_known
-    assert (r.vx, r.vy) == (0.0, 0.0) and (r.x, r.y) == pytest.approx((120.0, -40.0), abs=0.1)
+    assert (r.vx, r.vy) == (0.0, 0.0)
+    assert (r.x, r.y) == pytest.approx((north_m(firmware), -40.0), abs=0.1)
     assert r.speed_sigma_mps == pytest.approx(5.0 * KNOT, abs=0.01)
     # no speed: zero velocity, the unknown-speed sigma
     r = decode(from_rover(vessel(sog=1023), firmware), firmware)
