@@ -50,9 +50,8 @@ def test_the_paper_case_keeps_r_min_on_the_firmware(
     # Case B's vessel is known only from AIS position reports 10 s apart (M.1371, class A at
     # 2 kn), the last one about 5 s old at the closest approach, and the service keeps 3 sigma
     # of its growing uncertainty beyond r_min (tracking.speed_sigma_mps 0.02 m/s: 0.3 m then).
-    # Measured 5.60 and 5.67 m (sim 5.16 m, the built-in SITL's 3 s reports 5.30 m), so B is
-    # held to r_min + 0.8 m, not the 0.5 m issue 24 asks (README: the error budget).
-    upper = 5.5 if case == "case_a" else 5.8
+    # Measured 5.42 and 5.43 m (sim 5.16 m, the built-in SITL's 3 s reports 5.30 m).
+    upper = 5.5
     assert 5.0 <= d.min() <= upper, f"min distance {d.min():.3f} m"
     if case == "case_b":
         log = mavutil.mavlink_connection(str(tmp_path / "service" / "mavlink.tlog"))

@@ -22,6 +22,7 @@ from usv_companion.mavlink.output import OutputConfig, OutputEncoder, rc_overrid
 from usv_companion.mavlink.protocol import (
     AIS_VELOCITY_CM_S,
     AIS_VELOCITY_DECIKNOT,
+    ais_position_scale,
     ais_velocity_unit_mps,
     firmware_version,
     parse_ais_vessel,
@@ -234,15 +235,26 @@ UNITS = {"4.5": ais_velocity_unit_mps(version(4, 5, 7)),
          "4.7": ais_velocity_unit_mps(version(4, 7, 0, 0))}  # fmt: skip
 
 
+SCALES = {"4.5": ais_position_scale(version(4, 5, 7)),
+          "4.7": ais_position_scale(version(4, 7, 0, 0))}  # fmt: skip
+
+
 def decode(msg: Any, firmware: str, t: float = 200.0) -> Report | Rejected:
-    return ais_report(msg, t, ORIGIN, Limits(), UNITS[firmware])
+    return ais_report(msg, t, ORIGIN, Limits(), UNITS[firmware], position_scale=SCALES[firmware])
 
 
-def north_m(firmware: str) -> float:
-    """Where the service finds the vessel 120 m north of the origin: Rover 4.7 scales AIS
-    positions by a float constant (tests/test_conformance_ais.py), 3.8e-8 of the latitude
-    short of it: 1.9e-6 deg, 0.21 m south at 50 deg N (not compensated by the service)."""
-    return 120.0 - (0.21 if firmware == "4.7" else 0.0)
+def test_rover_4_7s_ais_position_scale_is_undone() -> None:
+    """Rover 4.7 scales 1/10000 min to degE7 by a float constant: measured on the firmware
+    (tests/test_conformance_ais.py), raw 30216755 (50.3612583 deg) came as 503612564 and
+    -2484506 (-4.1408433 deg) as -41408431."""
+    assert SCALES["4.5"] == 1.0
+    # to within the one degE7 (1 cm) its truncation to an integer loses
+    assert 503612564 * SCALES["4.7"] == pytest.approx(30216755 * 1e7 / 600000, abs=1.0)
+    assert -41408431 * SCALES["4.7"] == pytest.approx(-2484506 * 1e7 / 600000, abs=1.0)
+    # without it the vessel is 0.21 m south at 50 deg N: more than the 0.1 m asserted below
+    msg = from_rover(vessel(), "4.7")
+    raw = ais_report(msg, 200.0, ORIGIN, Limits(), UNITS["4.7"])
+    assert isinstance(raw, Report) and raw.x == pytest.approx(120.0 - 0.21, abs=0.1)
 
 
 @pytest.mark.parametrize("firmware", ["4.5", "4.7"])
@@ -251,7 +263,7 @@ def test_a_moving_vessel_from_both_firmwares(firmware: str) -> None:
     r = decode(msg, firmware)
     assert isinstance(r, Report) and r.velocity_known
     assert (r.ident, r.t_obs) == (235000001, 195.0)  # tslc 5 s
-    assert (r.x, r.y) == pytest.approx((north_m(firmware), -40.0), abs=0.1)
+    assert (r.x, r.y) == pytest.approx((120.0, -40.0), abs=0.1)
     # 12.3 kn due east (COG 90 deg)
     assert (r.vx, r.vy) == pytest.approx((0.0, 12.3 * KNOT), abs=0.01)
     a = parse_ais_vessel(msg, UNITS[firmware])
@@ -270,7 +282,7 @@ def test_unavailable_course_speed_and_heading(firmware: str) -> None:
     r = decode(from_rover(vessel(cog=3600, sog=50), firmware), firmware)
     assert isinstance(r, Report) and not r.velocity_known
     assert (r.vx, r.vy) == (0.0, 0.0)
-    assert (r.x, r.y) == pytest.approx((north_m(firmware), -40.0), abs=0.1)
+    assert (r.x, r.y) == pytest.approx((120.0, -40.0), abs=0.1)
     assert r.speed_sigma_mps == pytest.approx(5.0 * KNOT, abs=0.01)
     # no speed: zero velocity, the unknown-speed sigma
     r = decode(from_rover(vessel(sog=1023), firmware), firmware)

@@ -242,11 +242,13 @@ def ais_report(
     velocity_unit_mps: float = AIS_VELOCITY_CM_S,
     unknown_speed_sigma_mps: float = UNKNOWN_SPEED_SIGMA_MPS,
     low_accuracy_sigma_m: float = 0.0,
+    position_scale: float = 1.0,
 ) -> Report | Rejected:
     """An AIS_VESSEL received at t as a report observed at t - tslc.
 
     `velocity_unit_mps`: the unit of `velocity` (0.01, cm/s, as MAVLink defines it and
-    ArduPilot 4.7 sends it; 0.1 knot from ArduPilot 4.5: `protocol.ais_velocity_unit_mps`).
+    ArduPilot 4.7 sends it; 0.1 knot from ArduPilot 4.5: `protocol.ais_velocity_unit_mps`);
+    `position_scale` undoes the autopilot's position scale (`protocol.ais_position_scale`).
 
     Flags. The velocity is known only when both AIS_FLAGS_VALID_COG and
     AIS_FLAGS_VALID_VELOCITY are set, or when the speed is valid and zero (a moored vessel
@@ -259,7 +261,7 @@ def ais_report(
     A valid-flagged COG outside [0, 36000) cdeg, a position out of range or exactly (0, 0)
     are rejected.
     """
-    a = parse_ais_vessel(msg, velocity_unit_mps)
+    a = parse_ais_vessel(msg, velocity_unit_mps, position_scale)
     if (msg.lat == 0 and msg.lon == 0) or not _valid_latlon(a.lat_deg, a.lon_deg):
         return Rejected("AIS position out of range")
     if a.cog_rad is not None and not 0 <= msg.COG < 36000:

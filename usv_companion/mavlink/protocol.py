@@ -64,6 +64,18 @@ AIS_HIGH_VELOCITY_MPS = 102.2 * 1852.0 / 3600.0
 AIS_VELOCITY_CM_S_SINCE = (4, 7)
 
 
+def _f32(x: float) -> float:
+    """x rounded to single precision."""
+    return struct.unpack("f", struct.pack("f", x))[0]
+
+
+#: What AIS_VESSEL's lat and lon are multiplied by to undo Rover 4.7's scale: AP_AIS turns
+#: 1/10000 min into degE7 with (1/600000) * 1e7 rounded to a float, 16.666666030883789, so
+#: every position is 3.8e-8 of itself short (0.21 m towards the equator at 50 deg N;
+#: measured on the firmware, tests/test_conformance_ais.py). 1 before 4.7 (not measured).
+AIS_POSITION_SCALE_47 = (1e7 / 600000.0) / _f32(_f32(1.0 / 600000.0) * _f32(1e7))
+
+
 def f32(x: float) -> float:
     """x rounded to IEEE single precision, as a C `float` (and MAVLink's float fields) hold it;
     beyond the float range it is +-inf."""
@@ -160,20 +172,32 @@ def ais_vessel_fields(
     }
 
 
-def parse_ais_vessel(msg: Any, velocity_unit_mps: float = AIS_VELOCITY_CM_S) -> AisReport:
+def ais_position_scale(flight_sw_version: int | None) -> float:
+    """What an ArduPilot of this version's AIS_VESSEL positions are multiplied by to be the
+    vessel's: `AIS_POSITION_SCALE_47` from 4.7 on, else 1."""
+    if not flight_sw_version:
+        return 1.0
+    major, minor, _, _ = firmware_version(flight_sw_version)
+    return AIS_POSITION_SCALE_47 if (major, minor) >= (4, 7) else 1.0
+
+
+def parse_ais_vessel(
+    msg: Any, velocity_unit_mps: float = AIS_VELOCITY_CM_S, position_scale: float = 1.0
+) -> AisReport:
     """An AIS_VESSEL message in SI units (no range checks: see `decode.ais_report`).
 
     COG and speed are None unless `flags` marks them valid; `velocity_unit_mps` is the unit
-    of `velocity` (`ais_velocity_unit_mps` of the autopilot's version). A heading of 36000 or
-    more is unknown (None).
+    of `velocity` (`ais_velocity_unit_mps` of the autopilot's version), `position_scale`
+    undoes its position scale (`ais_position_scale`). A heading of 36000 or more is unknown
+    (None).
     """
     flags = int(msg.flags)
     cog_valid = bool(flags & mavlink.AIS_FLAGS_VALID_COG)
     sog_valid = bool(flags & mavlink.AIS_FLAGS_VALID_VELOCITY)
     return AisReport(
         mmsi=int(msg.MMSI),
-        lat_deg=msg.lat * 1e-7,
-        lon_deg=msg.lon * 1e-7,
+        lat_deg=msg.lat * 1e-7 * position_scale,
+        lon_deg=msg.lon * 1e-7 * position_scale,
         cog_rad=math.radians(msg.COG / 100.0) if cog_valid else None,
         sog_mps=msg.velocity * velocity_unit_mps if sog_valid else None,
         heading_rad=None

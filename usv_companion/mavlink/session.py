@@ -110,7 +110,12 @@ from usv_companion.mavlink.params import (
     read,
 )
 from usv_companion.mavlink.preflight import Preflight, PreflightSettings
-from usv_companion.mavlink.protocol import AIS_VELOCITY_CM_S, ROVER_MODE_NAMES, ROVER_MODES
+from usv_companion.mavlink.protocol import (
+    AIS_VELOCITY_CM_S,
+    ROVER_MODE_NAMES,
+    ROVER_MODES,
+    ais_position_scale,
+)
 from usv_companion.mavlink.target_feed import AIS_UNIT_UNKNOWN, TargetFeed
 from usv_companion.targets import Interest, PlannedTarget, TargetTable, TrackingRule
 
@@ -294,6 +299,7 @@ class Session:
         if kind == "AUTOPILOT_VERSION":
             events = self.link.autopilot_version(msg)
             self.feed.velocity_unit_mps = self.link.ais_velocity_unit_mps
+            self.feed.position_scale = ais_position_scale(self.link.flight_sw_version)
             return events
         if kind == "PARAM_VALUE":
             return self._preflight_events(self.preflight.receive(msg))

@@ -68,6 +68,8 @@ class TargetFeed:
         #: Unit of AIS_VESSEL.velocity (m/s); the session may set it once it knows the
         #: autopilot's version (`protocol.ais_velocity_unit_mps`).
         self.velocity_unit_mps = velocity_unit_mps
+        #: what AIS_VESSEL positions are multiplied by (`protocol.ais_position_scale`).
+        self.position_scale = 1.0
         #: sigma_0 (m) of an AIS report without AIS_FLAGS_POSITION_ACCURACY (0: none).
         self.low_accuracy_sigma_m = low_accuracy_sigma_m
         self._radar_clocks: dict[tuple[int, int], SenderClock] = {}
@@ -99,6 +101,7 @@ class TargetFeed:
             ais_report(
                 msg, now, self.origin, self.limits, self.velocity_unit_mps,
                 self.table.rule.unknown_speed_sigma_mps, self.low_accuracy_sigma_m,
+                self.position_scale,
             )
         )  # fmt: skip
 
