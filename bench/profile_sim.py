@@ -17,7 +17,7 @@ import time
 from pathlib import Path
 
 from usv_companion.assemble import run_offline
-from usv_companion.mission import load_mission
+from usv_companion.settings.mission import load_mission
 
 REPO = Path(__file__).resolve().parents[1]
 

@@ -18,9 +18,9 @@ from sitl.firmware.process import find_firmware
 from sitl.firmware.serve import firmware_endpoint, serve_firmware
 from sitl.links import DEFAULT_OUT, parse_udp_endpoint
 from sitl.server import banner, serve
-from usv_companion.mission import load_mission
-from usv_companion.param_file import read_param_file
 from usv_companion.schema import SetupError
+from usv_companion.settings.mission import load_mission
+from usv_companion.settings.param_file import read_param_file
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:

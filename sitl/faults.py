@@ -10,7 +10,7 @@ from __future__ import annotations
 import heapq
 import random
 
-from usv_companion.sitl_settings import FaultConfig
+from usv_companion.settings.sitl import FaultConfig
 
 
 def within(start_s: float | None, length_s: float, t: float) -> bool:

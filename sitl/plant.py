@@ -20,9 +20,9 @@ from __future__ import annotations
 from typing import NamedTuple
 
 from usv_companion.control.allocation import combine
-from usv_companion.mission import Mission
 from usv_companion.model import VesselState, rates, rk4_step
-from usv_companion.realism import ThrusterLag
+from usv_companion.settings.mission import Mission
+from usv_companion.simulation.realism import ThrusterLag
 
 
 class Applied(NamedTuple):

@@ -23,8 +23,8 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from usv_companion.mavlink.signing import open_signing
-from usv_companion.mission import Mission
 from usv_companion.model import VesselParams
+from usv_companion.settings.mission import Mission
 
 from .autopilot import COMPID
 from .faults import Shaper

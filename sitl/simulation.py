@@ -28,10 +28,10 @@ from pymavlink.dialects.v20 import ardupilotmega as mavlink
 from sitl.rover.ais import AisSender, AisVessel, ais_position
 from usv_companion import assemble
 from usv_companion.control.trajectory import Trajectory
-from usv_companion.geo import ned_to_geodetic
-from usv_companion.mission import Mission, TargetConfig
+from usv_companion.mavlink.geo import ned_to_geodetic
 from usv_companion.model import VesselState
-from usv_companion.realism import DelayLine, lost, noisy_state
+from usv_companion.settings.mission import Mission, TargetConfig
+from usv_companion.simulation.realism import DelayLine, lost, noisy_state
 
 from . import telemetry as tm
 from .autopilot import LEFT_SERVO, RIGHT_SERVO, Autopilot, Message, ParamTable

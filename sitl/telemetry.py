@@ -12,7 +12,7 @@ from typing import NamedTuple
 
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
-from usv_companion.geo import ned_to_geodetic
+from usv_companion.mavlink.geo import ned_to_geodetic
 from usv_companion.mavlink.protocol import (
     ais_vessel_fields,
     cdeg,
@@ -20,7 +20,7 @@ from usv_companion.mavlink.protocol import (
     radar_track_fields,
 )
 from usv_companion.model import VesselState, body_to_ned
-from usv_companion.realism import RealismConfig
+from usv_companion.simulation.realism import RealismConfig
 
 from .autopilot import UINT16_MAX, Autopilot, Message
 

@@ -13,7 +13,6 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from usv_companion.campaign import draw, run_scenario
 from usv_companion.commands.campaign import load_spec
 from usv_companion.control import backup
 from usv_companion.control.backup import (
@@ -27,6 +26,7 @@ from usv_companion.control.backup import (
 from usv_companion.control.barrier import TargetState
 from usv_companion.control.robust import SafetyConfig
 from usv_companion.model import VesselParams, VesselState, rk4_step
+from usv_companion.simulation.campaign import draw, run_scenario
 
 P = VesselParams()
 CFG = SafetyConfig(backup_mismatch=0.0)  # the model taken as exact: the nominal plant only

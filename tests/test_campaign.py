@@ -10,8 +10,8 @@ from pathlib import Path
 
 import pytest
 
-from usv_companion.campaign import CampaignSpec, draw, scenario_row
 from usv_companion.commands.campaign import load_spec, run_campaign
+from usv_companion.simulation.campaign import CampaignSpec, draw, scenario_row
 
 SPEC_FILE = Path(__file__).resolve().parents[1] / "config" / "campaign.yaml"
 CROWDED_FILE = SPEC_FILE.with_name("campaign-crowded.yaml")

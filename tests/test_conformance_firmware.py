@@ -33,7 +33,7 @@ from pymavlink.dialects.v20 import ardupilotmega as mavlink
 from test_sitl_core import decoded
 
 from sitl.autopilot import LOOP_HZ, Autopilot, ParamTable
-from usv_companion.param_file import read_param_file
+from usv_companion.settings.param_file import read_param_file
 
 pytestmark = pytest.mark.firmware
 

@@ -16,7 +16,7 @@ from usv_companion.control.controller import Controller, dynamic_stage
 from usv_companion.control.gains import Gains
 from usv_companion.control.trajectory import LineTrajectory, PathBuilder, Trajectory
 from usv_companion.model import VesselParams, VesselState, derivative
-from usv_companion.offline import SimResult, simulate
+from usv_companion.simulation.offline import SimResult, simulate
 
 RATES_HZ = (10, 20, 50, 100, 1000)
 

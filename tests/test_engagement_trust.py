@@ -24,7 +24,7 @@ from test_service_e2e import mission_file
 from sitl.autopilot import COMPID
 from usv_companion.harness.lockstep import TO_SERVICE, Harness, Seen
 from usv_companion.mavlink.protocol import ROVER_MODES
-from usv_companion.mission import load_mission
+from usv_companion.settings.mission import load_mission
 
 #: Rover's loop period: an output changes at most this long after its cause.
 LOOP_S = 0.02

@@ -24,11 +24,11 @@ from pymavlink.dialects.v20 import ardupilotmega as mavlink
 from test_service_e2e import mission_file
 
 from sitl.faults import within
-from usv_companion.geo import geodetic_to_ned
 from usv_companion.harness.lockstep import FROM_SERVICE, NOTICE, TO_SERVICE, Harness, Seen
 from usv_companion.mavlink.decode import NO_POSITION_YET
+from usv_companion.mavlink.geo import geodetic_to_ned
 from usv_companion.mavlink.protocol import ROVER_MODES
-from usv_companion.mission import load_mission
+from usv_companion.settings.mission import load_mission
 
 SHIP = {"name": "ship", "r_min_m": 5.0, "position_m": [0.5, -0.5], "mmsi": 235000009}
 PHYSICS_HZ = 200.0

@@ -24,8 +24,8 @@ from sitl.firmware.physics import (
     sensor_line,
 )
 from sitl.plant import Plant
-from usv_companion.mission import parse_mission
 from usv_companion.model import VesselState, body_to_ned
+from usv_companion.settings.mission import parse_mission
 
 MISSION = {
     "name": "bridge",

@@ -19,7 +19,7 @@ from pymavlink import mavutil
 
 from sitl.groundtruth import load_ground_truth
 from usv_companion.demo import fly_mission
-from usv_companion.mission import load_mission
+from usv_companion.settings.mission import load_mission
 
 pytestmark = pytest.mark.firmware
 

@@ -41,8 +41,8 @@ from sitl.firmware.serve import reserve_instance
 from sitl.launch import start_sitl, stop_sitl
 from usv_companion import assemble
 from usv_companion.harness.pilot import free_udp_port, until_bound
-from usv_companion.mission import load_mission
-from usv_companion.service import Service
+from usv_companion.service.companion import Service
+from usv_companion.settings.mission import load_mission
 
 pytestmark = pytest.mark.firmware
 

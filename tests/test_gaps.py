@@ -15,7 +15,7 @@ from usv_companion.control.barrier import TargetState
 from usv_companion.control.gaps import capsule_point, closest_gap, merged
 from usv_companion.control.guard import actuator_halfplanes, enforce, through_lag
 from usv_companion.model import VesselParams
-from usv_companion.realism import ThrusterLag
+from usv_companion.simulation.realism import ThrusterLag
 
 P = VesselParams()
 

@@ -13,7 +13,6 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
-from usv_companion.campaign import scenario_row
 from usv_companion.commands.campaign import load_spec
 from usv_companion.control import backup
 from usv_companion.control.barrier import TargetState
@@ -23,6 +22,7 @@ from usv_companion.control.robust import SafetyConfig
 from usv_companion.control.trajectory import LineTrajectory
 from usv_companion.jit import available
 from usv_companion.model import VesselParams, VesselState
+from usv_companion.simulation.campaign import scenario_row
 
 pytestmark = pytest.mark.skipif(not available(), reason="numba (the `fast` extra) absent")
 
@@ -107,7 +107,7 @@ def test_campaign_rows_are_the_same_with_and_without_numba() -> None:
     spec = load_spec("config/campaign.yaml")
     compiled = [scenario_row(spec, 2, i) for i in range(ROWS)]
     script = (
-        "import json; from usv_companion.campaign import scenario_row; "
+        "import json; from usv_companion.simulation.campaign import scenario_row; "
         "from usv_companion.commands.campaign import load_spec; "
         "from usv_companion.jit import available; assert not available(); "
         "spec = load_spec('config/campaign.yaml'); "

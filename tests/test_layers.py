@@ -1,14 +1,15 @@
 """The import graph: no cycles, and no import against the layering.
 
-The nodes are the product's top-level modules and its sub-packages (`usv_companion.control`,
-`usv_companion.mavlink`, ..., and the `sitl` package as one node): a module inside a
-sub-package stands for the sub-package. Each node has a layer; a node imports only nodes of
-its own layer or below, and the graph between nodes has no cycle. From the bottom: the typed
-configuration sections, the functional core, the protocol core and the offline simulator,
-the mission file, the one place that assembles the parts, the shells' operating-system
-helpers (sd_notify, log retention), the shells (service, SITL), the live page (a view of
-the service), the harnesses and the demo, the commands. Every module must have a layer, so
-a new module is placed deliberately.
+The nodes are the product's packages (`usv_companion.control`, `usv_companion.mavlink`, ...,
+and the `sitl` package as one node) and its few top-level modules: a module inside a package
+stands for the package. Each node has a layer; a node imports only nodes of its own layer or
+below, and the graph between nodes has no cycle. From the bottom: the typed configuration
+sections and the compiled-or-plain switch; the one copy of the dynamics; the controller and
+the target table (the functional core); the protocol core and the offline simulator; the
+mission file and its settings; the one place that assembles the parts; the shells (service,
+SITL); what reads a finished run, and the live page (a view of the service); the harnesses,
+the demo and the benchmarks; the commands. Every node must have a layer, so a new package
+is placed deliberately.
 """
 
 from __future__ import annotations
@@ -23,24 +24,18 @@ REPO = Path(__file__).resolve().parents[1]
 
 #: Layers from the bottom; a node may import nodes of its layer or a lower one.
 LAYERS: tuple[tuple[str, ...], ...] = (
-    ("usv_companion", "usv_companion.schema", "usv_companion.param_file", "usv_companion.jit"),
-    ("usv_companion.model", "usv_companion.geo"),
-    ("usv_companion.realism", "usv_companion.control"),
-    ("usv_companion.targets",),
-    ("usv_companion.mavlink", "usv_companion.offline", "usv_companion.metrics"),
-    ("usv_companion.campaign", "usv_companion.plots", "usv_companion.service_settings",
-     "usv_companion.sitl_settings"),
-    ("usv_companion.mission", "usv_companion.param_store"),
-    ("usv_companion.assemble", "usv_companion.run_folder"),
-    ("usv_companion.systemd", "usv_companion.retention", "usv_companion.service_clock",
-     "usv_companion.session_record"),
-    ("usv_companion.service", "usv_companion.run_report", "sitl", "usv_companion.service_run",
-     "usv_companion.mcap_export", "usv_companion.replay"),
-    ("usv_companion.live",),
+    ("usv_companion", "usv_companion.schema", "usv_companion.jit"),
+    ("usv_companion.model",),
+    ("usv_companion.control",),
+    ("usv_companion.mavlink", "usv_companion.simulation"),
+    ("usv_companion.settings",),
+    ("usv_companion.assemble",),
+    ("usv_companion.service", "sitl"),
+    ("usv_companion.results", "usv_companion.live"),
     ("usv_companion.harness", "usv_companion.demo", "usv_companion.benchmarks"),
     ("usv_companion.commands",),
     ("usv_companion.cli", "usv_companion.__main__"),
-)  # fmt: skip
+)
 LAYER = {node: i for i, nodes in enumerate(LAYERS) for node in nodes}
 
 
@@ -120,14 +115,26 @@ def test_every_node_has_a_layer() -> None:
     assert not set(graph()) - set(LAYER), "place these in LAYERS"
 
 
-def test_no_import_against_the_layering() -> None:
-    wrong = [
+def upward(modules: dict[str, Path]) -> list[str]:
+    """Each import of `modules` that reaches a higher layer than its own."""
+    return [
         f"{module} imports {other}"
-        for module, path in MODULES.items()
+        for module, path in modules.items()
         for other in imports(module, path)
         if LAYER.get(node(other), -1) > LAYER.get(node(module), -1)
     ]
+
+
+def test_no_import_against_the_layering() -> None:
+    wrong = upward(MODULES)
     assert not wrong, "\n".join(wrong)
+
+
+def test_a_planted_upward_import_is_found(tmp_path: Path) -> None:
+    planted = tmp_path / "planted.py"
+    planted.write_text("from usv_companion.service.companion import Service\n")
+    found = upward({**MODULES, "usv_companion.control.planted": planted})
+    assert found == ["usv_companion.control.planted imports usv_companion.service.companion"]
 
 
 def test_the_import_graph_has_no_cycle() -> None:

@@ -28,9 +28,9 @@ from usv_companion.live.state import CHANNELS, LiveState, LiveTarget, clearance
 from usv_companion.live.view import LiveView, serve_with
 from usv_companion.mavlink.control_step import SAMPLE_COLUMNS
 from usv_companion.mavlink.events import Notice, Sample
-from usv_companion.mission import Mission, MissionError, load_mission, parse_mission
 from usv_companion.schema import dump
-from usv_companion.service_settings import LiveConfig
+from usv_companion.settings.mission import Mission, MissionError, load_mission, parse_mission
+from usv_companion.settings.service import LiveConfig
 
 REPO = Path(__file__).resolve().parents[1]
 CASE_B = REPO / "config" / "case_b.yaml"

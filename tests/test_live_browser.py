@@ -31,7 +31,7 @@ from typing import Any
 import numpy as np
 import pytest
 
-from usv_companion.demo import read_controller_csv
+from usv_companion.results.folder import read_controller_csv
 
 websockets = pytest.importorskip("websockets")
 
@@ -193,7 +193,7 @@ def test_live_page_shows_the_run_in_chromium(chromium: Path, tmp_path: Path) -> 
     assert second["filter_seen"]  # the switching chart has had the filter on
     assert second["targets"] == ["vessel:interest"]  # case B's target, reported by AIS
     assert first["phase"].startswith("engaged") and second["notices"] >= 1
-    ctrl = read_controller_csv(out / "service" / "controller.csv")
+    ctrl, _ = read_controller_csv(out / "service" / "controller.csv")
     for r in readings:  # the page's sample is a row of the run's controller.csv
         i = int(np.argmin(np.abs(ctrl["t"] - r["t"])))
         assert abs(ctrl["t"][i] - r["t"]) < 1e-3

@@ -31,8 +31,8 @@ from usv_companion.control.trajectory import (
     Trajectory,
     TrajectoryPoint,
 )
-from usv_companion.mission import load_mission
-from usv_companion.offline import SimResult
+from usv_companion.settings.mission import load_mission
+from usv_companion.simulation.offline import SimResult
 
 CONFIG = Path(__file__).resolve().parents[1] / "config"
 R_MIN = 5.0

@@ -17,8 +17,8 @@ from usv_companion.mavlink.session import MIN_SPACING_PERIODS, RECEIVED_IDS, WAT
 from usv_companion.mavlink.signing import Signing
 from usv_companion.mavlink.transport import TlogWriter, UdpTransport
 from usv_companion.mavlink.wire import BAD_PACKET, Wire
-from usv_companion.replay import tlog_records
-from usv_companion.service_clock import LEAD_S, ServiceClock
+from usv_companion.results.replay import tlog_records
+from usv_companion.service.clock import LEAD_S, ServiceClock
 
 OVERRIDE = "RC_CHANNELS_OVERRIDE"
 STATE = ("GLOBAL_POSITION_INT", "ATTITUDE")

@@ -18,8 +18,8 @@ import yaml
 from usv_companion import assemble, schema
 from usv_companion.commands.check import END, START, reference_table
 from usv_companion.control.gains import Gains
-from usv_companion.mission import Mission, MissionError, load_mission, parse_mission
 from usv_companion.schema import reference
+from usv_companion.settings.mission import Mission, MissionError, load_mission, parse_mission
 
 if TYPE_CHECKING:
     from conftest import CliResult

@@ -16,11 +16,11 @@ from pathlib import Path
 import pytest
 
 from usv_companion.control.barrier import TargetState
+from usv_companion.control.targets import PlannedTarget
 from usv_companion.control.trajectory import LineTrajectory
-from usv_companion.mission import Mission, MissionError, load_mission
 from usv_companion.model import VesselParams, VesselState, rk4_step
-from usv_companion.offline import simulate
-from usv_companion.targets import PlannedTarget
+from usv_companion.settings.mission import Mission, MissionError, load_mission
+from usv_companion.simulation.offline import simulate
 
 REPO = Path(__file__).resolve().parents[1]
 

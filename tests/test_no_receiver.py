@@ -17,7 +17,7 @@ from test_on_stock_rover import LOOP_S, thrust_zero_from
 from test_service_e2e import mission_file
 
 from usv_companion.harness.lockstep import FROM_SERVICE, TO_SERVICE, Harness
-from usv_companion.mission import load_mission
+from usv_companion.settings.mission import load_mission
 
 
 def harness(tmp_path: Path, rc_receiver: bool) -> Harness:

@@ -11,8 +11,8 @@ import numpy as np
 import pytest
 
 from usv_companion import assemble
-from usv_companion.mission import load_mission
-from usv_companion.offline import SimResult
+from usv_companion.settings.mission import load_mission
+from usv_companion.simulation.offline import SimResult
 
 CONFIG = Path(__file__).resolve().parents[1] / "config"
 R_MIN = 5.0

@@ -24,14 +24,15 @@ from test_session import (
     wire,
 )
 
-from usv_companion import assemble, param_store
+from usv_companion import assemble
 from usv_companion.control.robust import SafetyConfig
 from usv_companion.mavlink import params
 from usv_companion.mavlink.params import ParamsChanged, f32
 from usv_companion.mavlink.session import Session
-from usv_companion.mission import TargetConfig, parse_mission
 from usv_companion.schema import SetupError
-from usv_companion.service_settings import FailsafeConfig, LinkConfig
+from usv_companion.service import param_store
+from usv_companion.settings.mission import TargetConfig, parse_mission
+from usv_companion.settings.service import FailsafeConfig, LinkConfig
 
 GCS = (255, 190)
 ALL = [

@@ -31,10 +31,11 @@ import pytest
 import yaml
 
 from sitl.launch import shipped_params, start_sitl, stop_sitl
-from usv_companion import assemble, param_store
+from usv_companion import assemble
 from usv_companion.harness.pilot import free_udp_port, until_bound
-from usv_companion.mission import load_mission
-from usv_companion.service import Service
+from usv_companion.service import param_store
+from usv_companion.service.companion import Service
+from usv_companion.settings.mission import load_mission
 
 pytest.importorskip("MAVProxy")
 pytestmark = pytest.mark.e2e

@@ -42,7 +42,7 @@ from usv_companion.mavlink.preflight import (
     requirements,
 )
 from usv_companion.mavlink.session import Session
-from usv_companion.mission import parse_mission
+from usv_companion.settings.mission import parse_mission
 
 if TYPE_CHECKING:
     from conftest import CliResult

@@ -14,11 +14,12 @@ import pytest
 import yaml
 from test_service_e2e import SPEEDUP, mission_file
 
-from usv_companion import cli, replay
+from usv_companion import cli
 from usv_companion.demo import fly_mission
-from usv_companion.mission import load_mission
-from usv_companion.run_folder import TLOG_NAME
-from usv_companion.session_record import INPUTS_NAME, RECEIVE, TICK, read_inputs
+from usv_companion.results import replay
+from usv_companion.results.folder import TLOG_NAME
+from usv_companion.service.record import INPUTS_NAME, RECEIVE, TICK, read_inputs
+from usv_companion.settings.mission import load_mission
 
 pytestmark = pytest.mark.e2e
 

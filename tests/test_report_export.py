@@ -27,16 +27,16 @@ import pytest
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 from test_service_e2e import mission_file
 
-from usv_companion import run_folder
 from usv_companion.demo import fly_mission
 from usv_companion.harness.lockstep import FROM_SERVICE, TO_SERVICE, Harness
 from usv_companion.mavlink.events import Sample
 from usv_companion.mavlink.wire import for_log
-from usv_companion.metrics import active_intervals
-from usv_companion.mission import Mission, load_mission
-from usv_companion.run_folder import open_run, parse_tlog
-from usv_companion.service import Service
-from usv_companion.service_run import run_result
+from usv_companion.results import folder as run_folder
+from usv_companion.results.folder import open_run, parse_tlog
+from usv_companion.results.metrics import active_intervals
+from usv_companion.results.service_run import run_result
+from usv_companion.service.companion import Service
+from usv_companion.settings.mission import Mission, load_mission
 
 mcap_reader = pytest.importorskip("mcap.reader")
 
@@ -338,7 +338,7 @@ def test_export_without_the_mcap_package_says_what_to_install(
     lockstep_run: tuple[Path, dict[str, np.ndarray]], run_cli: Any,
     monkeypatch: pytest.MonkeyPatch,
 ) -> None:  # fmt: skip
-    monkeypatch.delitem(sys.modules, "usv_companion.mcap_export", raising=False)
+    monkeypatch.delitem(sys.modules, "usv_companion.results.mcap", raising=False)
     monkeypatch.setitem(sys.modules, "mcap.writer", None)
     r = run_cli("export", str(lockstep_run[0]), "--mcap")
     assert r.code == 2

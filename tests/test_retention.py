@@ -13,12 +13,13 @@ import pytest
 import yaml
 from test_service_e2e import mission_file
 
-from usv_companion import assemble, retention
+from usv_companion import assemble
 from usv_companion.commands.run import new_run_dir, run_dir
-from usv_companion.mission import load_mission
-from usv_companion.retention import MB, RunFolder, parse_run_folder, plan, run_folder_name
-from usv_companion.service import CappedText, Service
-from usv_companion.service_settings import LogsConfig
+from usv_companion.service import retention
+from usv_companion.service.companion import CappedText, Service
+from usv_companion.service.retention import MB, RunFolder, parse_run_folder, plan, run_folder_name
+from usv_companion.settings.mission import load_mission
+from usv_companion.settings.service import LogsConfig
 
 
 def runs(*specs: tuple[str, int]) -> list[RunFolder]:

@@ -315,9 +315,9 @@ def test_predict_moves_the_state_by_the_model_and_targets_by_their_velocity() ->
 def test_robust_controller_keeps_r_min_with_a_late_noisy_boat() -> None:
     """Case A geometry at 10 Hz with 100 ms delay and noise: the paper's law enters the
     circle; the robust mode does not (truth checked at every physics step)."""
-    from usv_companion.offline import simulate
-    from usv_companion.realism import RealismConfig
-    from usv_companion.targets import PlannedTarget
+    from usv_companion.control.targets import PlannedTarget
+    from usv_companion.simulation.offline import simulate
+    from usv_companion.simulation.realism import RealismConfig
 
     traj = LineTrajectory(-25, -25, 1, 1)
     s0 = VesselState(-25, -25, math.pi / 4, math.sqrt(2), 0, 0)
@@ -332,7 +332,7 @@ def test_robust_controller_keeps_r_min_with_a_late_noisy_boat() -> None:
 
 
 def _run(targets, duration: float, traj=None, rate: float = 20.0):
-    from usv_companion.offline import simulate
+    from usv_companion.simulation.offline import simulate
 
     traj = traj or LineTrajectory(-25, 0, 1.0, 0.0)  # north along y = 0 at 1 m/s
     d0 = traj.sample(0.0)
@@ -344,7 +344,7 @@ def _run(targets, duration: float, traj=None, rate: float = 20.0):
 def test_blocked_plan_holds_outside_without_spinning() -> None:
     """Two overlapping circles across the path: no way through. The boat stays outside,
     settles, and does not spin."""
-    from usv_companion.targets import PlannedTarget
+    from usv_companion.control.targets import PlannedTarget
 
     wall = [
         PlannedTarget(f"t{i}", LineTrajectory(0.0, y, 0, 0), 5.0) for i, y in enumerate((-4, 4))
@@ -361,7 +361,7 @@ def test_blocked_plan_holds_outside_without_spinning() -> None:
 def test_a_target_parked_on_the_path_is_passed_and_the_plan_resumed() -> None:
     """A slow target sitting across the path: the boat goes round it and is back on the
     plan (below 0.2 m) once past."""
-    from usv_companion.targets import PlannedTarget
+    from usv_companion.control.targets import PlannedTarget
 
     res = _run([PlannedTarget("parked", LineTrajectory(0.0, 0.3, 0.0, 0.1), 5.0)], 70.0)
     s = res.series
@@ -374,7 +374,7 @@ def test_a_faster_target_closing_in_is_reported_before_it_gets_in() -> None:
     """A 15 m/s boat crossing at right angles towards a boat planned at 1 m/s: outside the
     guarantee, so the step output says so (outpaced) before the closest approach (the
     robust boat brakes hard enough to stay out here, but nothing promises it)."""
-    from usv_companion.targets import PlannedTarget
+    from usv_companion.control.targets import PlannedTarget
 
     chaser = PlannedTarget("chaser", LineTrajectory(-15.0, -150.0, 0.0, 15.0), 5.0)
     res = _run([chaser], 20.0)

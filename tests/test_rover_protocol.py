@@ -13,7 +13,7 @@ from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
 from sitl.rover import ais, overrides, params, streams
 from sitl.rover.overrides import UINT16_MAX, OverrideConfig, Overrides
-from usv_companion import param_file
+from usv_companion.settings import param_file
 
 # --------------------------------------------------------------------------------------
 # RC_CHANNELS_OVERRIDE (GCS_Common.cpp handle_rc_channels_override, RC_Channel.cpp)

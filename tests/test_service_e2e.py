@@ -24,12 +24,12 @@ from pymavlink.dialects.v20 import ardupilotmega as mavlink
 from sitl.groundtruth import load_ground_truth
 from sitl.launch import shipped_params, start_sitl, stop_sitl
 from usv_companion import assemble
-from usv_companion.geo import ned_to_geodetic
 from usv_companion.harness.pilot import Pilot, free_udp_port, until_bound
+from usv_companion.mavlink.geo import ned_to_geodetic
 from usv_companion.mavlink.protocol import ROVER_MODES, ais_vessel_fields
 from usv_companion.mavlink.wire import Wire
-from usv_companion.mission import load_mission
-from usv_companion.service import Service
+from usv_companion.service.companion import Service
+from usv_companion.settings.mission import load_mission
 
 pytestmark = pytest.mark.e2e
 SPEEDUP = 5.0

@@ -17,13 +17,13 @@ import yaml
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
 from usv_companion import assemble
-from usv_companion.geo import ned_to_geodetic
 from usv_companion.mavlink.events import Notice, Sample, Send
+from usv_companion.mavlink.geo import ned_to_geodetic
 from usv_companion.mavlink.output import OutputEncoder
 from usv_companion.mavlink.protocol import ROVER_MODES, ais_vessel_fields
 from usv_companion.mavlink.session import Session
-from usv_companion.mission import MissionError, parse_mission
-from usv_companion.param_file import read_param_file
+from usv_companion.settings.mission import MissionError, parse_mission
+from usv_companion.settings.param_file import read_param_file
 
 ORIGIN = (50.0, -4.0)
 MISSION = {

@@ -11,10 +11,10 @@ import pytest
 from usv_companion.control.barrier import TargetState
 from usv_companion.control.controller import Controller, StepResult
 from usv_companion.control.gains import Gains
+from usv_companion.control.targets import PlannedTarget
 from usv_companion.control.trajectory import LineTrajectory
 from usv_companion.model import VesselParams, VesselState, rk4_step
-from usv_companion.offline import COLUMNS, SimResult, simulate
-from usv_companion.targets import PlannedTarget
+from usv_companion.simulation.offline import COLUMNS, SimResult, simulate
 
 PLAN = LineTrajectory(-25.0, -25.0, 1.0, 1.0)  # eq. (58)
 START = VesselState(-25.0, -25.0, math.pi / 4, math.sqrt(2.0), 0.0, 0.0)

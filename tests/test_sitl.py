@@ -26,7 +26,7 @@ from pymavlink import mavutil
 
 from sitl.groundtruth import load_ground_truth
 from sitl.launch import start_sitl, stop_sitl
-from usv_companion.geo import geodetic_to_ned
+from usv_companion.mavlink.geo import geodetic_to_ned
 from usv_companion.mavlink.protocol import parse_ais_vessel, parse_radar_track
 from usv_companion.model import VesselParams, VesselState, rk4_step, steady_surge_speed
 

@@ -14,9 +14,9 @@ from sitl.groundtruth import GroundTruthWriter, load_ground_truth
 from sitl.links import parse_udp_endpoint
 from sitl.rover.params import rover_defaults
 from sitl.simulation import Simulation
-from usv_companion.mission import parse_mission
 from usv_companion.model import VesselParams, steady_surge_speed
-from usv_companion.param_file import read_param_file
+from usv_companion.settings.mission import parse_mission
+from usv_companion.settings.param_file import read_param_file
 
 MAV = mavlink.MAVLink(None, srcSystem=255, srcComponent=190)
 MANUAL, HOLD, GUIDED = 0, 4, 15

@@ -29,9 +29,9 @@ from test_service_e2e import mission_file, rig
 
 from usv_companion import assemble, cli
 from usv_companion.commands import install
-from usv_companion.mission import load_mission
-from usv_companion.service import Service, engagement_status
-from usv_companion.systemd import Notifier
+from usv_companion.service.companion import Service, engagement_status
+from usv_companion.service.systemd import Notifier
+from usv_companion.settings.mission import load_mission
 
 REPO = Path(__file__).resolve().parents[1]
 UNIT = REPO / "deploy" / "usv-companion.service"

@@ -6,7 +6,7 @@ import math
 
 import pytest
 
-from usv_companion.targets import Interest, Report, TargetTable, TrackingRule
+from usv_companion.control.targets import Interest, Report, TargetTable, TrackingRule
 
 SHIP = Interest("ship", "ais", 1001, r_min_m=5.0, accuracy_m=3.0, max_age_s=10.0)
 BUOY = Interest("buoy", "radar", 7, r_min_m=4.0, accuracy_m=0.0, max_age_s=5.0)
@@ -74,7 +74,7 @@ def test_other_vessels_only_with_r_avoid_and_forgotten_when_old() -> None:
 
 
 def test_max_age_defaults_by_source_when_unset() -> None:
-    from usv_companion.targets import DEFAULT_MAX_AGE_S
+    from usv_companion.control.targets import DEFAULT_MAX_AGE_S
 
     ais = Interest("a", "ais", 1, r_min_m=1.0, accuracy_m=0.0, max_age_s=None)
     radar = Interest("r", "radar", 2, r_min_m=1.0, accuracy_m=0.0)

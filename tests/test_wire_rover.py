@@ -14,10 +14,17 @@ from test_session import Driver, attitude, heartbeat, make_session, position, se
 
 from sitl.rover.ais import AisVessel, ais_position, ais_vessel_fields
 from usv_companion import assemble
-from usv_companion.geo import ned_to_geodetic
+from usv_companion.control.targets import (
+    UNKNOWN_SPEED_SIGMA_MPS,
+    Interest,
+    Report,
+    TargetTable,
+    TrackingRule,
+)
 from usv_companion.mavlink.autopilot_link import AIS_STREAM, AutopilotLink, LinkSettings
 from usv_companion.mavlink.decode import NO_POSITION_YET, Limits, Rejected, StateDecoder, ais_report
 from usv_companion.mavlink.events import Notice
+from usv_companion.mavlink.geo import ned_to_geodetic
 from usv_companion.mavlink.output import OutputConfig, OutputEncoder, rc_override
 from usv_companion.mavlink.protocol import (
     AIS_VELOCITY_CM_S,
@@ -33,14 +40,7 @@ from usv_companion.mavlink.target_feed import (
     UNCONFIGURED_SOURCE,
     TargetFeed,
 )
-from usv_companion.mission import MissionError, parse_mission
-from usv_companion.targets import (
-    UNKNOWN_SPEED_SIGMA_MPS,
-    Interest,
-    Report,
-    TargetTable,
-    TrackingRule,
-)
+from usv_companion.settings.mission import MissionError, parse_mission
 
 ORIGIN = (50.0, -4.0)
 SET_INTERVAL = mavlink.MAV_CMD_SET_MESSAGE_INTERVAL

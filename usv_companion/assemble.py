@@ -17,6 +17,7 @@ from typing import TypeVar
 from usv_companion.control.controller import Controller
 from usv_companion.control.mpc import MpcCbfController
 from usv_companion.control.robust import SafetyConfig
+from usv_companion.control.targets import Interest, PlannedTarget, TrackingRule
 from usv_companion.control.trajectory import Trajectory
 from usv_companion.mavlink import params as field
 from usv_companion.mavlink.autopilot_link import AIS_STREAM, LinkSettings
@@ -24,11 +25,10 @@ from usv_companion.mavlink.decode import Limits
 from usv_companion.mavlink.output import OutputEncoder
 from usv_companion.mavlink.preflight import PreflightSettings
 from usv_companion.mavlink.session import Session, SessionSettings
-from usv_companion.mission import Mission, MissionError, TargetConfig
 from usv_companion.model import VesselState
-from usv_companion.offline import SimResult, simulate, substeps
-from usv_companion.service_settings import DEFAULT_MODE, FailsafeConfig, LinkConfig
-from usv_companion.targets import Interest, PlannedTarget, TrackingRule
+from usv_companion.settings.mission import Mission, MissionError, TargetConfig
+from usv_companion.settings.service import DEFAULT_MODE, FailsafeConfig, LinkConfig
+from usv_companion.simulation.offline import SimResult, simulate, substeps
 
 #: A kind of session (`session`'s `kind`).
 S = TypeVar("S", bound=Session)

@@ -12,7 +12,6 @@ section, the live page (`usv_companion.live`) is served while it flies.
 from __future__ import annotations
 
 import asyncio
-import csv
 import math
 import sys
 import time
@@ -31,11 +30,12 @@ from usv_companion.harness.pilot import Pilot, free_udp_port, until_bound
 from usv_companion.live.view import LiveView, serve_with
 from usv_companion.mavlink.session import Session
 from usv_companion.mavlink.signing import SigningConfig
-from usv_companion.mission import Mission
-from usv_companion.model import VesselParams, VesselState, derivative
-from usv_companion.offline import COLUMNS, SimResult
-from usv_companion.service import Service
-from usv_companion.service_settings import LiveConfig
+from usv_companion.model import VesselParams
+from usv_companion.results.service_run import accelerations
+from usv_companion.service.companion import Service
+from usv_companion.settings.mission import Mission
+from usv_companion.settings.service import LiveConfig
+from usv_companion.simulation.offline import COLUMNS, SimResult
 
 #: Simulated seconds ArduPilot's firmware takes before the service can engage: it arms about
 #: 20 s after boot and its EKF uses GPS some 15 s later.
@@ -71,15 +71,6 @@ class StatusLine:
             self._next = 0.0
 
 
-def read_controller_csv(path: Path) -> dict[str, np.ndarray]:
-    """The service's controller log as arrays."""
-    with path.open() as f:
-        rows = list(csv.reader(f))
-    header, body = rows[0], rows[1:]
-    data = np.array(body, dtype=float).reshape(len(body), len(header))
-    return {name: data[:, i] for i, name in enumerate(header)}
-
-
 def nearest_rows(times: np.ndarray, at: np.ndarray) -> np.ndarray:
     """The index of the row nearest each time in `at`, in sorted `times` (the firmware's
     physics frames are not evenly spaced while its rate settles)."""
@@ -111,11 +102,8 @@ def ground_truth_result(
         if (paths)
         else np.full(len(t), math.inf)
     )
-    acc = np.array([
-        derivative(vehicle, VesselState(*(g[c][i] for c in ("x", "y", "psi", "u", "v",
-                   "r"))), g["tau_x"][i], g["tau_psi"][i])[3:]
-        for i in idx
-    ]).reshape(-1, 3)  # fmt: skip
+    at = ("t", "x", "y", "psi", "u", "v", "r", "tau_x", "tau_psi")
+    acc = accelerations(vehicle, {c: g[c][idx] for c in at})
     cols = {
         "t": t, "x": x, "y": y, "psi": g["psi"][idx], "u": g["u"][idx], "v": g["v"][idx],
         "r": g["r"][idx], "x_d": desired[:, 0], "y_d": desired[:, 1],

@@ -35,9 +35,9 @@ from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
 from usv_companion import assemble
 from usv_companion.control.trajectory import TrajectoryPoint
-from usv_companion.geo import ned_to_geodetic
 from usv_companion.mavlink import protocol
-from usv_companion.mission import Mission
+from usv_companion.mavlink.geo import ned_to_geodetic
+from usv_companion.settings.mission import Mission
 
 from .. import telemetry as tm
 from ..groundtruth import GroundTruthWriter

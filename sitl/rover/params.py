@@ -14,7 +14,7 @@ from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
 from sitl.rover.overrides import RC_OPTIONS_DEFAULT, check_firmware
 from usv_companion.mavlink.protocol import f32
-from usv_companion.param_file import MAX_NAME_LEN
+from usv_companion.settings.param_file import MAX_NAME_LEN
 
 INT8 = mavlink.MAV_PARAM_TYPE_INT8
 INT16 = mavlink.MAV_PARAM_TYPE_INT16

@@ -17,10 +17,10 @@ from typing import Any
 import yaml
 
 from usv_companion.benchmarks.missions import CONFIG_DIR
-from usv_companion.campaign import CampaignSpec, scenario_row
 from usv_companion.control.backup import warm_up
 from usv_companion.jit import available
 from usv_companion.schema import load
+from usv_companion.simulation.campaign import CampaignSpec, scenario_row
 
 
 def campaign(

@@ -15,8 +15,8 @@ from typing import Any
 from usv_companion import assemble
 from usv_companion.benchmarks.missions import CONFIG_DIR, CONTROLLERS, available
 from usv_companion.control.mpc import MpcSettings
-from usv_companion.metrics import summarise
-from usv_companion.mission import Mission
+from usv_companion.results.metrics import summarise
+from usv_companion.settings.mission import Mission
 
 
 def case_figures(m: Mission) -> dict[str, Any]:

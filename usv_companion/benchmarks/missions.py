@@ -9,7 +9,7 @@ from typing import Any
 
 import yaml
 
-from usv_companion.mission import Mission, MissionError, parse_mission
+from usv_companion.settings.mission import Mission, MissionError, parse_mission
 
 #: The mission files of the paper's cases, in the repository.
 CONFIG_DIR = Path(__file__).resolve().parents[2] / "config"

@@ -5,8 +5,8 @@ Latency: from the arrival of the newest state message (GLOBAL_POSITION_INT or AT
 before the session sees it) to the RC override handed to the transport; processing: from
 the start of the session call that stepped (that message's, or the timer's) to that send.
 Both are timed through the service's public `probe` hook
-(`usv_companion.service.ServiceProbe`). The controller's own cost (`step_ns` of each control
-sample, through the service's `observers`) is shown apart: the latency without it, and its
+(`usv_companion.service.companion.ServiceProbe`). The controller's own cost (`step_ns` of each
+control sample, through the service's `observers`) is shown apart: the latency without it, and its
 share of the CPU. CPU: this process's CPU time over wall time while engaged (the service is
 all it runs then).
 
@@ -35,7 +35,7 @@ from usv_companion import assemble
 from usv_companion.benchmarks.missions import CONFIG_DIR, mission_variant
 from usv_companion.harness.pilot import Pilot, free_udp_port, until_bound
 from usv_companion.mavlink.events import Sample
-from usv_companion.service import Service
+from usv_companion.service.companion import Service
 
 #: The state messages whose arrival starts the latency.
 STATE_IDS = frozenset({mav.MAVLINK_MSG_ID_GLOBAL_POSITION_INT, mav.MAVLINK_MSG_ID_ATTITUDE})

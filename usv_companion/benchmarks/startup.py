@@ -19,7 +19,7 @@ from usv_companion.jit import available
 
 #: What the service does before it can step: import itself, compile or load the check.
 _START = (
-    "from usv_companion.service import Service\n"
+    "from usv_companion.service.companion import Service\n"
     "from usv_companion.control import backup\n"
     "backup.warm_up()\n"
 )

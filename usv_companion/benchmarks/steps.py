@@ -17,8 +17,8 @@ import numpy as np
 from usv_companion import assemble
 from usv_companion.benchmarks.missions import CONFIG_DIR, CONTROLLERS, available
 from usv_companion.control.barrier import TargetState
-from usv_companion.metrics import step_stats_us
 from usv_companion.model import VesselState
+from usv_companion.results.metrics import step_stats_us
 
 
 def ring_targets(n: int, radius_m: float = 30.0) -> list[TargetState]:

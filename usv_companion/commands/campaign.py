@@ -19,11 +19,17 @@ from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
 from typing import Any
 
-from usv_companion.campaign import CampaignSpec, aggregate, draw, run_scenario, scenario_row
 from usv_companion.control.backup import warm_up
-from usv_companion.metrics import summarise
-from usv_companion.mission import MissionError
+from usv_companion.results.metrics import summarise
 from usv_companion.schema import ConfigError, load, read_yaml
+from usv_companion.settings.mission import MissionError
+from usv_companion.simulation.campaign import (
+    CampaignSpec,
+    aggregate,
+    draw,
+    run_scenario,
+    scenario_row,
+)
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
@@ -117,7 +123,7 @@ def write_rows(path: Path, rows: list[dict[str, Any]]) -> None:
 
 def rerun(spec: CampaignSpec, seed: int, index: int, out: Path, plots: bool) -> dict[str, Any]:
     """Run one scenario again with its full time series and figures in `out`."""
-    from usv_companion.run_report import write_csv
+    from usv_companion.results.report import write_csv
 
     sc = draw(spec, seed, index)
     res = run_scenario(spec, sc, seed)
@@ -129,7 +135,7 @@ def rerun(spec: CampaignSpec, seed: int, index: int, out: Path, plots: bool) -> 
         "realism": dataclasses.asdict(sc.realism),
     }
     if plots:
-        from usv_companion.plots import write_figures
+        from usv_companion.results.plots import write_figures
 
         write_figures(out, res.series, res.target_paths, res.r_min, res.limits, summary["mission"])
     (out / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")

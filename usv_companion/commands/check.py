@@ -6,8 +6,8 @@ import argparse
 import sys
 from pathlib import Path
 
-from usv_companion.mission import Mission, MissionError, load_mission
 from usv_companion.schema import reference
+from usv_companion.settings.mission import Mission, MissionError, load_mission
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:

@@ -23,10 +23,11 @@ import time
 from pathlib import Path
 
 from sitl.firmware.process import find_firmware
-from usv_companion.demo import StatusLine, fly_mission, ground_truth_result, read_controller_csv
-from usv_companion.mission import load_mission
-from usv_companion.run_report import print_summary, write_run
+from usv_companion.demo import StatusLine, fly_mission, ground_truth_result
+from usv_companion.results.folder import read_controller_csv
+from usv_companion.results.report import print_summary, write_run
 from usv_companion.schema import SetupError
+from usv_companion.settings.mission import load_mission
 
 DEFAULT_MISSION = Path(__file__).resolve().parents[2] / "config" / "case_b.yaml"
 
@@ -91,7 +92,9 @@ def main(args: argparse.Namespace) -> int:
         print(f"error: {e}", file=sys.stderr)
         return 1
     status.end()
-    ctrl = read_controller_csv(out / "service" / "controller.csv")
+    ctrl, notes = read_controller_csv(out / "service" / "controller.csv")
+    for note in notes:
+        print(f"note: {note}", file=sys.stderr)
     trajectory = service.session.controller.trajectory
     result = ground_truth_result(
         mission.vehicle, trajectory, out / "sitl", ctrl, service.rate_hz, wall

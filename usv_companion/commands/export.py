@@ -15,7 +15,7 @@ import json
 import sys
 from pathlib import Path
 
-from usv_companion.run_folder import open_run
+from usv_companion.results.folder import open_run
 from usv_companion.schema import SetupError
 
 
@@ -28,7 +28,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 
 def main(args: argparse.Namespace) -> int:
     try:
-        from usv_companion.mcap_export import write_mcap
+        from usv_companion.results.mcap import write_mcap
     except ModuleNotFoundError as e:
         if e.name != "mcap" and not (e.name or "").startswith("mcap."):
             raise

@@ -27,8 +27,8 @@ from usv_companion.mavlink.events import INFO, WARNING, Event, Notice, Send
 from usv_companion.mavlink.output import OutputEncoder
 from usv_companion.mavlink.preflight import fmt
 from usv_companion.mavlink.session import Session, SessionSettings
-from usv_companion.mission import load_mission
-from usv_companion.service import Service
+from usv_companion.service.companion import Service
+from usv_companion.settings.mission import load_mission
 
 #: RC_CHANNELS requests (one per `link.request_retry_s`) without the echo: the check fails.
 ECHO_REQUESTS = 5

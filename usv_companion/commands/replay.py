@@ -17,7 +17,7 @@ import argparse
 import json
 from pathlib import Path
 
-from usv_companion import replay
+from usv_companion.results import replay
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:

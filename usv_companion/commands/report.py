@@ -16,9 +16,9 @@ import json
 import sys
 from pathlib import Path
 
-from usv_companion.run_folder import open_run
-from usv_companion.run_report import print_summary, write_run
-from usv_companion.service_run import run_facts, run_result
+from usv_companion.results.folder import open_run
+from usv_companion.results.report import print_summary, write_run
+from usv_companion.results.service_run import run_facts, run_result
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:

@@ -18,11 +18,12 @@ import logging
 import time
 from pathlib import Path
 
-from usv_companion import assemble, param_store, retention
+from usv_companion import assemble
 from usv_companion.live.view import LiveView, serve_with
-from usv_companion.mission import Mission, load_mission
-from usv_companion.service import Service
-from usv_companion.systemd import Notifier
+from usv_companion.service import param_store, retention
+from usv_companion.service.companion import Service
+from usv_companion.service.systemd import Notifier
+from usv_companion.settings.mission import Mission, load_mission
 
 
 def add_link_arguments(p: argparse.ArgumentParser) -> None:

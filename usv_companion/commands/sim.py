@@ -14,8 +14,8 @@ import time
 from pathlib import Path
 
 from usv_companion.assemble import run_offline
-from usv_companion.mission import Mission, load_mission
-from usv_companion.run_report import print_summary, write_run
+from usv_companion.results.report import print_summary, write_run
+from usv_companion.settings.mission import Mission, load_mission
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:

@@ -28,7 +28,7 @@ import yaml
 
 from usv_companion.demo import fly_mission
 from usv_companion.mavlink.session import Session
-from usv_companion.mission import load_mission
+from usv_companion.settings.mission import load_mission
 
 #: The soak mission: two hours along a line, a buoy near the start, a ship alongside.
 MISSION: dict[str, Any] = {

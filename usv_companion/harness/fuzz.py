@@ -36,7 +36,7 @@ from usv_companion.mavlink.events import COMPONENT_ID
 from usv_companion.mavlink.protocol import ROVER_MODES
 from usv_companion.mavlink.session import Session
 from usv_companion.mavlink.signing import Header, Signing, frame
-from usv_companion.mission import Mission, parse_mission
+from usv_companion.settings.mission import Mission, parse_mission
 
 #: The mission the harness flies: a line past an AIS target and a radar target.
 MISSION: dict[str, Any] = {

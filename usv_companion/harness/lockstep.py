@@ -45,8 +45,8 @@ from usv_companion.mavlink.protocol import ROVER_MODES
 from usv_companion.mavlink.session import DUE_SLACK_S
 from usv_companion.mavlink.signing import Signing
 from usv_companion.mavlink.wire import Wire
-from usv_companion.mission import Mission
-from usv_companion.param_file import read_param_file
+from usv_companion.settings.mission import Mission
+from usv_companion.settings.param_file import read_param_file
 
 #: A fixed signing key for the harness (not a secret).
 FUZZ_KEY = bytes(range(32))

@@ -12,7 +12,7 @@ from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
 from usv_companion.mavlink.transport import Transport, open_transport
 from usv_companion.mavlink.wire import Wire
-from usv_companion.service import Service
+from usv_companion.service.companion import Service
 
 #: System and component id of the demo's pilot (a ground station).
 PILOT_SYSID, PILOT_COMPID = 255, mavlink.MAV_COMP_ID_MISSIONPLANNER

@@ -21,9 +21,9 @@ from usv_companion.control.trajectory import Trajectory
 from usv_companion.live.state import LiveState, LiveTarget
 from usv_companion.mavlink.events import Notice, Sample
 from usv_companion.mavlink.session import Session
-from usv_companion.mission import Mission
 from usv_companion.model import VesselState
-from usv_companion.service import engagement_status
+from usv_companion.service.companion import engagement_status
+from usv_companion.settings.mission import Mission
 
 log = logging.getLogger("usv_companion.live")
 

@@ -35,7 +35,7 @@ from urllib.parse import urlsplit
 
 from usv_companion.live.state import LiveState
 from usv_companion.schema import SetupError
-from usv_companion.service_settings import LiveConfig
+from usv_companion.settings.service import LiveConfig
 
 #: The static files of the page: route -> (package file, content type).
 STATIC = {

@@ -16,8 +16,8 @@ from usv_companion.live.feed import LiveFeed, page_info, robust_safety
 from usv_companion.live.server import LiveServer, operator_token
 from usv_companion.live.state import LiveState
 from usv_companion.mavlink.session import Session
-from usv_companion.mission import Mission
-from usv_companion.service_settings import LiveConfig
+from usv_companion.settings.mission import Mission
+from usv_companion.settings.service import LiveConfig
 
 T = TypeVar("T")
 

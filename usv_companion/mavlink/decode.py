@@ -16,7 +16,8 @@ import math
 from dataclasses import dataclass
 from typing import Any, NamedTuple
 
-from usv_companion.geo import geodetic_to_ned
+from usv_companion.control.targets import UNKNOWN_SPEED_SIGMA_MPS, Report
+from usv_companion.mavlink.geo import geodetic_to_ned
 from usv_companion.mavlink.protocol import (
     AIS_HIGH_VELOCITY_MPS,
     AIS_VELOCITY_CM_S,
@@ -24,7 +25,6 @@ from usv_companion.mavlink.protocol import (
     parse_radar_track,
 )
 from usv_companion.model import VesselState, ned_to_body
-from usv_companion.targets import UNKNOWN_SPEED_SIGMA_MPS, Report
 
 #: A decrease of the autopilot's time_boot_ms by more than this (s) means it rebooted.
 REBOOT_BACKSTEP_S = 2.0

@@ -81,6 +81,7 @@ from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
 from usv_companion.control.barrier import TargetState
 from usv_companion.control.controller import Controller
+from usv_companion.control.targets import Interest, PlannedTarget, TargetTable, TrackingRule
 from usv_companion.mavlink.autopilot_link import AutopilotLink, LinkSettings
 from usv_companion.mavlink.control_step import ControlStep, telemetry
 from usv_companion.mavlink.decode import NO_POSITION_YET, Limits, StateDecoder
@@ -117,7 +118,6 @@ from usv_companion.mavlink.protocol import (
     ais_position_scale,
 )
 from usv_companion.mavlink.target_feed import AIS_UNIT_UNKNOWN, TargetFeed
-from usv_companion.targets import Interest, PlannedTarget, TargetTable, TrackingRule
 
 #: Rejections that are a wait at every start, not bad data: positions before the EKF has an
 #: origin, AIS before the autopilot's version gives the unit of its speeds.

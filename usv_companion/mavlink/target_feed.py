@@ -26,6 +26,7 @@ from collections.abc import Sequence
 from typing import Any, Literal
 
 from usv_companion.control.barrier import TargetState
+from usv_companion.control.targets import PlannedTarget, Report, TargetTable
 from usv_companion.mavlink.decode import (
     Limits,
     Rejected,
@@ -34,7 +35,6 @@ from usv_companion.mavlink.decode import (
     radar_report,
 )
 from usv_companion.mavlink.protocol import AIS_VELOCITY_CM_S
-from usv_companion.targets import PlannedTarget, Report, TargetTable
 
 #: The autopilot's own component (MAV_COMP_ID_AUTOPILOT1).
 AUTOPILOT_COMPONENT = 1

@@ -12,8 +12,8 @@ from dataclasses import dataclass
 from typing import Literal
 
 from usv_companion.mavlink.signing import SigningConfig
-from usv_companion.realism import RealismConfig
 from usv_companion.schema import spec
+from usv_companion.simulation.realism import RealismConfig
 
 
 @dataclass(frozen=True)

@@ -7,7 +7,7 @@ from typing import Any
 
 import numpy as np
 
-from usv_companion.offline import SimResult
+from usv_companion.simulation.offline import SimResult
 
 
 def active_intervals(t: np.ndarray, active: np.ndarray) -> list[list[float]]:

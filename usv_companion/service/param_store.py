@@ -15,7 +15,7 @@ from collections.abc import Mapping
 from pathlib import Path
 
 from usv_companion.mavlink.params import number
-from usv_companion.param_file import read_param_file
+from usv_companion.settings.param_file import read_param_file
 
 #: The file's first line.
 HEADER = (

@@ -25,8 +25,8 @@ import numpy as np
 
 from usv_companion import assemble
 from usv_companion.model import VesselParams, VesselState, derivative
-from usv_companion.offline import COLUMNS, SimResult
-from usv_companion.run_folder import TO_SERVICE, RunFolder, RunFolderError
+from usv_companion.results.folder import TO_SERVICE, RunFolder, RunFolderError
+from usv_companion.simulation.offline import COLUMNS, SimResult
 
 #: What the session's target feed needs: the autopilot's id, its version (the AIS velocity
 #: unit) and the reports. Not the state, on which the session would step the controller.

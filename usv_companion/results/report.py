@@ -10,9 +10,9 @@ from typing import Any
 
 import numpy as np
 
-from usv_companion.metrics import summarise
-from usv_companion.mission import Mission
-from usv_companion.offline import SimResult
+from usv_companion.results.metrics import summarise
+from usv_companion.settings.mission import Mission
+from usv_companion.simulation.offline import SimResult
 
 
 def write_csv(path: Path, series: dict[str, np.ndarray]) -> None:
@@ -37,7 +37,7 @@ def write_run(
     summary["out_dir"] = str(out)
     if plots:
         try:
-            from usv_companion.plots import write_figures
+            from usv_companion.results.plots import write_figures
         except ImportError:  # pragma: no cover - depends on the install
             print(
                 "note: matplotlib is not installed, no figures (pip install '.[plot]')",

@@ -3,7 +3,7 @@
 `usv-companion run` (and `demo`, in its `service/` sub-folder) leaves `mission.yaml`,
 `controller.csv` (one row of `control_step.SAMPLE_COLUMNS` per engaged control period) and
 `mavlink.tlog` (pymavlink's format: an 8-byte big-endian microsecond stamp, then one packet,
-both directions) beside `service.log` and `status.json` (see `usv_companion.service`).
+both directions) beside `service.log` and `status.json` (see `usv_companion.service.companion`).
 
 Cut files. A process killed mid-write, or a full disk, leaves a tlog cut inside a record or
 a CSV cut inside a row: both are read up to the last whole record or row, and a note says
@@ -34,8 +34,8 @@ from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
 from usv_companion.mavlink.events import COMPONENT_ID
 from usv_companion.mavlink.output import OutputEncoder
-from usv_companion.mission import Mission, MissionError, load_mission
 from usv_companion.schema import SetupError
+from usv_companion.settings.mission import Mission, MissionError, load_mission
 
 TLOG_NAME, CSV_NAME, MISSION_NAME = "mavlink.tlog", "controller.csv", "mission.yaml"
 #: How many setpoint messages a sample's own is looked for among (see `RunClock.fit`).

@@ -26,7 +26,7 @@ from typing import Any
 from mcap.writer import Writer
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
-from usv_companion.run_folder import RunFolder
+from usv_companion.results.folder import RunFolder
 
 CONTROLLER_TOPIC = "/controller"
 PROFILE, LIBRARY = "", "usv-companion"

@@ -20,12 +20,12 @@ from usv_companion.control.backup import escape_exists
 from usv_companion.control.controller import Controller
 from usv_companion.control.gains import Gains
 from usv_companion.control.robust import SafetyConfig
+from usv_companion.control.targets import PlannedTarget
 from usv_companion.control.trajectory import LineTrajectory, Trajectory, waypoint_path
 from usv_companion.model import VesselParams, VesselState
-from usv_companion.offline import SimResult, simulate, substeps
-from usv_companion.realism import RealismConfig
 from usv_companion.schema import ConfigError, spec
-from usv_companion.targets import PlannedTarget
+from usv_companion.simulation.offline import SimResult, simulate, substeps
+from usv_companion.simulation.realism import RealismConfig
 
 Range = tuple[float, float]
 

@@ -18,9 +18,9 @@ import numpy as np
 from usv_companion.control.allocation import combine
 from usv_companion.control.barrier import TargetState
 from usv_companion.control.controller import Controller
+from usv_companion.control.targets import PlannedTarget
 from usv_companion.model import VesselParams, VesselState, derivative, rk4_step
-from usv_companion.realism import RealismConfig, ThrusterLag, noisy_state
-from usv_companion.targets import PlannedTarget
+from usv_companion.simulation.realism import RealismConfig, ThrusterLag, noisy_state
 
 #: Columns of the control-rate time series, in order.
 COLUMNS = (

@@ -16,6 +16,7 @@ from typing import Literal
 
 from usv_companion.control.gains import Gains
 from usv_companion.control.robust import SafetyConfig
+from usv_companion.control.targets import default_max_age_s
 from usv_companion.control.trajectory import (
     Line,
     LineTrajectory,
@@ -27,10 +28,8 @@ from usv_companion.control.trajectory import (
 )
 from usv_companion.mavlink.output import OutputConfig
 from usv_companion.model import VesselParams, VesselState
-from usv_companion.offline import substeps
-from usv_companion.realism import RealismConfig
 from usv_companion.schema import ConfigError, SetupError, dump, load, read_yaml, spec
-from usv_companion.service_settings import (
+from usv_companion.settings.service import (
     EngagementConfig,
     FailsafeConfig,
     LinkConfig,
@@ -38,8 +37,9 @@ from usv_companion.service_settings import (
     LogsConfig,
     TrackingConfig,
 )
-from usv_companion.sitl_settings import SitlConfig
-from usv_companion.targets import default_max_age_s
+from usv_companion.settings.sitl import SitlConfig
+from usv_companion.simulation.offline import substeps
+from usv_companion.simulation.realism import RealismConfig
 
 Pair = tuple[float, float]
 

@@ -33,9 +33,8 @@ from usv_companion import assemble
 from usv_companion.mavlink.events import Sample, Send
 from usv_companion.mavlink.session import Session
 from usv_companion.mavlink.wire import packet_size
-from usv_companion.mission import Mission, MissionError, load_mission
-from usv_companion.run_folder import MISSION_NAME, TLOG_NAME, RunFolderError, service_dir
-from usv_companion.session_record import (
+from usv_companion.results.folder import MISSION_NAME, TLOG_NAME, RunFolderError, service_dir
+from usv_companion.service.record import (
     INPUTS_NAME,
     RECEIVE,
     REJECTED,
@@ -46,6 +45,7 @@ from usv_companion.session_record import (
     InputsError,
     read_inputs,
 )
+from usv_companion.settings.mission import Mission, MissionError, load_mission
 
 #: Columns of the alternative's CSV (`write_alternative`), after t_s.
 CHANNELS = ("tau_x", "tau_psi", "tracking_error", "n_left", "n_right")

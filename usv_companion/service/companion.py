@@ -31,7 +31,7 @@ messages, keeps time and writes the run directory:
 
 Replay. The session reads no clock and is fed only through those calls, so the same calls
 with the same arguments at the same instants give the same messages: `usv-companion replay`
-(`usv_companion.replay`) builds a fresh session from `mission.yaml` and the start row's
+(`usv_companion.results.replay`) builds a fresh session from `mission.yaml` and the start row's
 parameters and feeds it `inputs.csv`, taking each received message from its tlog record.
 Instants are exact because the clock counts whole microseconds and the session is given
 t_us / 1e6, and every call is recorded with its t_us (the tlog's stamp of a received packet
@@ -63,7 +63,7 @@ the service neither computes the ids nor makes a call.
 `Sample`, `ParamsChanged`) in order, before the service acts on it; they run on the event
 loop and must return quickly.
 
-Under systemd (`Type=notify`, `usv_companion.systemd`; the notifier defaults to the one
+Under systemd (`Type=notify`, `usv_companion.service.systemd`; the notifier defaults to the one
 `$NOTIFY_SOCKET` describes; disabled when unset, and then costs a test per tick):
 `READY=1` once the autopilot's heartbeat has been heard and the preflight has passed;
 `STATUS=` the engagement state (`engagement_status`) whenever it changes; `STOPPING=1` on
@@ -97,7 +97,7 @@ from typing import Any, Protocol, TextIO
 import yaml
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
-from usv_companion import param_store, schema, session_record
+from usv_companion import schema
 from usv_companion.mavlink.control_step import SAMPLE_COLUMNS
 from usv_companion.mavlink.events import COMPONENT_ID, CRITICAL, WARNING, Notice, Sample, Send
 from usv_companion.mavlink.params import ParamsChanged
@@ -105,11 +105,13 @@ from usv_companion.mavlink.session import DUE_SLACK_S, RECEIVED_IDS, WATCHDOG_PE
 from usv_companion.mavlink.signing import Signing, SigningConfig, open_signing
 from usv_companion.mavlink.transport import TlogWriter, Transport, open_transport
 from usv_companion.mavlink.wire import Wire
-from usv_companion.mission import Mission
-from usv_companion.retention import MB
-from usv_companion.service_clock import ServiceClock
-from usv_companion.service_settings import LogsConfig
-from usv_companion.systemd import Notifier
+from usv_companion.service import param_store
+from usv_companion.service import record as session_record
+from usv_companion.service.clock import ServiceClock
+from usv_companion.service.retention import MB
+from usv_companion.service.systemd import Notifier
+from usv_companion.settings.mission import Mission
+from usv_companion.settings.service import LogsConfig
 
 log = logging.getLogger("usv_companion.service")
 

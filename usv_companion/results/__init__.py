@@ -1,0 +1,1 @@
+"""Finished runs: the run folder, its figures and metrics, report, replay and MCAP export."""

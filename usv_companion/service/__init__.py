@@ -1,0 +1,1 @@
+"""The companion service: the asyncio shell around the session, its clock, logs and the OS."""

@@ -1,0 +1,1 @@
+"""Configuration: the mission file and its sections, ArduPilot parameter files."""
