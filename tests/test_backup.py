@@ -14,7 +14,7 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 from usv_companion.commands.campaign import load_spec
-from usv_companion.control import backup
+from usv_companion.control import backup, backup_flight
 from usv_companion.control.backup import (
     Manoeuvre,
     backup_circles,
@@ -80,7 +80,7 @@ def test_closest_approach_is_the_least_sampled_distance() -> None:
     for _ in range(50):
         px, py, vx, vy = rng.uniform(-20, 20), rng.uniform(-20, 20), *rng.uniform(-2, 2, 2)
         sampled = np.hypot(px + vx * t, py + vy * t).min()
-        assert abs(backup._closest_approach(px, py, vx, vy) - sampled) < 2e-3
+        assert abs(backup_flight.closest_approach(px, py, vx, vy) - sampled) < 2e-3
 
 
 def test_the_family_is_a_brake_and_every_course_both_ways() -> None:
@@ -202,7 +202,7 @@ def test_pruning_far_circles_leaves_every_margin_the_same_to_the_bit(
     """Up to 24 targets within 60 m: the margins of every manoeuvre with the far circles
     pruned are exactly those of a check that looks at every circle at every step (the
     check's Python source, which reads `_ROUNDING` when it runs)."""
-    monkeypatch.setattr(backup, "_search", backup._search.py_func)
+    monkeypatch.setattr(backup, "search", backup.search.py_func)
     rng = np.random.default_rng(5)
     cases = []
     for _ in range(40):
@@ -219,7 +219,7 @@ def test_pruning_far_circles_leaves_every_margin_the_same_to_the_bit(
                 for m in manoeuvres(MISMATCH)]  # fmt: skip
 
     pruned = margins()
-    monkeypatch.setattr(backup, "_ROUNDING", math.inf)  # every circle looked at
+    monkeypatch.setattr(backup_flight, "_ROUNDING", math.inf)  # every circle looked at
     assert margins() == pruned
     assert sum(0.0 <= x < 5.0 for x in pruned) > 20  # near misses among them, not only far
 

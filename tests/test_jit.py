@@ -65,7 +65,7 @@ def test_the_compiled_search_makes_the_decisions_of_its_python_source(
 
     compiled = run()
     # the Python path as it runs without numba: lists, not arrays
-    monkeypatch.setattr(backup, "_search", backup._search.py_func)
+    monkeypatch.setattr(backup, "search", backup.search.py_func)
     monkeypatch.setattr(backup, "available", lambda: False)
     backup._Family.of.cache_clear()
     try:
@@ -83,7 +83,7 @@ def test_after_warm_up_nothing_compiles_again() -> None:
     """Settings read as integers, a thruster lag, one plant or five, 0-20 circles, a
     single check and a search: all use the signatures `warm_up` compiled."""
     backup.warm_up()
-    dispatcher = backup._search.compiled
+    dispatcher = backup.search.compiled
     assert dispatcher is not None
     before = len(dispatcher.signatures)
     assert before == 2  # one plant and five
@@ -129,7 +129,7 @@ def test_a_warm_cache_loads_the_kernel_and_any_source_change_misses_it(tmp_path)
     script = (
         "from usv_companion.control import backup\n"
         "backup.warm_up()\n"
-        "k = backup._search.compiled\n"
+        "k = backup.search.compiled\n"
         "print(sum(k.stats.cache_hits.values()), sum(k.stats.cache_misses.values()))\n"
     )
     env = {**os.environ, "USV_COMPANION_CACHE_DIR": str(tmp_path), "USV_COMPANION_JIT": "1"}
@@ -144,7 +144,7 @@ def test_a_warm_cache_loads_the_kernel_and_any_source_change_misses_it(tmp_path)
     assert start() == (2, 0)  # both loaded
     from usv_companion import jit, model
 
-    digest = jit.source_digest(backup._search.py_func)
+    digest = jit.source_digest(backup.search.py_func)
     assert folder.name == digest
     original = model.wrap_angle
     try:
@@ -153,6 +153,6 @@ def test_a_warm_cache_loads_the_kernel_and_any_source_change_misses_it(tmp_path)
 
         wrap_angle.__module__, wrap_angle.__qualname__ = original.__module__, "wrap_angle"
         jit._KNOWN[jit._KNOWN.index(original)] = wrap_angle
-        assert jit.source_digest(backup._search.py_func) != digest
+        assert jit.source_digest(backup.search.py_func) != digest
     finally:
         jit._KNOWN[jit._KNOWN.index(wrap_angle)] = original
