@@ -36,14 +36,14 @@ from __future__ import annotations
 
 import dataclasses
 import math
-from collections.abc import Callable, Mapping
+from collections.abc import Callable
 from typing import Any
 
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
 from sitl.rover import motors, rc_input
 from sitl.rover.overrides import OverrideConfig, Overrides, millis
-from sitl.rover.params import cast_to_type, param_specs, param_value_fields, rover_defaults
+from sitl.rover.params import ParamTable, param_name
 from sitl.rover.streams import StreamSchedule
 from usv_companion.mavlink.protocol import ROVER_MODE_NAMES, ROVER_MODES
 
@@ -99,52 +99,6 @@ SENT = ON_REQUEST | {mavlink.MAVLINK_MSG_ID_AIS_VESSEL}
 Message = Any  # a pymavlink MAVLink_message
 
 
-class ParamTable:
-    """Rover's parameters: name -> value, typed as AP_Param stores them, in serving order."""
-
-    def __init__(self, firmware: str, values: Mapping[str, float] | None = None) -> None:
-        self.firmware = firmware
-        self.types = {p.name: p.mav_type for p in param_specs(firmware)}
-        self.values = rover_defaults(firmware)
-        unknown = sorted(set(values or {}) - set(self.values))
-        if unknown:
-            raise ValueError(f"not a parameter of Rover {firmware} in this SITL: {unknown[0]}")
-        for name, value in (values or {}).items():
-            self.set(name, value)
-
-    def __getitem__(self, name: str) -> float:
-        return self.values[name]
-
-    def __contains__(self, name: object) -> bool:
-        return name in self.values
-
-    def set(self, name: str, value: float) -> None:
-        """`AP_Param::set_float`: the value cast to the parameter's type."""
-        self.values[name] = cast_to_type(value, self.types[name])
-
-    def value_message(self, name: str, index: int = -1) -> Message:
-        """PARAM_VALUE of one parameter (index -1: a read by name or a PARAM_SET reply)."""
-        fields = param_value_fields(
-            name, self.values[name], self.types[name], count=len(self.values), index=index
-        )
-        fields["param_id"] = str(fields["param_id"]).encode()
-        fields["param_index"] = index & 0xFFFF  # -1 is 65535 on the wire (uint16)
-        return mavlink.MAVLink_param_value_message(**fields)
-
-    def gcs_sysid(self) -> tuple[int, int]:
-        """(SYSID_MYGCS, 0) in 4.5, (MAV_GCS_SYSID, MAV_GCS_SYSID_HI) in 4.7."""
-        if self.firmware == "4.5":
-            return int(self.values["SYSID_MYGCS"]), 0
-        return int(self.values["MAV_GCS_SYSID"]), int(self.values["MAV_GCS_SYSID_HI"])
-
-    def stream_rates(self) -> dict[str, int]:
-        """The first link's stream group rates (SR0_* in 4.5, MAV1_* in 4.7), Hz."""
-        prefix = "SR0_" if self.firmware == "4.5" else "MAV1_"
-        return {
-            k.removeprefix(prefix): int(v) for k, v in self.values.items() if k.startswith(prefix)
-        }
-
-
 def _ack(command: int, result: int, msg: Message) -> Message:
     return mavlink.MAVLink_command_ack_message(
         command, result, 0, 0, msg.get_srcSystem(), msg.get_srcComponent()
@@ -153,12 +107,6 @@ def _ack(command: int, result: int, msg: Message) -> Message:
 
 def _statustext(severity: int, text: str) -> Message:
     return mavlink.MAVLink_statustext_message(severity, text.encode()[:50], 0, 0)
-
-
-def _param_name(raw: bytes | str) -> str:
-    if isinstance(raw, bytes):
-        raw = raw.decode(errors="replace")
-    return raw.split("\x00", 1)[0]
 
 
 class Autopilot:
@@ -355,12 +303,12 @@ class Autopilot:
         names = list(self.params.values)
         if 0 <= msg.param_index < len(names):
             return [self.params.value_message(names[msg.param_index], msg.param_index)]
-        name = _param_name(msg.param_id)
+        name = param_name(msg.param_id)
         return [self.params.value_message(name)] if name in self.params else []
 
     def _param_set(self, msg: Message, t: float) -> list[Message]:
         """PARAM_SET (`GCS_MAVLINK::handle_param_set`): unknown names get no answer."""
-        name = _param_name(msg.param_id)
+        name = param_name(msg.param_id)
         if name not in self.params or not math.isfinite(msg.param_value):
             return []
         self.params.set(name, msg.param_value)

@@ -34,9 +34,10 @@ from usv_companion.settings.mission import Mission, TargetConfig
 from usv_companion.simulation.realism import DelayLine, lost, noisy_state
 
 from . import telemetry as tm
-from .autopilot import LEFT_SERVO, RIGHT_SERVO, Autopilot, Message, ParamTable
+from .autopilot import LEFT_SERVO, RIGHT_SERVO, Autopilot, Message
 from .faults import within
 from .plant import Plant
+from .rover.params import ParamTable
 
 #: Columns of the ground-truth log, in order; then `tgt<i>_x`, `tgt<i>_y` per target.
 COLUMNS: tuple[str, ...] = (

@@ -32,7 +32,8 @@ from firmware_bench import (
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 from test_sitl_core import decoded
 
-from sitl.autopilot import LOOP_HZ, Autopilot, ParamTable
+from sitl.autopilot import LOOP_HZ, Autopilot
+from sitl.rover.params import ParamTable
 from usv_companion.settings.param_file import read_param_file
 
 pytestmark = pytest.mark.firmware

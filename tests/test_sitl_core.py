@@ -9,10 +9,10 @@ from pathlib import Path
 import pytest
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
-from sitl.autopilot import Autopilot, ParamTable
+from sitl.autopilot import Autopilot
 from sitl.groundtruth import GroundTruthWriter, load_ground_truth
 from sitl.links import parse_udp_endpoint
-from sitl.rover.params import rover_defaults
+from sitl.rover.params import ParamTable, rover_defaults
 from sitl.simulation import Simulation
 from usv_companion.model import VesselParams, steady_surge_speed
 from usv_companion.settings.mission import parse_mission

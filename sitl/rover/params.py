@@ -1,4 +1,5 @@
-"""Default parameters of ArduPilot Rover that the SITL serves, PARAM_VALUE encoding, param files.
+"""Default parameters of ArduPilot Rover that the SITL serves, its parameter table, PARAM_VALUE
+encoding, param files.
 
 Each ParamSpec names the ArduPilot file that defines the parameter (its ``var_info`` entry).
 Parameter files are parsed the way MAVProxy (``pymavlink/mavparm.py``, ``MAVParmDict.load``),
@@ -8,7 +9,9 @@ Mission Planner (``NAME,VALUE``) and QGroundControl (``ParameterManager``: tab s
 
 from __future__ import annotations
 
+from collections.abc import Mapping
 from dataclasses import dataclass
+from typing import Any
 
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
@@ -192,3 +195,56 @@ def param_value_fields(name: str, value: float, mav_type: int, *, count: int,
         "param_count": count,
         "param_index": index,
     }
+
+
+def param_name(raw: bytes | str) -> str:
+    """A param_id as text: up to its first NUL."""
+    if isinstance(raw, bytes):
+        raw = raw.decode(errors="replace")
+    return raw.split("\x00", 1)[0]
+
+
+class ParamTable:
+    """Rover's parameters: name -> value, typed as AP_Param stores them, in serving order."""
+
+    def __init__(self, firmware: str, values: Mapping[str, float] | None = None) -> None:
+        self.firmware = firmware
+        self.types = {p.name: p.mav_type for p in param_specs(firmware)}
+        self.values = rover_defaults(firmware)
+        unknown = sorted(set(values or {}) - set(self.values))
+        if unknown:
+            raise ValueError(f"not a parameter of Rover {firmware} in this SITL: {unknown[0]}")
+        for name, value in (values or {}).items():
+            self.set(name, value)
+
+    def __getitem__(self, name: str) -> float:
+        return self.values[name]
+
+    def __contains__(self, name: object) -> bool:
+        return name in self.values
+
+    def set(self, name: str, value: float) -> None:
+        """`AP_Param::set_float`: the value cast to the parameter's type."""
+        self.values[name] = cast_to_type(value, self.types[name])
+
+    def value_message(self, name: str, index: int = -1) -> Any:
+        """PARAM_VALUE of one parameter (index -1: a read by name or a PARAM_SET reply)."""
+        fields = param_value_fields(
+            name, self.values[name], self.types[name], count=len(self.values), index=index
+        )
+        fields["param_id"] = str(fields["param_id"]).encode()
+        fields["param_index"] = index & 0xFFFF  # -1 is 65535 on the wire (uint16)
+        return mavlink.MAVLink_param_value_message(**fields)
+
+    def gcs_sysid(self) -> tuple[int, int]:
+        """(SYSID_MYGCS, 0) in 4.5, (MAV_GCS_SYSID, MAV_GCS_SYSID_HI) in 4.7."""
+        if self.firmware == "4.5":
+            return int(self.values["SYSID_MYGCS"]), 0
+        return int(self.values["MAV_GCS_SYSID"]), int(self.values["MAV_GCS_SYSID_HI"])
+
+    def stream_rates(self) -> dict[str, int]:
+        """The first link's stream group rates (SR0_* in 4.5, MAV1_* in 4.7), Hz."""
+        prefix = "SR0_" if self.firmware == "4.5" else "MAV1_"
+        return {
+            k.removeprefix(prefix): int(v) for k, v in self.values.items() if k.startswith(prefix)
+        }
