@@ -16,8 +16,9 @@ from test_service_e2e import mission_file
 from usv_companion import assemble
 from usv_companion.commands.run import new_run_dir, run_dir
 from usv_companion.service import retention
-from usv_companion.service.companion import CappedText, Service
+from usv_companion.service.companion import Service
 from usv_companion.service.retention import MB, RunFolder, parse_run_folder, plan, run_folder_name
+from usv_companion.service.run_logs import CappedText
 from usv_companion.settings.mission import load_mission
 from usv_companion.settings.service import LogsConfig
 
@@ -186,7 +187,7 @@ def test_the_service_caps_its_tlog_csv_and_log(
         for _ in range(200):
             tlog.write(b"\xfd" + bytes(40))  # 49 bytes a record
         for _ in range(200):
-            svc._csv.writerow(["1.0"] * 10)
+            svc._files.controller.writerow(["1.0"] * 10)
         for i in range(400):
             logging.getLogger("usv_companion.service").info("line %d of the service log", i)
         tlog.close()

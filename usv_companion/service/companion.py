@@ -11,23 +11,7 @@ than the work it does). Times are
 the service's clock (`service_clock.ServiceClock`: whole microseconds, scaled by
 `time_scale`; with `follow_clock`, the SITL's simulated time). Then the shutdown path
 (neutral, release, flush). All decisions are the session's; this module only moves
-messages, keeps time and writes the run directory:
-
-- `mavlink.tlog`: every packet in both directions (pymavlink .tlog, read with mavlogdump),
-  up to `logs.tlog_max_mb` (then one warning, and the rest of the run is not logged); each
-  record is stamped with the service-clock instant of the session call it fed or came from,
-  plus the UNIX time of the clock's start;
-- `inputs.csv`: every call of the session (`receive` with its tlog record, `rejected`,
-  `timer` as `tick`, whether it stepped or not, `shutdown`) with its instant, and the tlog
-  record of each message sent, after a start row with the parameter values in force at the
-  start (`session_record`), up to `logs.tlog_max_mb` likewise;
-- `controller.csv`: one row of controller internals per engaged control period, up to
-  `logs.csv_max_mb` likewise;
-- `service.log`: the log lines (each session notice is one line), rotated at
-  `logs.service_log_mb` into `logs.service_log_backups` copies;
-- `status.json`: at the end, the session's `status()` and the packet counts;
-- `mission.yaml`: at the start, the mission in force (`mission`, when given), which
-  `load_mission` reads back to the same mission.
+messages, keeps time and writes the run directory (`run_logs`).
 
 Replay. The session reads no clock and is fed only through those calls, so the same calls
 with the same arguments at the same instants give the same messages: `usv-companion replay`
@@ -82,7 +66,6 @@ path ran it; a step on a state that comes after the timer was due counts as the 
 from __future__ import annotations
 
 import asyncio
-import csv
 import gc
 import json
 import logging
@@ -92,23 +75,22 @@ import signal
 import time
 from collections.abc import Callable, Sequence
 from pathlib import Path
-from typing import Any, Protocol, TextIO
+from typing import Any, Protocol
 
-import yaml
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
-from usv_companion import schema
 from usv_companion.mavlink.control_step import SAMPLE_COLUMNS
 from usv_companion.mavlink.events import COMPONENT_ID, CRITICAL, WARNING, Notice, Sample, Send
 from usv_companion.mavlink.params import ParamsChanged
-from usv_companion.mavlink.session import DUE_SLACK_S, RECEIVED_IDS, WATCHDOG_PERIODS, Session
+from usv_companion.mavlink.session import Session
+from usv_companion.mavlink.session_settings import DUE_SLACK_S, RECEIVED_IDS, WATCHDOG_PERIODS
 from usv_companion.mavlink.signing import Signing, SigningConfig, open_signing
 from usv_companion.mavlink.transport import TlogWriter, Transport, open_transport
 from usv_companion.mavlink.wire import Wire
 from usv_companion.service import param_store
 from usv_companion.service import record as session_record
 from usv_companion.service.clock import ServiceClock
-from usv_companion.service.retention import MB
+from usv_companion.service.run_logs import RunLogs
 from usv_companion.service.systemd import Notifier
 from usv_companion.settings.mission import Mission
 from usv_companion.settings.service import LogsConfig
@@ -127,50 +109,6 @@ IDLE_WAIT_PERIODS = 1.0
 BOOT_STAMPED = frozenset(
     (mavlink.MAVLINK_MSG_ID_GLOBAL_POSITION_INT, mavlink.MAVLINK_MSG_ID_ATTITUDE)
 )
-
-
-class CappedTlog(TlogWriter):
-    """A .tlog that stops at `max_bytes` (whole records: 8-byte time + packet): from the
-    first record that does not fit, nothing more is written; `on_full` is called then, once."""
-
-    def __init__(self, path: Path, max_bytes: int, on_full: Callable[[], None]) -> None:
-        self._left = max_bytes - (path.stat().st_size if path.exists() else 0)
-        super().__init__(path)
-        self._on_full: Callable[[], None] | None = on_full
-        self.dropped = 0
-
-    def write(self, packet: bytes, t_us: int | None = None) -> int:
-        size = 8 + len(packet)
-        if size > self._left:  # full: this record and every later one are dropped
-            self._left = -1
-            self.dropped += 1
-            if self._on_full is not None:
-                self._on_full()
-                self._on_full = None
-            return -1
-        self._left -= size
-        return super().write(packet, t_us)
-
-
-class CappedText:
-    """A text file (for `csv.writer`) that stops at `max_bytes` characters (whole writes: whole
-    rows): from the first write that does not fit, nothing more is written; `on_full` is
-    called then, once."""
-
-    def __init__(self, f: TextIO, max_bytes: int, on_full: Callable[[], None]) -> None:
-        self._f = f
-        self._left = max_bytes
-        self._on_full: Callable[[], None] | None = on_full
-
-    def write(self, text: str) -> int:
-        if len(text) > self._left:  # full: this write and every later one are dropped
-            self._left = -1
-            if self._on_full is not None:
-                self._on_full()
-                self._on_full = None
-            return 0
-        self._left -= len(text)
-        return self._f.write(text)
 
 
 def engagement_status(session: Session, endpoint: str) -> str:
@@ -248,11 +186,7 @@ class Service:
         self._next_keepalive = -math.inf
         self.transport: Transport | None = None
         self.signing: Signing | None = None
-        self._csv_file: TextIO | None = None
-        self._csv: Any = None
-        self._inputs_file: TextIO | None = None
-        self._inputs: Any = None
-        self._log_handler: logging.Handler | None = None
+        self._files = RunLogs()
         self._start_unix_us = int(time.time() * 1e6)
         self._call_us = 0  # the service-clock instant of the session call being served
         self._timer: asyncio.TimerHandle | None = None
@@ -266,54 +200,13 @@ class Service:
     def _open_logs(self) -> TlogWriter | None:
         if self.out_dir is None:
             return None
-        self.out_dir.mkdir(parents=True, exist_ok=True)
-        cfg = self.logs
-        handler = logging.handlers.RotatingFileHandler(
-            self.out_dir / "service.log",
-            maxBytes=int(cfg.service_log_mb * MB),
-            backupCount=cfg.service_log_backups,
-        )
-        handler.setFormatter(logging.Formatter("%(asctime)s %(levelname)s %(message)s"))
-        log.addHandler(handler)
-        log.setLevel(logging.INFO)
-        self._log_handler = handler
-        if self.mission is not None:
-            (self.out_dir / "mission.yaml").write_text(
-                "# the mission in force for this run (after command-line overrides)\n"
-                + yaml.safe_dump(schema.dump(self.mission), sort_keys=False)
-            )
-
-        def full(name: str, limit_mb: float, key: str) -> Callable[[], None]:
-            return lambda: log.warning(
-                "%s reached %g MB (logs.%s): the rest of this run is not written to it",
-                name, limit_mb, key,
-            )  # fmt: skip
-
-        self._csv_file = (self.out_dir / "controller.csv").open("w", newline="")
-        capped = CappedText(self._csv_file, int(cfg.csv_max_mb * MB),
-                            full("controller.csv", cfg.csv_max_mb, "csv_max_mb"))  # fmt: skip
-        self._csv = csv.writer(capped)
-        self._csv.writerow(SAMPLE_COLUMNS)
-        self._inputs_file = (self.out_dir / session_record.INPUTS_NAME).open("w", newline="")
-        self._inputs = csv.writer(CappedText(
-            self._inputs_file, int(cfg.tlog_max_mb * MB),
-            full(session_record.INPUTS_NAME, cfg.tlog_max_mb, "tlog_max_mb"),
-        ))  # fmt: skip
         fp, fv = self.session.settings.fields, self.session.field
         params = {} if fp is None or fv is None else fp.overrides(fv)
-        self._inputs.writerow(session_record.start_row(self._start_unix_us, params))
-        return CappedTlog(self.out_dir / "mavlink.tlog", int(cfg.tlog_max_mb * MB),
-                          full("mavlink.tlog", cfg.tlog_max_mb, "tlog_max_mb"))  # fmt: skip
+        start = session_record.start_row(self._start_unix_us, params)
+        return self._files.open(self.out_dir, self.logs, self.mission, start)
 
     def _close_logs(self) -> None:
-        for f in (self._csv_file, self._inputs_file):
-            if f is not None:
-                f.close()
-        self._csv_file = self._inputs_file = self._inputs = None
-        if self._log_handler is not None:
-            log.removeHandler(self._log_handler)
-            self._log_handler.close()
-            self._log_handler = None
+        self._files.close()
 
     def _dispatch(self, events: list[Any]) -> None:
         tr, probe = self.transport, self.probe
@@ -332,8 +225,8 @@ class Service:
                 if ev.severity <= CRITICAL:
                     level = logging.ERROR
                 log.log(level, ev.text)
-            elif isinstance(ev, Sample) and self._csv is not None:
-                self._csv.writerow(f"{ev.row[c]:.6g}" for c in SAMPLE_COLUMNS)
+            elif isinstance(ev, Sample) and self._files.controller is not None:
+                self._files.controller.writerow(f"{ev.row[c]:.6g}" for c in SAMPLE_COLUMNS)
             elif isinstance(ev, ParamsChanged) and self.params_path is not None:
                 try:
                     param_store.save(self.params_path, ev.values)
@@ -344,8 +237,8 @@ class Service:
 
     def _record(self, call: str, arg: object = "") -> None:
         """One row of `inputs.csv` at the current call's instant."""
-        if self._inputs is not None:
-            self._inputs.writerow((call, self._call_us, arg))
+        if self._files.inputs is not None:
+            self._files.inputs.writerow((call, self._call_us, arg))
 
     def _stamp(self, msg: Any) -> int:
         """The tlog stamp of a packet received now (the transport's `stamp`)."""
