@@ -152,7 +152,7 @@ async def fly_demo(
     the plant (`sitl --firmware`): the pilot on its SERIAL0, the service on its SERIAL1, the
     service's clock following the firmware's. `params_files` are loaded into the SITL at boot;
     `mission` (the one in force) is written into the service's run folder; `follow_clock`:
-    the service's clock keeps the SITL's simulated time (`service_clock`, for the soak).
+    the service's clock keeps the SITL's simulated time (`service.clock`, for the soak).
 
     With `live` (and `mission`), the live page is served while it flies; `on_live(url)` is
     told its address before the SITL starts (LiveError if it cannot listen).

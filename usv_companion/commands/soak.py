@@ -2,7 +2,7 @@
 sampling memory (RSS of both processes, optionally tracemalloc) and the control loop's
 period and lateness; reports growth, drift and failsafes (a bench, not a test).
 
-Time is simulated time: the service's clock follows the SITL's (`service_clock`, `follow`),
+Time is simulated time: the service's clock follows the SITL's (`service.clock`, `follow`),
 so that the failsafe timeouts are judged in it and a wall-clock hiccup of the loaded
 machine, times the speedup, is not a state timeout. Per sampling window: the steps run and
 expected (window / h: a deficit is steps missed, or a state slower than h), the mean,

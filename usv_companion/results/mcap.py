@@ -4,7 +4,7 @@ Channels, JSON-encoded (`message_encoding` "json"), each with a JSON schema
 (`encoding` "jsonschema"), so that Foxglove and PlotJuggler open the file:
 
 - `/mavlink/<direction>/<TYPE>`: every decoded message of the tlog, one channel per message
-  type and direction (`run_folder.TO_SERVICE`, `FROM_SERVICE`); the schema of a type is
+  type and direction (`folder.TO_SERVICE`, `FROM_SERVICE`); the schema of a type is
   made from pymavlink's own field table (names, C types, array lengths, units, enums). A
   message is its `to_dict()` (char arrays as strings) plus `header` (srcSystem,
   srcComponent, seq); NaN and infinities, which JSON cannot hold, are null.

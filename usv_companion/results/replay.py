@@ -2,7 +2,7 @@
 compared with the ones it sent.
 
 The run folder (`usv-companion run`, or a demo's `service/`) holds `mission.yaml`,
-`inputs.csv` (`session_record`: every call of the session with its instant, the parameter
+`inputs.csv` (`service.record`: every call of the session with its instant, the parameter
 values in force at the start, and the tlog record of every message sent) and
 `mavlink.tlog`. The replay builds a session of the mission (or of `mission`, another one)
 with those parameters, and makes the same calls in the same order at the same instants:

@@ -8,7 +8,7 @@ that waited for the minimum spacing, or the watchdog's step for a late one), and
 at least a period after it ran; while states come on time it does not run at all, except
 for the systemd keep-alive when one is due (each wake-up of the event loop costs more CPU
 than the work it does). Times are
-the service's clock (`service_clock.ServiceClock`: whole microseconds, scaled by
+the service's clock (`clock.ServiceClock`: whole microseconds, scaled by
 `time_scale`; with `follow_clock`, the SITL's simulated time). Then the shutdown path
 (neutral, release, flush). All decisions are the session's; this module only moves
 messages, keeps time and writes the run directory (`run_logs`).

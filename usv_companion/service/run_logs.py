@@ -7,7 +7,7 @@
 - `inputs.csv`: every call of the session (`receive` with its tlog record, `rejected`,
   `timer` as `tick`, whether it stepped or not, `shutdown`) with its instant, and the tlog
   record of each message sent, after a start row with the parameter values in force at the
-  start (`session_record`), up to `logs.tlog_max_mb` likewise;
+  start (`record`), up to `logs.tlog_max_mb` likewise;
 - `controller.csv`: one row of controller internals per engaged control period, up to
   `logs.csv_max_mb` likewise;
 - `service.log`: the log lines (each session notice is one line), rotated at
