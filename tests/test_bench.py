@@ -34,6 +34,9 @@ def test_quick_bench_writes_json_and_prints_every_part(
     assert r["campaign"]["measured"] and set(r["campaign"]["per_minute"]) == {"1", "2"}
     start = r["startup"]
     assert start["warm_s"] > 0 and start["cold_s"] > 0 and start["warm_runs"] == 1
+    ready = r["ready"]  # READY=1 came from the real service, after the imports it times
+    assert ready["measured"] and ready["warm_runs"] == 1
+    assert ready["warm_s"] > 0 and ready["cold_s"] > 0
     for part in ("### 1.", "### 2.", "### 3.", "### 4.", "### 5.", "### 7."):
         assert part in res.out
     text = doc.read_text()
@@ -73,8 +76,11 @@ def test_report_marks_missed_targets_and_missing_rows() -> None:
         },
         "campaign": {"measured": True, "scenarios": 4, "per_minute": {"1": 300.0, "2": 550.0}},
         "startup": {"compiled": True, "cold_s": 6.9, "warm_s": 3.4, "warm_runs": 3},
+        "ready": {"measured": True, "compiled": True, "cold_s": 8.0, "warm_s": 2.5,
+                  "warm_runs": 3},
     }
     text = benchmarks.report(r)
+    assert "cold cache 8.00 s, warm cache 2.50 s (median of 3; target ≤ 3 s: met)" in text
     assert "cold cache 6.90 s, warm cache 3.40 s (median of 3; target ≤ 3 s: **missed**)" in text
     assert "| A | MPC-CBF | n/a |" in text
     assert "1 target: 20.0 µs mean (target ≤ 10: **missed**)" in text

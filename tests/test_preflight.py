@@ -229,15 +229,21 @@ def test_ground_station_id_of_either_release(ids: dict[str, float], result: str)
 
 def test_a_parameter_the_firmware_lacks_is_missing() -> None:
     """An older Rover without MANUAL_STR_EXPO (added in 4.4): refused, named as missing, once
-    asked ABSENT_ASKS times (a lossy link loses a few answers, not that many in a row)."""
+    passed over ABSENT_ASKS times (a lossy link loses a few answers, not that many in a row):
+    asked again at once each time a name asked after it answers, so in a fraction of the
+    time ABSENT_ASKS retries take, and asked exactly that often."""
     params = {k: v for k, v in rover_params().items() if k != "MANUAL_STR_EXPO"}
     s = make_session()
     retry = s.settings.link.request_retry_s
     d = Driver(s, params)
-    events = d.run(retry * (ABSENT_ASKS - 1))
-    assert s.preflight.state == "running"  # still asking
-    events += d.run(2 * retry)
+    events: list[Any] = []
+    asked = 0
+    while s.preflight.state in ("idle", "running") and d.t < ABSENT_ASKS * retry:
+        step = d.run(H)
+        events += step
+        asked += sum(m.param_id == "MANUAL_STR_EXPO" for m in sent(step, "PARAM_REQUEST_READ"))
     assert preflight_texts(events) == ["preflight: MANUAL_STR_EXPO is missing, needs 0"]
+    assert asked == ABSENT_ASKS and d.t < ABSENT_ASKS * retry / 3  # (the retries: all of it)
     row = next(r for r in s.preflight.table() if r["name"] == "MANUAL_STR_EXPO")
     assert (row["value"], row["status"]) == (None, "missing")
 
@@ -256,8 +262,8 @@ def test_other_output_modes_fail_at_once() -> None:
 
 def test_requests_by_name_paced_retried_and_decided_after_a_few_retries() -> None:
     """Once the autopilot is found: PARAM_REQUEST_READ by name (index -1) to (autopilot, 1),
-    at most MAX_IN_FLIGHT outstanding, the unanswered asked again every request_retry_s;
-    the name the firmware lacks is given up after MISSING_ASKS asks."""
+    at most MAX_IN_FLIGHT outstanding, a name passed over (a later one answered first) asked
+    again at once; the name the firmware lacks is given up after MISSING_ASKS asks."""
     s = make_session()
     retry = s.settings.link.request_retry_s
     assert s.tick(0.0) == []  # nobody to ask yet
@@ -282,9 +288,12 @@ def test_requests_by_name_paced_retried_and_decided_after_a_few_retries() -> Non
             s.receive(reply, t)
     assert s.preflight.state == "passed"
     assert asked["MAV_GCS_SYSID"] == asked["MAV_GCS_SYSID_HI"] == MISSING_ASKS
-    assert asked["SYSID_MYGCS"] == 1 and asked["FRAME_CLASS"] == 1  # answered at once
+    # each round of the missing names ends with one read of the last name answered (the
+    # fence that a reply passes them over with)
+    assert s.preflight.names[-3] == "SYSID_MYGCS"  # the last name of the table answered
+    assert asked["SYSID_MYGCS"] == MISSING_ASKS and asked["FRAME_CLASS"] == 1
     assert set(asked) == {r.name for r in s.preflight.requirements}
-    assert t == pytest.approx(MISSING_ASKS * retry)
+    assert t < 2 * retry  # passed over at each round trip (the retries: 4 x retry)
 
 
 def test_parameter_values_only_from_the_autopilot() -> None:
@@ -483,11 +492,13 @@ def test_command_never_drives() -> None:
     s = check_session()
     rover = Rover(s, rover_params())
     rover.run(1.0)
+    assert s.done  # the checks, the echo of the neutral override included, done disarmed
+    checked = len(rover.sent)
     rover.armed = True  # armed in MANUAL, the engagement mode
     rover.run(2.0)
     assert s.phase == "idle"
     assert s.waiting == "checking only (preflight command)"
-    assert not [e for e in rover.sent if e.msg.get_type() == "RC_CHANNELS_OVERRIDE"]
+    assert not [e for e in rover.sent[checked:] if e.msg.get_type() == "RC_CHANNELS_OVERRIDE"]
 
 
 def test_command_path_needs_a_disarmed_vehicle() -> None:

@@ -9,7 +9,8 @@
    the SITL; `service_profile`: where that CPU goes (cProfile of a second run).
 5. `campaign`: campaign throughput (scenarios per minute).
 6. `pi`: the step and the service loop on an emulated Raspberry Pi 4 core (not in quick runs).
-7. `startup`: a new process importing the service and warming the check up, cache cold and warm.
+7. `startup`: a new process importing the service and warming the check up, cache cold and warm;
+   `ready`: the real service's time to READY against a running SITL, cache cold and warm.
 
 `machine` says what they ran on; `report` renders the figures as Markdown and writes the
 benchmarks document. `run()` returns the figures as a JSON-ready dict; `main()` is the
@@ -33,7 +34,7 @@ from usv_companion.benchmarks.pi import pi_figures
 from usv_companion.benchmarks.report import TARGETS, document, report
 from usv_companion.benchmarks.service_loop import service_loop, service_profile
 from usv_companion.benchmarks.simulator import offline_speed
-from usv_companion.benchmarks.startup import startup
+from usv_companion.benchmarks.startup import ready, startup
 from usv_companion.benchmarks.steps import step_scaling
 
 __all__ = ["TARGETS", "document", "main", "report", "run"]
@@ -70,6 +71,8 @@ def run(
         results["pi"] = pi_figures(config_dir)
     say("start-up, the compiled check's cache cold and warm")
     results["startup"] = startup(1 if quick else 3)
+    say("time to READY of the service, the cache cold and warm")
+    results["ready"] = ready(1 if quick else 3)
     results["bench_wall_s"] = round(time.perf_counter() - t0, 1)
     return results
 

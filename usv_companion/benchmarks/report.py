@@ -130,7 +130,7 @@ def report(r: dict[str, Any]) -> str:
         lines += ["### 6. On a Raspberry Pi 4 core (emulated)", "", *_pi_lines(r["pi"]), ""]
     if "startup" in r:
         lines += ["### 7. Start-up (a new process: imports, the check compiled or loaded)", "",
-                  *_startup_lines(r["startup"]), ""]  # fmt: skip
+                  *_startup_lines(r["startup"]), *_ready_lines(r.get("ready")), ""]  # fmt: skip
     return "\n".join(lines)
 
 
@@ -142,6 +142,20 @@ def _startup_lines(s: dict[str, Any]) -> list[str]:
         f"{_fmt(s['warm_s'])} s (median of {s['warm_runs']}; target ≤ {limit:g} s: "
         f"{_verdict(s['warm_s'] <= limit)}). READY also waits for the autopilot's first "
         "heartbeat.",
+    ]
+
+
+def _ready_lines(s: dict[str, Any] | None) -> list[str]:
+    if s is None:
+        return []
+    if not s["measured"]:
+        return [f"- time to READY: {s['note']}"]
+    limit = TARGETS["warm_start_s"]
+    return [
+        f"- time to READY (`usv-companion run` under a `$NOTIFY_SOCKET`, the SITL already "
+        f"running: imports, the check, the autopilot's heartbeat, the preflight's reads): "
+        f"cold cache {_fmt(s['cold_s'])} s, warm cache {_fmt(s['warm_s'])} s (median of "
+        f"{s['warm_runs']}; target ≤ {limit:g} s: {_verdict(s['warm_s'] <= limit)})",
     ]
 
 

@@ -1,21 +1,36 @@
-"""Start-up: a new process importing the service and warming the backup check up, with the
-compiled check's cache empty (the first start on a boat) and filled (every later one).
+"""Start-up, with the compiled check's cache empty (the first start on a boat) and filled
+(every later one): a new process importing the service and warming the backup check up
+(`startup`), and the real service's time to READY (`ready`).
 
-This is the part of the time to READY that is the companion's own: READY also waits for the
-autopilot's first heartbeat, which no benchmark can shorten.
+`ready` starts `usv-companion run` as systemd would, with `$NOTIFY_SOCKET` a Unix datagram
+socket of its own, against the built-in SITL already running (an autopilot that has booted
+before the Pi), and times its start to READY=1: import, the check compiled or loaded, the
+autopilot's heartbeat heard and its parameters read by the preflight. On a boat READY also
+waits for an autopilot that boots later, which no benchmark can shorten.
 """
 
 from __future__ import annotations
 
 import os
+import signal
+import socket
 import statistics
 import subprocess
 import sys
 import tempfile
 import time
+from pathlib import Path
 from typing import Any
 
+from sitl.launch import shipped_params, start_sitl, stop_sitl
+from usv_companion.harness.pilot import free_udp_port
 from usv_companion.jit import available
+from usv_companion.settings.mission import load_mission
+
+#: The mission the service is started with (`ready`).
+READY_MISSION = Path(__file__).resolve().parents[2] / "config" / "case_b.yaml"
+#: How long a start may take before `ready` gives up on it (s).
+READY_TIMEOUT_S = 120.0
 
 #: What the service does before it can step: import itself, compile or load the check.
 _START = (
@@ -38,4 +53,56 @@ def startup(warm_runs: int = 3) -> dict[str, Any]:
         cold = _once(env)
         warm = [_once(env) for _ in range(warm_runs)]
     return {"compiled": available(), "cold_s": round(cold, 2),
+            "warm_s": round(statistics.median(warm), 2), "warm_runs": warm_runs}  # fmt: skip
+
+
+def _ready_once(env: dict[str, str], endpoint: str, folder: Path) -> float:
+    """Seconds from starting `usv-companion run` to its READY=1 (TimeoutError past
+    `READY_TIMEOUT_S`); the service is stopped (SIGTERM) before it returns."""
+    address = str(folder / "notify")
+    with socket.socket(socket.AF_UNIX, socket.SOCK_DGRAM) as sock:
+        sock.bind(address)
+        argv = [sys.executable, "-m", "usv_companion", "run", str(READY_MISSION),
+                "--connect", endpoint, "--out", str(folder / "run")]  # fmt: skip
+        t0 = time.perf_counter()
+        proc = subprocess.Popen(argv, env={**env, "NOTIFY_SOCKET": address},
+                                stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)  # fmt: skip
+        try:
+            while True:
+                left = READY_TIMEOUT_S - (time.perf_counter() - t0)
+                if left <= 0 or proc.poll() is not None:
+                    raise TimeoutError(f"no READY=1 from the service (exit {proc.poll()})")
+                sock.settimeout(left)
+                if b"READY=1" in sock.recv(4096).split(b"\n"):
+                    return time.perf_counter() - t0
+        finally:
+            proc.send_signal(signal.SIGTERM)
+            try:
+                proc.wait(10.0)
+            except subprocess.TimeoutExpired:
+                proc.kill()
+                proc.wait()
+            os.unlink(address)
+
+
+def ready(warm_runs: int = 3) -> dict[str, Any]:
+    """The real service's time to READY (module docstring), wall seconds: one start with
+    an empty cache and the median of `warm_runs` starts with it filled."""
+    port = free_udp_port()
+    mode = load_mission(READY_MISSION).output.mode
+    sitl = start_sitl(READY_MISSION, [f"udpout:127.0.0.1:{port}"],
+                      params_files=[shipped_params(mode)], stdout=subprocess.DEVNULL,
+                      stderr=subprocess.DEVNULL)  # fmt: skip
+    try:
+        with tempfile.TemporaryDirectory(prefix="usv-ready-") as tmp:
+            folder = Path(tmp)
+            env = {**os.environ, "USV_COMPANION_CACHE_DIR": str(folder / "cache")}
+            endpoint = f"udpin:127.0.0.1:{port}"
+            cold = _ready_once(env, endpoint, folder)
+            warm = [_ready_once(env, endpoint, folder) for _ in range(warm_runs)]
+    except (TimeoutError, OSError) as e:
+        return {"measured": False, "note": f"not measured ({e})"}
+    finally:
+        stop_sitl(sitl)
+    return {"measured": True, "compiled": available(), "cold_s": round(cold, 2),
             "warm_s": round(statistics.median(warm), 2), "warm_runs": warm_runs}  # fmt: skip

@@ -4,19 +4,26 @@ events (PARAM_REQUEST_READ to send, notices).
 
 Once the autopilot is found (and again after it reboots) the session asks for every
 parameter of `requirements(...)` by name (PARAM_REQUEST_READ, param_index -1, the
-autopilot's system, component 1), at most `MAX_IN_FLIGHT` at a time, asking again for one
-left unanswered after `link.request_retry_s`, and keeps the PARAM_VALUE replies of the
-autopilot (system and component 1). ArduPilot sends every value as a float, integers too
-(param_type INT8/16/32), so values are compared with a tolerance (`TOLERANCE`). A name of
-the ground station's id asked for `MISSING_ASKS` times without an answer while the other
-release's name has answered, or any parameter asked for `ABSENT_ASKS` times without an
-answer while others have answered (a lossy link loses a few, not ten in a row), does not
-exist in the autopilot's firmware: it is missing. When every parameter is answered or
-missing the
-preflight decides, once: passed (one INFO notice "preflight passed") or failed (one WARNING
-notice naming the first wrong parameter in the table's order, its value and the value
-needed, e.g. "preflight: PILOT_STEER_TYPE is 0, needs 1"). While it has not passed the
-session does not engage.
+autopilot's system, component 1), at most `MAX_IN_FLIGHT` at a time, and keeps the
+PARAM_VALUE replies of the autopilot (system and component 1). ArduPilot sends every value
+as a float, integers too (param_type INT8/16/32), so values are compared with a tolerance
+(`TOLERANCE`).
+
+A name the firmware lacks is never answered, so its absence is told by what is answered
+instead. ArduPilot answers the reads in the order they came (`GCS_MAVLINK::
+handle_param_request_read` queues them, `param_io_timer` takes them one at a time, first in
+first out, and for a name it lacks queues no PARAM_VALUE, or, in newer releases, a
+PARAM_ERROR), so an ask is *passed over* when a name asked after it has answered first: it
+is asked again at once, followed by a read of a name already answered (a fence, so that the
+last ask of a round is passed over too). Unanswered and not passed over, a name is asked
+again after `link.request_retry_s` (a lost request or reply). A name of the ground station's
+id passed over `MISSING_ASKS` times while the other release's name has answered, or any
+parameter passed over `ABSENT_ASKS` times (a lossy link loses a few, not ten in a row), does
+not exist in the autopilot's firmware: it is missing. When every parameter is answered or
+missing the preflight decides, once: passed (one INFO notice "preflight passed") or failed
+(one WARNING notice naming the first wrong parameter in the table's order, its value and the
+value needed, e.g. "preflight: PILOT_STEER_TYPE is 0, needs 1"). While it has not passed
+the session does not engage.
 
 The requirements of `output.mode: rc_skid` (a skid-steer boat driven in MANUAL by
 RC_CHANNELS_OVERRIDE on the steering and throttle channels), each with why it matters:
@@ -79,10 +86,10 @@ from usv_companion.mavlink.events import INFO, WARNING, Event, Notice, Send
 TOLERANCE = 1e-3
 #: Requests outstanding at once (ArduPilot queues 20 parameter requests for all links).
 MAX_IN_FLIGHT = 8
-#: Asks without an answer after which a name of the ground station's id is missing (once
-#: the other release's name has answered).
+#: Asks passed over after which a name of the ground station's id is missing (once the
+#: other release's name has answered).
 MISSING_ASKS = 4
-#: Asks without an answer (while others are answered) after which any parameter is missing.
+#: Asks passed over after which any parameter is missing.
 ABSENT_ASKS = 10
 #: Output functions of the two thrusters (SERVOn_FUNCTION: ThrottleLeft, ThrottleRight).
 THROTTLE_LEFT, THROTTLE_RIGHT = 73, 74
@@ -202,10 +209,14 @@ def param_request(sysid: int, name: str) -> Any:
 
 @dataclass
 class _Ask:
-    """One parameter being read: how often asked, when last."""
+    """One parameter being read: how often asked, when last, the place of its last ask
+    among all asks, how many of its asks were passed over, and whether the last one was."""
 
     asks: int = 0
     asked_at: float = -math.inf
+    order: int = -1
+    passed: int = 0
+    overtaken: bool = False
 
 
 class Preflight:
@@ -222,6 +233,7 @@ class Preflight:
         self.values: dict[str, float] = {}
         self.runs = 0
         self._asks: dict[str, _Ask] = {}
+        self._order = 0  # asks so far, fences included
 
     @property
     def names(self) -> tuple[str, ...]:
@@ -250,6 +262,11 @@ class Preflight:
         if self.state == "idle" or name not in self._asks:
             return []
         self.values[name] = float(msg.param_value)
+        after = self._asks[name].order
+        for waiting, ask in self._asks.items():  # asked before it, and not answered first
+            if waiting not in self.values and not ask.overtaken and 0 <= ask.order < after:
+                ask.overtaken = True
+                ask.passed += 1
         if self.state == "passed":
             failure = self.first_failure()
             if failure:
@@ -260,45 +277,53 @@ class Preflight:
         """Requests due now, and the decision once every parameter has answered or is missing."""
         if self.state != "running":
             return []
-        if self._complete(now):
+        if self._complete():
             return self._decide(self.first_failure())
         events: list[Event] = []
         waiting = [n for n, a in self._asks.items() if n not in self.values]
-        in_flight = sum(1 for n in waiting if now - self._asks[n].asked_at < self.retry_s)
-        due = [
-            n
-            for n in waiting
-            if now - self._asks[n].asked_at >= self.retry_s and not self._missing(n)
-        ]
+
+        def due(a: _Ask) -> bool:
+            return a.overtaken or now - a.asked_at >= self.retry_s
+
+        in_flight = sum(1 for n in waiting if not due(self._asks[n]))
+        asking = [n for n in waiting if due(self._asks[n]) and not self._missing(n)]
         # the least asked first; among equals the ground station's names (whose absence
         # takes the longest to tell), then the table's order
-        due.sort(key=lambda n: (self._asks[n].asks, n not in self._alternatives))
-        for name in due[: max(0, MAX_IN_FLIGHT - in_flight)]:
-            ask = self._asks[name]
-            ask.asks += 1
-            ask.asked_at = now
+        asking.sort(key=lambda n: (self._asks[n].asks, n not in self._alternatives))
+        asked = asking[: max(0, MAX_IN_FLIGHT - in_flight)]
+        for name in asked:
+            self._ask(name, now)
             events.append(Send(param_request(sysid, name)))
+        fence = next((n for n in reversed(self.names) if n in self.values), None)
+        if fence is not None and any(self._asks[n].asks > 1 for n in asked):
+            self._ask(fence, now)
+            events.append(Send(param_request(sysid, fence)))
         return events
+
+    def _ask(self, name: str, now: float) -> None:
+        ask = self._asks[name]
+        ask.asks += 1
+        ask.asked_at = now
+        ask.order = self._order
+        ask.overtaken = False
+        self._order += 1
 
     # --------------------------------------------------------------- judgement
 
     def _missing(self, name: str) -> bool:
-        """Not in the firmware: unanswered after MISSING_ASKS asks while the other release's
-        name of the ground station's id has answered, or after ABSENT_ASKS while others have."""
-        if name in self.values or not self.values:
+        """Not in the firmware: passed over MISSING_ASKS times while the other release's
+        name of the ground station's id has answered, or ABSENT_ASKS times."""
+        if name in self.values:
             return False
-        asks = self._asks[name].asks
+        passed = self._asks[name].passed
         if name in self._alternatives:
             other = (GCS_47,) if name == GCS_45 else (GCS_45,)
             if any(n in self.values for n in other):
-                return asks >= MISSING_ASKS
-        return asks >= ABSENT_ASKS
+                return passed >= MISSING_ASKS
+        return passed >= ABSENT_ASKS
 
-    def _complete(self, now: float) -> bool:
-        return all(
-            n in self.values or (self._missing(n) and now - a.asked_at >= self.retry_s)
-            for n, a in self._asks.items()
-        )
+    def _complete(self) -> bool:
+        return all(n in self.values or self._missing(n) for n in self._asks)
 
     def _decide(self, failure: str) -> list[Event]:
         self.failure = failure
