@@ -11,7 +11,8 @@ from pathlib import Path
 
 import pytest
 
-from usv_companion import benchmarks
+from usv_companion import benchmarks, jit
+from usv_companion.benchmarks.steps import PYTHON_CHECK
 
 
 @pytest.mark.e2e  # part 4 runs the SITL and the service over UDP loopback
@@ -28,6 +29,8 @@ def test_quick_bench_writes_json_and_prints_every_part(
     paper = r["cases"]["case_a"]["controllers"]["rCBF (paper law)"]
     assert paper["finite"] and paper["compute_ms_per_sim_s"] > 0
     assert set(r["step_vs_targets"]["rCBF (paper law)"]) == {"1", "3", "10", "20", "100"}
+    if jit.available():  # the robust step also timed with the check run as Python
+        assert set(r["step_vs_targets"][PYTHON_CHECK]) == {"1", "3", "10", "20"}
     assert r["offline_speed"]["realtime_factor"] > 0
     loop = r["service_loop"]
     assert loop["measured"] and loop["engaged"] and loop["setpoints"] > 0
@@ -62,7 +65,11 @@ def test_report_marks_missed_targets_and_missing_rows() -> None:
     step = {"1": {"mean": 20.0, "p99": 30.0}, "10": None, "100": {"mean": 50.0, "p99": 90.0}}
     r = {
         "cases": {"case_a": case, "case_b": case},
-        "step_vs_targets": {"rCBF (paper law)": step, "MPC-CBF": None},
+        "step_vs_targets": {
+            "rCBF (paper law)": step, "MPC-CBF": None,
+            "rCBF (robust)": {"3": {"mean": 90.0, "p99": 120.0}},
+            PYTHON_CHECK: {"3": {"mean": 250.0, "p99": 400.0}},
+        },
         "offline_speed": {
             "sim_s": 50.0,
             "physics_hz": 1000.0,
@@ -80,6 +87,8 @@ def test_report_marks_missed_targets_and_missing_rows() -> None:
                   "warm_runs": 3},
     }
     text = benchmarks.report(r)
+    assert ("the same, 3 targets, check compiled: 120.0 µs p99 (target ≤ 300: met); "
+            "as Python: 400.0 µs p99") in text  # fmt: skip
     assert "cold cache 8.00 s, warm cache 2.50 s (median of 3; target ≤ 3 s: met)" in text
     assert "cold cache 6.90 s, warm cache 3.40 s (median of 3; target ≤ 3 s: **missed**)" in text
     assert "| A | MPC-CBF | n/a |" in text

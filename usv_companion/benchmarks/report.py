@@ -10,6 +10,7 @@ from __future__ import annotations
 from typing import Any
 
 from usv_companion.benchmarks.missions import CONTROLLERS
+from usv_companion.benchmarks.steps import PYTHON_CHECK
 
 #: The targets the report marks (figures, not tests).
 TARGETS = {
@@ -18,6 +19,7 @@ TARGETS = {
     "step_100_targets_mean_us": 100.0,
     "robust_step_3_targets_p99_us": 2000.0,
     "robust_step_20_targets_p99_us": 10000.0,
+    "compiled_step_3_targets_p99_us": 300.0,
     "offline_realtime_factor_min": 100.0,
     "loop_latency_p99_ms": 2.0,
     "loop_latency_p50_ms": 0.5,
@@ -105,6 +107,15 @@ def report(r: dict[str, Any]) -> str:
             f"- rCBF (robust, with the backup layer), {n} targets: "
             f"{_fmt(cell and cell['p99'], 1)} µs p99 (target ≤ {limit:g}: "
             f"{_verdict(None if cell is None else cell['p99'] <= limit)})"
+        )
+    python = r["step_vs_targets"].get(PYTHON_CHECK)
+    if python is not None:  # numba installed: the robust row is the compiled path
+        cell, limit = robust.get("3"), TARGETS["compiled_step_3_targets_p99_us"]
+        slow = python.get("3")
+        lines.append(
+            f"- the same, 3 targets, check compiled: {_fmt(cell and cell['p99'], 1)} µs p99 "
+            f"(target ≤ {limit:g}: {_verdict(None if cell is None else cell['p99'] <= limit)}); "
+            f"as Python: {_fmt(slow and slow['p99'], 1)} µs p99"
         )
     lines.append("")
     o = r["offline_speed"]

@@ -1,12 +1,18 @@
 """One controller step against the number of targets (1, 3, 10, 20, 100), on Case A's plan.
 
 The MPC-CBF row times one solve (the step that solves; it holds between solves) with the
-NLP built beforehand, at 1 and 10 targets.
+NLP built beforehand, at 1 and 10 targets. Where numba is installed the robust mode is
+timed twice: with the backup check compiled (its row), and as Python (`PYTHON_CHECK`, a
+new process with USV_COMPANION_JIT=0, the path of a boat without the `fast` extra).
 """
 
 from __future__ import annotations
 
+import json
 import math
+import os
+import subprocess
+import sys
 import time
 from collections.abc import Callable
 from pathlib import Path
@@ -17,6 +23,7 @@ import numpy as np
 from usv_companion import assemble
 from usv_companion.benchmarks.missions import CONFIG_DIR, CONTROLLERS, available
 from usv_companion.control.barrier import TargetState
+from usv_companion.jit import available as compiled
 from usv_companion.model import VesselState
 from usv_companion.results.metrics import step_stats_us
 
@@ -60,16 +67,24 @@ def time_steps(
     return step_stats_us(ns)
 
 
+#: The robust mode with the backup check run as Python (module docstring).
+PYTHON_CHECK = "rCBF (robust), check as Python"
+ROBUST = "rCBF (robust)"
+
+
 def step_scaling(
     config_dir: Path = CONFIG_DIR,
     counts: tuple[int, ...] = (1, 3, 10, 20, 100),
     n_steps: int = 3000,
+    labels: tuple[str, ...] | None = None,
 ) -> dict[str, Any]:
-    """Per controller, mean and p99 of one step for each number of targets in `counts`,
-    Case A's plan at its control rate (the MPC-CBF: one solve, every Ts, up to 10 targets);
-    a controller this build lacks is None."""
+    """Per controller (of `labels`, default all and `PYTHON_CHECK`), mean and p99 of one
+    step for each number of targets in `counts`, Case A's plan at its control rate (the
+    MPC-CBF: one solve, every Ts, up to 10 targets); a controller this build lacks is None."""
     out: dict[str, Any] = {}
     for label, overrides in CONTROLLERS:
+        if labels is not None and label not in labels:
+            continue
         m = available(config_dir / "case_a.yaml", overrides)
         if m is None:
             out[label] = None
@@ -88,4 +103,22 @@ def step_scaling(
             else:
                 row[str(n)] = time_steps(c, targets, n_steps, 1.0 / m.sim.rate_hz)
         out[label] = row
+        if label == ROBUST and labels is None and compiled():
+            out[PYTHON_CHECK] = python_check(config_dir, tuple(c for c in counts if c <= 20),
+                                             n_steps)  # fmt: skip
     return out
+
+
+def python_check(config_dir: Path, counts: tuple[int, ...], n_steps: int) -> dict[str, Any]:
+    """The robust row of `step_scaling` in a new process with the check run as Python."""
+    code = (
+        "import json, sys; from pathlib import Path\n"
+        "from usv_companion.benchmarks.steps import ROBUST, step_scaling\n"
+        f"r = step_scaling(Path(sys.argv[1]), {counts!r}, {n_steps}, labels=(ROBUST,))\n"
+        "json.dump(r[ROBUST], sys.stdout)\n"
+    )
+    env = {**os.environ, "USV_COMPANION_JIT": "0"}
+    out = subprocess.run([sys.executable, "-c", code, str(config_dir)], env=env,
+                         capture_output=True, text=True, check=True)  # fmt: skip
+    row: dict[str, Any] = json.loads(out.stdout)
+    return row
