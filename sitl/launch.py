@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import ctypes
 import signal
+import socket
 import subprocess
 import sys
 from collections.abc import Sequence
@@ -11,6 +12,14 @@ from pathlib import Path
 
 #: The parameter files shipped for each output mode, loaded as a user loads them onto a boat.
 PARAM_FILES = Path(__file__).resolve().parents[1] / "config" / "ardupilot"
+
+
+def free_port(kind: int = socket.SOCK_DGRAM) -> int:
+    """A port on 127.0.0.1 that nobody uses right now (UDP, or TCP with SOCK_STREAM)."""
+    with socket.socket(socket.AF_INET, kind) as s:
+        s.bind(("127.0.0.1", 0))
+        port: int = s.getsockname()[1]
+        return port
 
 
 def shipped_params(output_mode: str) -> Path:

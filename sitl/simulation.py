@@ -205,10 +205,7 @@ class Simulation:
                     continue
                 self.next_ais[c.name] = self.t + self.mission.sitl.ais_interval_s
             p = target.motion.sample(self.vessel.scenario_time(self.t))
-            sigma = c.position_accuracy_m
-            x = p.x + self.rng.gauss(0.0, sigma) if sigma else p.x
-            y = p.y + self.rng.gauss(0.0, sigma) if sigma else p.y
-            out.append(tm.TargetReport(c.name, c.mmsi, c.track_id, x, y, p.vx, p.vy, sigma))
+            out.append(tm.measured(c, p, self.rng))
         return out
 
     def radar_tracks(self) -> list[Message]:

@@ -8,10 +8,12 @@ simulated time since boot.
 from __future__ import annotations
 
 import math
+import random
 from typing import NamedTuple
 
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
+from usv_companion.control.trajectory import TrajectoryPoint
 from usv_companion.mavlink.geo import ned_to_geodetic
 from usv_companion.mavlink.protocol import (
     ais_vessel_fields,
@@ -20,6 +22,7 @@ from usv_companion.mavlink.protocol import (
     radar_track_fields,
 )
 from usv_companion.model import VesselState, body_to_ned
+from usv_companion.settings.mission import TargetConfig
 from usv_companion.simulation.realism import RealismConfig
 
 from .autopilot import UINT16_MAX, Autopilot, Message
@@ -197,6 +200,16 @@ class TargetReport(NamedTuple):
     vn: float
     ve: float
     sigma_m: float
+
+
+def measured(c: TargetConfig, p: TrajectoryPoint, rng: random.Random) -> TargetReport:
+    """Target `c` at its true sample `p` as its sensor reports it: the position with the
+    declared accuracy's noise (`position_accuracy_m`, 1 sigma on each axis), the velocity
+    as it is."""
+    sigma = c.position_accuracy_m
+    x = p.x + rng.gauss(0.0, sigma) if sigma else p.x
+    y = p.y + rng.gauss(0.0, sigma) if sigma else p.y
+    return TargetReport(c.name, c.mmsi, c.track_id, x, y, p.vx, p.vy, sigma)
 
 
 def ais_vessel(r: TargetReport, origin: tuple[float, float]) -> Message:

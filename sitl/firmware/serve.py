@@ -37,10 +37,11 @@ from usv_companion import assemble
 from usv_companion.control.trajectory import TrajectoryPoint
 from usv_companion.mavlink import protocol
 from usv_companion.mavlink.geo import ned_to_geodetic
-from usv_companion.settings.mission import Mission
+from usv_companion.settings.mission import Mission, TargetConfig
 
 from .. import telemetry as tm
 from ..groundtruth import GroundTruthWriter
+from ..launch import free_port
 from ..plant import Plant
 from ..server import RunStats, ground_truth_meta
 from ..simulation import COLUMNS, RADAR_COMPID, target_columns
@@ -92,22 +93,12 @@ def _tcp_free(port: int) -> bool:
     return True
 
 
-def _free_port(kind: int) -> int:
-    with socket.socket(socket.AF_INET, kind) as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
-
-
 @dataclass
 class _Vessel:
-    """One mission target as the bridge transmits it."""
+    """One mission target as the bridge transmits it: its configuration and when its next
+    AIS position report and static data are due (physics time, s)."""
 
-    index: int
-    name: str
-    mmsi: int | None
-    track_id: int | None
-    ais_class: str
-    sigma_m: float
+    config: TargetConfig
     next_position_s: float = 0.0
     next_static_s: float = 0.0
 
@@ -127,10 +118,7 @@ class Bridge:
         plan = assemble.plan(mission)
         self.physics = FirmwarePhysics(Plant(mission, plan.initial))
         self.motions = [pt.motion for pt in plan.targets]
-        self.vessels = [
-            _Vessel(i, t.name, t.mmsi, t.track_id, t.ais_class, t.position_accuracy_m)
-            for i, t in enumerate(mission.targets)
-        ]
+        self.vessels = [_Vessel(c) for c in mission.targets]
         self.origin = (mission.origin.lat_deg, mission.origin.lon_deg)
         self.rng = random.Random(mission.sitl.seed if seed is None else seed)
         self.json_sock = json_sock
@@ -140,7 +128,7 @@ class Bridge:
         self.monitor_peer: tuple[str, int] | None = None
         self.wire = mavlink.MAVLink(None, srcSystem=1, srcComponent=RADAR_COMPID)
         self.wire.robust_parsing = True
-        self.ais_port = _free_port(socket.SOCK_STREAM)
+        self.ais_port = free_port(socket.SOCK_STREAM)
         self.ais_sock: socket.socket | None = None
         self.ais_sent = 0
         self.next_radar = 0.0
@@ -214,31 +202,25 @@ class Bridge:
             for v in self.vessels:
                 v.next_position_s = t
         for v, p in zip(self.vessels, positions, strict=True):
-            if v.mmsi is not None and t >= v.next_position_s:
-                r = self._measured(v, p)
+            c = v.config
+            if c.mmsi is not None and t >= v.next_position_s:
+                r = tm.measured(c, p, self.rng)
                 lat, lon = ned_to_geodetic(r.x, r.y, *self.origin)
                 sog = math.hypot(r.vn, r.ve)
                 cog = nmea.course_deg(r.vn, r.ve)
-                report = nmea.Report(v.mmsi, lat, lon, sog, cog, cog, v.sigma_m < 10.0,
+                report = nmea.Report(c.mmsi, lat, lon, sog, cog, cog, r.sigma_m < 10.0,
                                      int(tt) % 60)  # fmt: skip
-                if self._ais(nmea.position_sentences(report, v.ais_class)):
-                    v.next_position_s = t + nmea.report_interval_s(v.ais_class, sog)
-            static = v.mmsi is not None and v.ais_class == "A" and t >= v.next_static_s
-            if static and self._ais(nmea.static_sentences(v.mmsi, v.name, 5, 5, 2, 2)):
+                if self._ais(nmea.position_sentences(report, c.ais_class)):
+                    v.next_position_s = t + nmea.report_interval_s(c.ais_class, sog)
+            static = c.mmsi is not None and c.ais_class == "A" and t >= v.next_static_s
+            if static and self._ais(nmea.static_sentences(c.mmsi, c.name, 5, 5, 2, 2)):
                 v.next_static_s = t + nmea.STATIC_INTERVAL_S
         if t >= self.next_radar and self.monitor_peer is not None:
             self.next_radar = t + self.mission.sitl.radar_interval_s
             for v, p in zip(self.vessels, positions, strict=True):
-                if v.track_id is not None:
-                    msg = tm.radar_track(self._measured(v, p), t, self.origin)
+                if v.config.track_id is not None:
+                    msg = tm.radar_track(tm.measured(v.config, p, self.rng), t, self.origin)
                     self.monitor.sendto(msg.pack(self.wire), self.monitor_peer)
-
-    def _measured(self, v: _Vessel, p: TrajectoryPoint) -> tm.TargetReport:
-        """A target as its sensor sees it: its position with the declared accuracy's noise."""
-        dx = self.rng.gauss(0.0, v.sigma_m) if v.sigma_m else 0.0
-        dy = self.rng.gauss(0.0, v.sigma_m) if v.sigma_m else 0.0
-        return tm.TargetReport(v.name, v.mmsi, v.track_id, p.x + dx, p.y + dy, p.vx, p.vy,
-                               v.sigma_m)  # fmt: skip
 
     def _ais(self, sentences: list[str]) -> bool:
         """Write sentences into the AIS receiver's serial port; False while it is not up

@@ -10,6 +10,7 @@ from typing import Any
 
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
+from sitl.launch import free_port
 from usv_companion.mavlink.transport import Transport, open_transport
 from usv_companion.mavlink.wire import Wire
 from usv_companion.service.companion import Service
@@ -20,9 +21,7 @@ PILOT_SYSID, PILOT_COMPID = 255, mavlink.MAV_COMP_ID_MISSIONPLANNER
 
 def free_udp_port() -> int:
     """A UDP port on 127.0.0.1 that nobody uses right now."""
-    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
+    return free_port(socket.SOCK_DGRAM)
 
 
 class Pilot:
