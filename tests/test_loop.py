@@ -13,8 +13,9 @@ from test_faults import harness
 from test_session import Driver, attitude, heartbeat, make_session, position, sent
 
 from usv_companion.harness.lockstep import FROM_SERVICE, TO_SERVICE
-from usv_companion.mavlink.session import MIN_SPACING_PERIODS, RECEIVED_IDS, WATCHDOG_PERIODS
+from usv_companion.mavlink.session_settings import RECEIVED_IDS
 from usv_companion.mavlink.signing import Signing
+from usv_companion.mavlink.step_clock import MIN_SPACING_PERIODS, WATCHDOG_PERIODS
 from usv_companion.mavlink.transport import TlogWriter, UdpTransport
 from usv_companion.mavlink.wire import BAD_PACKET, Wire
 from usv_companion.results.replay import tlog_records

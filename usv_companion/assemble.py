@@ -24,7 +24,8 @@ from usv_companion.mavlink.autopilot_link import AIS_STREAM, LinkSettings
 from usv_companion.mavlink.decode import Limits
 from usv_companion.mavlink.output import OutputEncoder
 from usv_companion.mavlink.preflight import PreflightSettings
-from usv_companion.mavlink.session import Session, SessionSettings
+from usv_companion.mavlink.session import Session
+from usv_companion.mavlink.session_settings import SessionSettings
 from usv_companion.model import VesselState
 from usv_companion.settings.mission import Mission, MissionError, TargetConfig
 from usv_companion.settings.service import DEFAULT_MODE, FailsafeConfig, LinkConfig

@@ -26,7 +26,8 @@ from usv_companion.control.controller import Controller
 from usv_companion.mavlink.events import INFO, WARNING, Event, Notice, Send
 from usv_companion.mavlink.output import OutputEncoder
 from usv_companion.mavlink.preflight import fmt
-from usv_companion.mavlink.session import Session, SessionSettings
+from usv_companion.mavlink.session import Session
+from usv_companion.mavlink.session_settings import SessionSettings
 from usv_companion.service.companion import Service
 from usv_companion.settings.mission import load_mission
 

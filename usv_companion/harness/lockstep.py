@@ -42,8 +42,8 @@ from sitl.simulation import RADAR_COMPID, Simulation
 from usv_companion import assemble
 from usv_companion.mavlink.events import COMPONENT_ID, Notice, Send
 from usv_companion.mavlink.protocol import ROVER_MODES
-from usv_companion.mavlink.session import DUE_SLACK_S
 from usv_companion.mavlink.signing import Signing
+from usv_companion.mavlink.step_clock import DUE_SLACK_S
 from usv_companion.mavlink.wire import Wire
 from usv_companion.settings.mission import Mission
 from usv_companion.settings.param_file import read_param_file

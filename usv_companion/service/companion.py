@@ -83,8 +83,9 @@ from usv_companion.mavlink.control_step import SAMPLE_COLUMNS
 from usv_companion.mavlink.events import COMPONENT_ID, CRITICAL, WARNING, Notice, Sample, Send
 from usv_companion.mavlink.params import ParamsChanged
 from usv_companion.mavlink.session import Session
-from usv_companion.mavlink.session_settings import DUE_SLACK_S, RECEIVED_IDS, WATCHDOG_PERIODS
+from usv_companion.mavlink.session_settings import RECEIVED_IDS
 from usv_companion.mavlink.signing import Signing, SigningConfig, open_signing
+from usv_companion.mavlink.step_clock import DUE_SLACK_S, WATCHDOG_PERIODS
 from usv_companion.mavlink.transport import TlogWriter, Transport, open_transport
 from usv_companion.mavlink.wire import Wire
 from usv_companion.service import param_store
