@@ -42,13 +42,17 @@ def texts_to_service(h: Harness) -> list[str]:
 
 def test_neutral_while_idle_arms_the_boat_and_its_death_holds_it(tmp_path: Path) -> None:
     h = harness(tmp_path, rc_receiver=False)
-    h.run_until(8.0)
     ap = h.sim.autopilot
+    for _ in range(round(2.0 * PHYSICS_HZ)):  # the Pi comes up 2 s after the autopilot
+        h.truth.append(h.sim.step())
+        h.sim.outgoing()
+    assert ap.mode_name == "HOLD" and ap.triggered == {"Radio"}
+    h.run_until(8.0)
     assert h.session.preflight.state == "passed" and h.session.phase == "idle"
     # HOLD since the radio failsafe 1.5 s after boot, as on the firmware; the overrides are
     # valid RC input: the failsafe is over, and the pilot switches to MANUAL
     assert ap.mode_name == "HOLD" and ap.failsafe == set()
-    assert texts_to_service(h)[-2:] == ["Radio Failsafe", "Radio Failsafe Cleared"]
+    assert texts_to_service(h)[-1:] == ["Radio Failsafe Cleared"]  # it began unheard
     sent = [s for s in h.log if s.direction == FROM_SERVICE and s.t > 6.0]
     overrides = [s for s in sent if s.msg.get_type() == "RC_CHANNELS_OVERRIDE"]
     assert overrides and all((s.msg.chan1_raw, s.msg.chan3_raw) == (1500, 1500) for s in overrides)
