@@ -7,7 +7,7 @@ values (`FieldValues`). It is pure and immutable: `write(values, name, value)` a
 new `FieldValues` or why the value is refused; `overrides(values)` is what differs from the
 mission (what is persisted); `load(overrides)` applies a persisted set over the mission's.
 `serve` answers PARAM_REQUEST_LIST / PARAM_REQUEST_READ / PARAM_SET with PARAM_VALUEs; the
-session decides who may write and applies the values (`mavlink.session`).
+session decides who may write (`mavlink.session_params`) and applies the values (`mavlink.session`).
 
 Ranges have one owner: each parameter's bounds are the `spec` metadata (ge/gt/le/lt, or the
 choices of a Literal) of the mission field it stands for, read by `Range.of`; the two

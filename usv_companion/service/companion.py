@@ -26,7 +26,7 @@ pause), which changes the session from outside these calls.
 With `link.signing` set, every packet sent is signed and every packet received is checked
 (`mavlink.signing`); rejected packets are counted in the status by reason.
 
-Only the messages the session acts on (`session.RECEIVED_IDS`) are decoded from a datagram
+Only the messages the session acts on (`session_settings.RECEIVED_IDS`) are decoded from a datagram
 (`Wire` with `wanted`); the others are logged as received.
 
 `time_scale` runs the service's clock faster than real time, for a SITL run with
