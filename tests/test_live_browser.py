@@ -184,7 +184,15 @@ def test_live_page_shows_the_run_in_chromium(chromium: Path, tmp_path: Path) -> 
         with running(demo, stderr=subprocess.PIPE, stdout=subprocess.DEVNULL, cwd=REPO) as proc:
             assert proc.stderr is not None
             url = read_url(proc.stderr)
-            readings = asyncio.run(watch(port, url, tmp_path / "live.png"))
+            try:
+                readings = asyncio.run(watch(port, url, tmp_path / "live.png"))
+            except AssertionError as e:  # say what the demo was doing
+                alive = proc.poll() is None
+                if alive:
+                    proc.terminate()
+                tail = proc.stderr.read()[-2000:]
+                state = "was still running" if alive else f"had exited {proc.returncode}"
+                raise AssertionError(f"{e}; the demo {state}: {tail}") from None
             tail = proc.stderr.read()[-2000:]  # the status line, until the demo ends
             assert proc.wait(WAIT_S) == 0, tail
     first, second = readings
