@@ -8,9 +8,12 @@ the radar driver's (another component). Deterministic for a given seed.
 The autopilot is a stock Rover (`sitl.autopilot`) booted with Rover's defaults, then the
 parameters given (a parameter file, `sitl.params`). Its AIS receiver hears each target with
 an mmsi every `sitl.ais_interval_s` and keeps AP_AIS's vessel list (`sitl.rover.ais`);
-AIS_VESSEL goes out only when asked for. Until `sitl.ekf_startup_s` after each boot,
-GLOBAL_POSITION_INT says lat = lon = 0, as Rover's does before its EKF has an origin, and
-EKF_STATUS_REPORT has no absolute position (EKF3's flags 0x00a7, then 0x033f).
+AIS_VESSEL goes out only when asked for. When the scenario starts every vessel transmits at
+once and its slots count from then (as `sitl.firmware.serve` does), so each run meets the
+encounter with reports of the same ages, however long the pilot took to hand over. Until
+`sitl.ekf_startup_s` after each boot, GLOBAL_POSITION_INT says lat = lon = 0, as Rover's does
+before its EKF has an origin, and EKF_STATUS_REPORT has no absolute position (EKF3's flags
+0x00a7, then 0x033f).
 
 The plant (`sitl.plant.Plant`) is driven by SERVO1 / SERVO3 PWM; the row logs the thrust
 that was applied over the step. The boat and the targets wait at their start until the
@@ -82,6 +85,7 @@ class Simulation:
         self.autopilot = self._boot()
         self.ais = AisSender(cfg.firmware)
         self.next_ais: dict[str, float] = {}
+        self.rephased = False  # the AIS slots counted from the scenario's start
         self.next_radar = 0.0
         self.faults = cfg.faults
         self.t_booted = 0.0  # simulated time at which the autopilot (last) booted
@@ -142,6 +146,9 @@ class Simulation:
             ap.update(self.t_boot)
             self._ais_receiver()
         applied = self.vessel.step(ap.pwm(LEFT_SERVO), ap.pwm(RIGHT_SERVO), self.h, t, ap.armed)
+        if self.vessel.started_at is not None and not self.rephased:
+            self.rephased = True  # every vessel transmits at the scenario's start
+            self.next_ais = {tg.config.name: self.vessel.started_at for tg in self.targets}
         row = (t, *s, *applied, float(ap.armed), float(ap.mode))
         t_scenario = self.vessel.scenario_time(t)
         for target in self.targets:

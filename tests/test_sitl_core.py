@@ -305,6 +305,42 @@ def test_simulation_reaches_the_drag_balance_and_reports_it() -> None:
     assert row[sim.columns.index("tgt0_y")] == pytest.approx(2.0 * (19.999 - started))
 
 
+def ais_heard_at(wait_s: float) -> tuple[float, list[float]]:
+    """The scenario's start and the times the SITL's AIS receiver heard the ship, when the
+    pilot hands over after `wait_s` s of the boat moored."""
+    sim = Simulation(parse_mission(MISSION), params=SHIPPED)
+    heard: list[float] = []
+    for _ in range(round(wait_s * sim.physics_hz)):
+        if sim.target_reports(mmsi_due=True):
+            heard.append(sim.t)
+        sim.step()
+    heard.clear()  # what the receiver heard before the scenario (the ship still at its start)
+    sim.receive(command(mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 1))
+    for k in range(round(20.0 * sim.physics_hz)):
+        if k % 100 == 0:
+            sim.receive(override({1: 1600, 3: 1600}))
+        if sim.target_reports(mmsi_due=True):
+            heard.append(sim.t)
+        sim.step()
+    assert sim.vessel.started_at is not None
+    return sim.vessel.started_at, heard
+
+
+@pytest.mark.parametrize("wait_s", [0.0, 1.3, 4.7])
+def test_ais_slots_count_from_the_scenario_start_however_long_the_pilot_waited(
+    wait_s: float,
+) -> None:
+    """Every vessel transmits as the scenario starts and every `ais_interval_s` after, so a
+    run meets the encounter with reports of the same ages whenever the pilot armed."""
+    start, heard = ais_heard_at(wait_s)
+    interval = parse_mission(MISSION).sitl.ais_interval_s
+    dt = 1.0 / parse_mission(MISSION).sim.physics_hz
+    ages = [h - start for h in heard if h >= start]
+    assert len(ages) >= 6
+    for k, age in enumerate(ages):  # one physics step after the start, then each slot
+        assert age == pytest.approx(dt + k * interval, abs=dt + 1e-9)
+
+
 def test_realism_mismatch_and_lag_change_the_plant() -> None:
     m = parse_mission({**MISSION, "sitl": {"realism": {"drag_scale": 1.5, "thruster_lag_s": 1.0}}})
     sim = Simulation(m, params=SHIPPED)
