@@ -327,11 +327,19 @@ offline simulator, divided by the simulated time; the min distance is checked at
   own at 40 Hz, Rover's cap of 0.8 × its 50 Hz loop, so two wake-ups and two decodes a step),
   pymavlink's decode of those two messages (already framed from the header and decoded
   without pymavlink's byte-wise parser), the session's housekeeping each step, and the pack
-  and send of the setpoint. No one part holds the missing share. What would: a compiled
-  event loop (uvloop) and a compiled MAVLink codec, which the core's three dependencies
-  exclude; or one state message instead of two (the autopilot's link batching them into one
-  datagram, or a single message carrying position and attitude). On a Raspberry Pi,
-  section 6 shows the same loop under a quarter of a core.
+  and send of the setpoint. No one part holds the missing share. Timed part by part inside
+  the loop (issue 26, p50 per call): the controller's step 289 µs, the rest of the step and
+  its row 70 µs, the session's checks before it 50 µs, the send of the setpoint 112 µs
+  (mostly the kernel: a loopback `sendto` wakes the SITL's process), a datagram's decode
+  60 µs and the session's `receive` 27 µs; the same controller step takes 85 µs in a hot
+  loop, so most of the latency is each wake-up's cold caches. uvloop was measured as the
+  event loop (three runs each, alternated in one process): CPU 4.40 / 4.30 / 3.89 % against
+  asyncio's 4.57 / 3.71 / 3.68 %, latency no better, so it is not an extra. What would help:
+  a compiled MAVLink codec, which the core's three dependencies exclude; one state message
+  instead of two (the autopilot's link batching them into one datagram, or a single
+  message carrying position and attitude); or a controller step compiled whole, not only
+  its backup check. On a Raspberry Pi, section 6 shows the same loop under a quarter of a
+  core.
 - The machine is shared (see the load average): p99 figures and the 2-worker campaign
   suffer most from other work on the two cores; a p99 of a few ms is a scheduling delay of
   the process, not work. The loop is the other way round: on this virtual machine it is
@@ -339,8 +347,9 @@ offline simulator, divided by the simulated time; the min distance is checked at
   apart, gave p50 0.49 ms and 3.5 % of a core for the service with the other core busy,
   0.89 ms and 3.9 % idle): an idle virtual CPU is given back to the host, and each wake-up
   (of the service by a datagram, of the SITL by the setpoint) then costs a return to the
-  guest and cold caches. The figures above are of an idle machine, as the bench is run; a
-  Raspberry Pi with its `ondemand` CPU governor behaves alike, `performance` avoids it.
+  guest and cold caches. Read the load average above: at a load of 2 or more the loop's
+  figures are the better ones. A Raspberry Pi with its `ondemand` CPU governor behaves
+  alike, `performance` avoids it.
 
 ## What issue 16 changed in the loop
 
