@@ -2,14 +2,20 @@
 
 Its geometry checked independently of how it is built (the detour keeps its circle, is
 tangent where it changes arcs, the reference and its velocity are continuous and the
-velocity is the reference's derivative), and the paper's Cases A, B and C with the
-setting on at 10, 20 and 50 Hz: min distance in [5.0, 5.3] m, max tracking error against
-the original plan at most 5.0 m in A and C and 7.3 m in B, back on the plan bow first.
+velocity is the reference's derivative); the composition of several targets' detours
+against what each alone gives (one target: the single detour; far apart: each its own;
+on one side of a straight plan: every circle kept, the largest deviation the largest
+single one's; pushing opposite ways: close to their sum; the order of the list
+irrelevant); the paper's Cases A, B and C with the setting on at 10, 20 and 50 Hz: min
+distance in [5.0, 5.3] m, max tracking error against the original plan at most 5.0 m in
+A and C and 7.3 m in B, back on the plan bow first; and three hand-made missions with
+two and three buoys, whose tracking error is that of the one path round them all.
 """
 
 from __future__ import annotations
 
 import dataclasses
+import itertools
 import json
 import math
 import subprocess
@@ -23,15 +29,16 @@ import pytest
 from usv_companion import assemble
 from usv_companion.commands.campaign import load_spec
 from usv_companion.control.barrier import TargetState
-from usv_companion.control.lookahead import detour, profile
-from usv_companion.control.robust import SafetyConfig
+from usv_companion.control.lookahead import _TOWARDS_M, detour, profile
+from usv_companion.control.robust import SafetyConfig, radii
 from usv_companion.control.trajectory import (
     LineTrajectory,
     PathBuilder,
     Trajectory,
     TrajectoryPoint,
 )
-from usv_companion.settings.mission import load_mission
+from usv_companion.model import VesselState
+from usv_companion.settings.mission import TargetConfig, load_mission
 from usv_companion.simulation.offline import SimResult
 
 CONFIG = Path(__file__).resolve().parents[1] / "config"
@@ -107,12 +114,39 @@ def _curved() -> Trajectory:
     return PathBuilder(-30.0, -4.0, 0.0).line(20.0).arc(25.0, 1.2).line(30.0).build(1.5)
 
 
-CASES = {
-    "line, buoy": (LineTrajectory(-25.0, -25.0, 1.0, 1.0), TargetState(0.5, -0.5, 0, 0, 5.1)),
-    "line, crossing": (LineTrajectory(-25.0, -25.0, 1.0, 1.0), TargetState(0, -25, 0, 1, 5.1)),
-    "arc, buoy": (_curved(), TargetState(4.0, 4.0, 0.0, 0.0, 5.1)),
-    "arc, moving": (_curved(), TargetState(-5.0, 10.0, 0.2, -0.3, 5.1)),
+def _at(along: float, across: float) -> tuple[float, float]:
+    """A point of Case A's plan frame: `along` past the origin in the plan's direction
+    (north-east), `across` to its left (north-west)."""
+    r = math.sqrt(0.5)
+    return (along - across) * r, (along + across) * r
+
+
+def _buoy(along: float, across: float, radius: float = 5.1) -> TargetState:
+    return TargetState(*_at(along, across), 0.0, 0.0, radius)
+
+
+CASE_A_LINE = LineTrajectory(-25.0, -25.0, 1.0, 1.0)
+
+CASES: dict[str, tuple[Trajectory, list[TargetState]]] = {
+    "line, buoy": (CASE_A_LINE, [TargetState(0.5, -0.5, 0, 0, 5.1)]),
+    "line, crossing": (CASE_A_LINE, [TargetState(0, -25, 0, 1, 5.1)]),
+    "arc, buoy": (_curved(), [TargetState(4.0, 4.0, 0.0, 0.0, 5.1)]),
+    "arc, moving": (_curved(), [TargetState(-5.0, 10.0, 0.2, -0.3, 5.1)]),
+    "line, two buoys on one side": (CASE_A_LINE, [_buoy(0.0, -2.0), _buoy(8.0, -2.0)]),
+    "line, buoys either side": (CASE_A_LINE, [_buoy(0.0, -2.0), _buoy(12.0, 3.5)]),
+    "arc, two moving": (
+        _curved(),
+        [TargetState(-5.0, 10.0, 0.2, -0.3, 5.1), TargetState(10.0, 0.0, -0.3, 0.1, 5.1)],
+    ),
+    "line, buoy and crossing": (
+        CASE_A_LINE,
+        [TargetState(0.5, -0.5, 0, 0, 5.1), TargetState(8.0, -20.0, 0.0, 1.0, 5.1)],
+    ),
 }
+
+
+def _moved(targets: list[TargetState], t: float) -> list[TargetState]:
+    return [tg._replace(x=tg.x + tg.vx * t, y=tg.y + tg.vy * t) for tg in targets]
 
 
 @pytest.mark.parametrize("name", list(CASES))
@@ -120,15 +154,14 @@ def test_the_reference_and_its_velocity_are_continuous_and_consistent(name: str)
     """Sampled every millisecond over the encounter, with the boat on the reference: no
     jump in the reference or its velocity, and the velocity is the reference's own
     derivative (central differences), on lines, arcs and past the joints between them."""
-    traj, tg = CASES[name]
+    traj, tgs = CASES[name]
     dt = 1e-3
     ts = np.arange(0.0, 50.0, dt)
     pos, vel = np.empty((len(ts), 2)), np.empty((len(ts), 2))
     boat = (traj.sample(0.0).x, traj.sample(0.0).y)
     moved = False
     for i, t in enumerate(ts):
-        target = tg._replace(x=tg.x + tg.vx * t, y=tg.y + tg.vy * t)
-        ref = detour(traj.sample(t), boat[0], boat[1], [target], 0.0, FILLET, 1.0)
+        ref = detour(traj.sample(t), boat[0], boat[1], _moved(tgs, t), 0.0, FILLET, 1.0)
         pos[i], vel[i] = (ref.x, ref.y), (ref.vx, ref.vy)
         moved |= ref != traj.sample(t)
         boat = (ref.x, ref.y)
@@ -142,18 +175,18 @@ def test_the_reference_and_its_velocity_are_continuous_and_consistent(name: str)
 
 @pytest.mark.parametrize("name", ["line, buoy", "line, crossing"])
 def test_on_a_straight_plan_the_reference_keeps_the_circle(name: str) -> None:
-    traj, tg = CASES[name]
+    traj, tgs = CASES[name]
     for t in np.arange(0.0, 50.0, 0.01):
-        target = tg._replace(x=tg.x + tg.vx * t, y=tg.y + tg.vy * t)
+        (target,) = _moved(tgs, t)
         d = traj.sample(t)
         ref = detour(d, d.x, d.y, [target], 0.0, FILLET, 1.0)
-        assert math.hypot(ref.x - target.x, ref.y - target.y) >= tg.radius - 1e-9
+        assert math.hypot(ref.x - target.x, ref.y - target.y) >= target.radius - 1e-9
 
 
 def test_a_plan_through_a_moving_target_is_detoured_astern_of_it() -> None:
     """Case B's geometry: the plan meets the target's centre; the reference passes behind
     it (west of a target going east), on the same side at every instant."""
-    traj, tg = CASES["line, crossing"]
+    traj, (tg,) = CASES["line, crossing"]
     for t in np.arange(10.0, 40.0, 0.5):
         target = tg._replace(y=tg.y + tg.vy * t)
         d = traj.sample(t)
@@ -168,6 +201,110 @@ def test_far_targets_and_targets_moving_with_the_plan_leave_it_alone() -> None:
     d = LineTrajectory(0.0, 0.0, 1.0, 0.0).sample(0.0)
     assert detour(d, 0.0, 0.0, [TargetState(0.0, 90.0, 0.0, 0.0, 5.0)], 0.0, FILLET, 1.0) == d
     assert detour(d, 0.0, 0.0, [TargetState(3.0, 0.0, 1.0, 0.0, 5.0)], 0.0, FILLET, 1.0) == d
+
+
+# --- several targets: the detours composed ------------------------------------------------
+
+
+def _single(d: TrajectoryPoint, x: float, y: float, tg: TargetState) -> tuple[float, float]:
+    """The single detour's position, built here from `profile` alone: the plan point
+    moved l(a, b) along the normal of its velocity relative to `tg`, on the boat's side."""
+    wx, wy = d.vx - tg.vx, d.vy - tg.vy
+    speed = math.hypot(wx, wy)
+    tx, ty, nx, ny = wx / speed, wy / speed, -wy / speed, wx / speed
+    b_plus = (d.x - tg.x) * nx + (d.y - tg.y) * ny
+    if abs(b_plus) >= tg.radius:
+        return d.x, d.y
+    side = 1.0 if (x - tg.x) * nx + (y - tg.y) * ny - (tg.vx * nx + tg.vy * ny) >= 0 else -1.0
+    lat = profile((d.x - tg.x) * tx + (d.y - tg.y) * ty, side * b_plus, tg.radius, FILLET)[0]
+    return d.x + side * lat * nx, d.y + side * lat * ny
+
+
+@pytest.mark.parametrize("name", ["line, buoy", "line, crossing", "arc, buoy", "arc, moving"])
+def test_with_one_target_the_reference_is_its_single_detour(name: str) -> None:
+    traj, tgs = CASES[name]
+    for t in np.arange(0.0, 50.0, 0.05):
+        d = traj.sample(t)
+        (tg,) = _moved(tgs, t)
+        ref = detour(d, d.x + 0.3, d.y - 0.2, [tg], 0.0, FILLET, 1.0)
+        assert (ref.x, ref.y) == pytest.approx(_single(d, d.x + 0.3, d.y - 0.2, tg), abs=1e-12)
+
+
+def test_far_apart_targets_get_each_its_own_detour() -> None:
+    """Two buoys 60 m apart along the plan and a vessel crossing it 117 m further on: at
+    every instant the reference is, to the bit, the single detour of the one target the
+    plan is passing, or the plan."""
+    tgs = [_buoy(0.0, -2.0), _buoy(60.0, 1.0), TargetState(20.0, 231.0, 0.7071, -0.7071, 5.1)]
+    active = set()
+    for t in np.arange(0.0, 200.0, 0.05):
+        d = CASE_A_LINE.sample(t)
+        now = _moved(tgs, t)
+        singles = [detour(d, d.x, d.y, [tg], 0.0, FILLET, 1.0) for tg in now]
+        moved = [i for i, one in enumerate(singles) if one != d]
+        assert len(moved) <= 1
+        active.update(moved)
+        assert detour(d, d.x, d.y, now, 0.0, FILLET, 1.0) == (singles[moved[0]] if moved else d)
+    assert active == {0, 1, 2}
+
+
+def test_on_one_side_of_a_straight_plan_every_circle_is_kept_at_the_largest_detour() -> None:
+    """Two or three buoys whose circles the plan crosses, all on its right and passed on
+    its left, in 200 random draws: the composed reference keeps every circle, is nowhere
+    nearer the plan than any single detour, and deviates from it at most as far as the
+    largest single detour does (adding the offsets deviated by their sum)."""
+    rng = np.random.default_rng(27)
+    traj = LineTrajectory(-60.0, 0.0, 1.0, 0.0)
+    for _ in range(200):
+        tgs = [
+            TargetState(rng.uniform(-15.0, 15.0), -rng.uniform(0.0, 4.5), 0.0, 0.0, 5.1)
+            for _ in range(rng.integers(2, 4))
+        ]
+        peak = peak_single = 0.0
+        for t in np.arange(0.0, 120.0, 0.1):
+            d = traj.sample(t)
+            ref = detour(d, d.x, d.y, tgs, 0.0, FILLET, 1.0)
+            single = max(detour(d, d.x, d.y, [tg], 0.0, FILLET, 1.0).y for tg in tgs)
+            for tg in tgs:
+                assert math.hypot(ref.x - tg.x, ref.y - tg.y) >= tg.radius - 1e-9
+            assert ref.x == d.x
+            assert ref.y >= single - 1e-12
+            peak, peak_single = max(peak, ref.y), max(peak_single, single)
+        assert peak == pytest.approx(peak_single, abs=1e-9)
+
+
+def test_detours_pushing_opposite_ways_are_near_their_sum() -> None:
+    """A buoy right of the plan passed on its left, then one left of it passed on its
+    right, their detours overlapping: the composed offset stays within _TOWARDS_M / 2 of
+    the sum of the two single offsets; neither detour undoes the other."""
+    tgs = [_buoy(0.0, -2.0), _buoy(12.0, 3.0)]
+    overlap = 0
+    for t in np.arange(0.0, 60.0, 0.05):
+        d = CASE_A_LINE.sample(t)
+        singles = [detour(d, d.x, d.y, [tg], 0.0, FILLET, 1.0) for tg in tgs]
+        total = sum(one.x - d.x for one in singles), sum(one.y - d.y for one in singles)
+        ref = detour(d, d.x, d.y, tgs, 0.0, FILLET, 1.0)
+        gap = math.hypot(ref.x - d.x - total[0], ref.y - d.y - total[1])
+        assert gap <= 0.5 * _TOWARDS_M + 1e-9
+        overlap += all(one != d for one in singles)
+    assert overlap > 100
+
+
+def test_the_order_of_the_targets_does_not_matter() -> None:
+    """Three targets, two moving, on the curved plan: every order of the list gives the
+    same reference, to the bit."""
+    tgs = [
+        TargetState(-5.0, 10.0, 0.2, -0.3, 5.1),
+        TargetState(4.0, 4.0, 0.0, 0.0, 5.1),
+        TargetState(10.0, 0.0, -0.3, 0.1, 5.1),
+    ]
+    traj = _curved()
+    moved = 0
+    for t in np.arange(0.0, 50.0, 0.1):
+        d, now = traj.sample(t), _moved(tgs, t)
+        refs = {detour(d, d.x, d.y, list(p), 0.0, FILLET, 1.0) for p in itertools.permutations(now)}
+        assert len(refs) == 1
+        moved += refs != {d}
+    assert moved > 100
 
 
 # --- the paper's cases with the setting on ---------------------------------------------------
@@ -209,6 +346,38 @@ def test_with_the_lookahead_the_boat_never_backs_out_nor_needs_the_backup(
     s = run[1].series
     assert np.min(s["u"]) > 0.5
     assert not np.any(s["backup"])
+
+
+#: Case A's plan past buoys of r_min 5 m at (along, across) of it (`_at`), all passed on
+#: their left: no path round them on that side deviates less than the top of the highest
+#: circle, its centre's `across` + R (docs/SAFETY.md, "Looking ahead").
+MISSIONS = {
+    "same side": [(0.0, -2.0), (8.0, -2.0)],
+    "staggered": [(0.0, -2.0), (12.0, 2.5)],
+    "three": [(-5.0, -1.0), (6.0, 3.0), (16.0, -2.0)],
+}
+
+
+@pytest.mark.parametrize("name", list(MISSIONS))
+def test_round_several_buoys_the_deviation_is_that_of_the_one_path_round_them(name: str) -> None:
+    """At 20 Hz: the tracking error is the least any path round the buoys on the boat's
+    side has, plus what the boat's own tracking adds to a single detour (0.22-0.25 m);
+    with the offsets added it was 4.23 / 7.93 / 9.45 m, and the boat kept 5.36-5.48 m."""
+    m = load_mission(CONFIG / "case_a.yaml")
+    buoys = MISSIONS[name]
+    targets = [
+        TargetConfig(name=f"buoy{i}", r_min_m=R_MIN, position_m=_at(*p))
+        for i, p in enumerate(buoys)
+    ]
+    safety = dataclasses.replace(m.safety, lookahead=True)
+    m = dataclasses.replace(m, targets=targets, safety=safety)
+    sim = dataclasses.replace(m.sim, duration_s=60.0, rate_hz=20.0)
+    res = assemble.run_offline(m.with_sim(sim))
+    still = VesselState(0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
+    radius = radii(safety, still, [TargetState(0.0, 0.0, 0.0, 0.0, R_MIN)])[0][0].radius
+    least = max(across for _, across in buoys) + radius
+    assert least < np.max(res.series["tracking_error"]) <= least + 0.3
+    assert R_MIN <= res.min_distance <= R_MIN + 0.35
 
 
 def test_the_campaign_flag_turns_it_on() -> None:
