@@ -46,6 +46,12 @@ BASELINE = {
     "RC3_DZ": 0, "MANUAL_STR_EXPO": 0, "PILOT_STEER_TYPE": 1, "MOT_STR_THR_MIX": 0.5,
 }  # fmt: skip
 ACCEPTED, DENIED, FAILED, UNSUPPORTED = 0, 2, 4, 3
+#: How far (simulated s) a time measured on the firmware's servo stream may be from the
+#: firmware's own: an override leaves up to OVERRIDE_PERIOD_S before the moment measured
+#: from, reaches the firmware over UDP in wall time (at SPEEDUP 3, 20 ms of a loaded
+#: machine's scheduling are 60 ms simulated), waits for Rover's 20 ms loop, and is seen on
+#: the next 25 ms SERVO_OUTPUT_RAW. The port, in lock step, is exact to its 20 ms loop.
+STREAM_TOLERANCE_S = 0.25
 
 
 class Side(Protocol):
@@ -210,11 +216,13 @@ def test_overrides_only_from_the_gcs_id_and_they_expire(sides: tuple[Bench, Buil
         last = side.t
         side.run_for(2.0)
         back = first_after(side, last, lambda s: s.pair == (1500, 1500)) - last
-        return other, driven, side.servos[-1].pair, side.mode, round(back, 1)
+        return other, driven, side.servos[-1].pair, side.mode, back
 
-    fw, port = both(sides, probe)
+    (*fw, fw_back), (*port, port_back) = both(sides, probe)
     # a lapsed override (RC_OVERRIDE_TIME 1 s) hands back to the receiver's sticks at trim
-    assert fw == port == ((1500, 1500), (1700, 1600), (1500, 1500), MANUAL, 1.0)
+    assert fw == port == [(1500, 1500), (1700, 1600), (1500, 1500), MANUAL]
+    assert port_back == pytest.approx(1.0, abs=1.0 / LOOP_HZ + 1e-9)
+    assert fw_back == pytest.approx(1.0, abs=STREAM_TOLERANCE_S)
 
 
 # -- MANUAL: PWM -> control_in -> skid mixer -> PWM -------------------------------------------
@@ -259,11 +267,12 @@ def test_slew_from_rest_and_trim_when_disarmed(sides: tuple[Bench, BuiltIn]) -> 
         ramp = first_after(side, start, lambda s: s.pair == (1900, 1900)) - start
         assert side.command(mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 0) == ACCEPTED
         side.run_for(0.1)
-        return full, round(ramp, 2), side.servos[-1].pair
+        return full, ramp, side.servos[-1].pair
 
     (fw_full, fw_ramp, fw_off), (port_full, port_ramp, port_off) = both(sides, probe)
     assert fw_full == port_full == (1900, 1900) and fw_off == port_off == (1500, 1500)
-    assert port_ramp == 1.0 and fw_ramp == pytest.approx(1.0, abs=0.1)  # the stream's samples
+    assert port_ramp == pytest.approx(1.0, abs=1e-9)
+    assert fw_ramp == pytest.approx(1.0, abs=STREAM_TOLERANCE_S)
 
 
 # -- arming checks ------------------------------------------------------------------------------
