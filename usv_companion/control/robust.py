@@ -141,7 +141,7 @@ class SafetyConfig:
     )  # fmt: skip
     lookahead: bool = spec(
         False, doc="robust: track the plan detoured round every predicted circle "
-        "(`control/lookahead.py`; docs/SAFETY.md, not yet the default: campaigns pending); "
+        "(`control/lookahead.py`; docs/SAFETY.md: held-out campaigns passed, not yet the default); "
         "the filter, the guard and the backup layer unchanged",
     )  # fmt: skip
     lookahead_margin_m: float = spec(
