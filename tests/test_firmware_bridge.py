@@ -23,6 +23,7 @@ from sitl.firmware.physics import (
     parse_servo_frame,
     sensor_line,
 )
+from sitl.firmware.process import FirmwareArgs
 from sitl.plant import Plant
 from usv_companion.model import VesselState, body_to_ned
 from usv_companion.settings.mission import parse_mission
@@ -146,3 +147,28 @@ def test_sitl_firmware_options_are_checked_before_anything_starts(
     assert bad.code == 2 and "udpout:HOST:PORT or tcp:PORT" in bad.err
     gone = run_cli("sitl", mission, "--firmware", str(fake), "--log", str(tmp_path / "log"))
     assert gone.code == 1 and "the firmware stopped sending servo frames" in gone.err
+
+
+def test_the_firmware_and_its_parameter_files_are_named_by_absolute_paths(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """The firmware starts in a working directory of its own (it writes eeprom.bin and logs/
+    there), so a relative `--firmware ../shared/...` or `--params config/...` must reach its
+    command line resolved from where the command was given."""
+    monkeypatch.chdir(tmp_path)
+    argv = FirmwareArgs(Path("bin/ardurover"), defaults=[Path("cfg/a.param")]).argv()
+    assert argv[0] == str(tmp_path / "bin" / "ardurover")
+    assert argv[argv.index("--defaults") + 1] == str(tmp_path / "cfg" / "a.param")
+
+
+def test_a_demo_whose_firmware_stops_at_once_ends_with_an_error(
+    run_cli: Callable[..., CliResult], repo_root: Path, tmp_path: Path
+) -> None:
+    """The SITL exits (its firmware died before the first servo frame): the demo says so and
+    exits 1; it waited for ever for an autopilot's heartbeat before."""
+    fake = tmp_path / "fw"
+    fake.write_text("#!/bin/sh\nexit 1\n")
+    fake.chmod(0o755)
+    res = run_cli("demo", str(repo_root / "config" / "case_b.yaml"), "--firmware", str(fake),
+                  "--no-plots", "--no-live", "--out", str(tmp_path / "out"))  # fmt: skip
+    assert res.code == 1 and "the SITL exited (code 1) before the end" in res.err

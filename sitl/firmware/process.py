@@ -51,11 +51,13 @@ class FirmwareArgs:
 
     def argv(self) -> list[str]:
         lat, lon, alt, hdg = self.home
-        argv = [str(self.firmware), "-M", self.model, "-O", f"{lat:.9f},{lon:.9f},{alt:g},{hdg:g}"]
+        # absolute paths: the firmware runs in a working directory of its own
+        firmware = Path(self.firmware).resolve()
+        argv = [str(firmware), "-M", self.model, "-O", f"{lat:.9f},{lon:.9f},{alt:g},{hdg:g}"]
         if self.wipe:
             argv.append("-w")
         if self.defaults:
-            argv += ["--defaults", ",".join(str(p) for p in self.defaults)]
+            argv += ["--defaults", ",".join(str(Path(p).resolve()) for p in self.defaults)]
         for n, spec in sorted(self.serials.items()):
             argv += [f"--serial{n}", spec]
         argv += ["--speedup", f"{self.speedup:g}", "-I", str(self.instance)]

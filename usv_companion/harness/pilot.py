@@ -61,8 +61,13 @@ class Pilot:
         self.transport.send(mavlink.MAVLink_command_long_message(1, 1, cmd, 0, *p))
 
     async def fly(self, stop: asyncio.Event) -> None:
-        """Keep the vehicle armed in the mode (or disarmed once asked) until `stop`."""
-        await self.heard.wait()
+        """Keep the vehicle armed in the mode (or disarmed once asked) until `stop`, from
+        the autopilot's first heartbeat (`stop` before one ends it too)."""
+        heard = asyncio.ensure_future(self.heard.wait())
+        stopped = asyncio.ensure_future(stop.wait())
+        await asyncio.wait((heard, stopped), return_when=asyncio.FIRST_COMPLETED)
+        heard.cancel()
+        stopped.cancel()
         while not stop.is_set():
             if self.want_armed and self.custom_mode != self.mode:
                 self.command(mavlink.MAV_CMD_DO_SET_MODE,
