@@ -145,13 +145,19 @@ def report(r: dict[str, Any]) -> str:
     return "\n".join(lines)
 
 
-def _startup_lines(s: dict[str, Any]) -> list[str]:
+def _cold_warm(s: dict[str, Any]) -> str:
+    """A start's figures against the warm-start target."""
     limit = TARGETS["warm_start_s"]
+    return (
+        f"cold cache {_fmt(s['cold_s'])} s, warm cache {_fmt(s['warm_s'])} s (median of "
+        f"{s['warm_runs']}; target ≤ {limit:g} s: {_verdict(s['warm_s'] <= limit)})"
+    )
+
+
+def _startup_lines(s: dict[str, Any]) -> list[str]:
     how = "compiled (numba)" if s["compiled"] else "Python (numba not installed)"
     return [
-        f"- the check {how}: cold cache {_fmt(s['cold_s'])} s, warm cache "
-        f"{_fmt(s['warm_s'])} s (median of {s['warm_runs']}; target ≤ {limit:g} s: "
-        f"{_verdict(s['warm_s'] <= limit)}). READY also waits for the autopilot's first "
+        f"- the check {how}: {_cold_warm(s)}. READY also waits for the autopilot's first "
         "heartbeat.",
     ]
 
@@ -161,12 +167,10 @@ def _ready_lines(s: dict[str, Any] | None) -> list[str]:
         return []
     if not s["measured"]:
         return [f"- time to READY: {s['note']}"]
-    limit = TARGETS["warm_start_s"]
     return [
         f"- time to READY (`usv-companion run` under a `$NOTIFY_SOCKET`, the SITL already "
         f"running: imports, the check, the autopilot's heartbeat, the preflight's reads): "
-        f"cold cache {_fmt(s['cold_s'])} s, warm cache {_fmt(s['warm_s'])} s (median of "
-        f"{s['warm_runs']}; target ≤ {limit:g} s: {_verdict(s['warm_s'] <= limit)})",
+        f"{_cold_warm(s)}",
     ]
 
 

@@ -19,6 +19,7 @@ import subprocess
 import sys
 import tempfile
 import time
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
@@ -46,24 +47,31 @@ def _once(env: dict[str, str]) -> float:
     return time.perf_counter() - t0
 
 
-def startup(warm_runs: int = 3) -> dict[str, Any]:
-    """Wall seconds of one cold start and the median of `warm_runs` warm ones."""
+def cold_and_warm(start: Callable[[dict[str, str]], float], warm_runs: int) -> dict[str, Any]:
+    """`start(env)` (wall seconds of one start) once with the compiled check's cache empty,
+    then `warm_runs` times with it filled: the cold figure and the warm ones' median."""
     with tempfile.TemporaryDirectory(prefix="usv-cache-") as cache:
         env = {**os.environ, "USV_COMPANION_CACHE_DIR": cache}
-        cold = _once(env)
-        warm = [_once(env) for _ in range(warm_runs)]
+        cold = start(env)
+        warm = [start(env) for _ in range(warm_runs)]
     return {"compiled": available(), "cold_s": round(cold, 2),
             "warm_s": round(statistics.median(warm), 2), "warm_runs": warm_runs}  # fmt: skip
 
 
-def _ready_once(env: dict[str, str], endpoint: str, folder: Path) -> float:
+def startup(warm_runs: int = 3) -> dict[str, Any]:
+    """A new process importing the service and warming the check up, cold and warm."""
+    return cold_and_warm(_once, warm_runs)
+
+
+def _ready_once(env: dict[str, str], endpoint: str) -> float:
     """Seconds from starting `usv-companion run` to its READY=1 (TimeoutError past
     `READY_TIMEOUT_S`); the service is stopped (SIGTERM) before it returns."""
-    address = str(folder / "notify")
-    with socket.socket(socket.AF_UNIX, socket.SOCK_DGRAM) as sock:
+    with tempfile.TemporaryDirectory(prefix="usv-ready-") as tmp, \
+            socket.socket(socket.AF_UNIX, socket.SOCK_DGRAM) as sock:  # fmt: skip
+        address = str(Path(tmp) / "notify")
         sock.bind(address)
         argv = [sys.executable, "-m", "usv_companion", "run", str(READY_MISSION),
-                "--connect", endpoint, "--out", str(folder / "run")]  # fmt: skip
+                "--connect", endpoint, "--out", str(Path(tmp) / "run")]  # fmt: skip
         t0 = time.perf_counter()
         proc = subprocess.Popen(argv, env={**env, "NOTIFY_SOCKET": address},
                                 stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)  # fmt: skip
@@ -82,27 +90,21 @@ def _ready_once(env: dict[str, str], endpoint: str, folder: Path) -> float:
             except subprocess.TimeoutExpired:
                 proc.kill()
                 proc.wait()
-            os.unlink(address)
 
 
 def ready(warm_runs: int = 3) -> dict[str, Any]:
-    """The real service's time to READY (module docstring), wall seconds: one start with
-    an empty cache and the median of `warm_runs` starts with it filled."""
+    """The real service's time to READY (module docstring), wall seconds, cold and warm
+    (`cold_and_warm`)."""
     port = free_udp_port()
     mode = load_mission(READY_MISSION).output.mode
     sitl = start_sitl(READY_MISSION, [f"udpout:127.0.0.1:{port}"],
                       params_files=[shipped_params(mode)], stdout=subprocess.DEVNULL,
                       stderr=subprocess.DEVNULL)  # fmt: skip
+    endpoint = f"udpin:127.0.0.1:{port}"
     try:
-        with tempfile.TemporaryDirectory(prefix="usv-ready-") as tmp:
-            folder = Path(tmp)
-            env = {**os.environ, "USV_COMPANION_CACHE_DIR": str(folder / "cache")}
-            endpoint = f"udpin:127.0.0.1:{port}"
-            cold = _ready_once(env, endpoint, folder)
-            warm = [_ready_once(env, endpoint, folder) for _ in range(warm_runs)]
+        figures = cold_and_warm(lambda env: _ready_once(env, endpoint), warm_runs)
     except (TimeoutError, OSError) as e:
         return {"measured": False, "note": f"not measured ({e})"}
     finally:
         stop_sitl(sitl)
-    return {"measured": True, "compiled": available(), "cold_s": round(cold, 2),
-            "warm_s": round(statistics.median(warm), 2), "warm_runs": warm_runs}  # fmt: skip
+    return {"measured": True, **figures}

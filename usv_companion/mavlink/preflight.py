@@ -294,10 +294,11 @@ class Preflight:
         for name in asked:
             self._ask(name, now)
             events.append(Send(param_request(sysid, name)))
-        fence = next((n for n in reversed(self.names) if n in self.values), None)
-        if fence is not None and any(self._asks[n].asks > 1 for n in asked):
-            self._ask(fence, now)
-            events.append(Send(param_request(sysid, fence)))
+        if any(self._asks[n].asks > 1 for n in asked):  # a round of re-asks: fence it
+            fence = next((n for n in reversed(self.names) if n in self.values), None)
+            if fence is not None:
+                self._ask(fence, now)
+                events.append(Send(param_request(sysid, fence)))
         return events
 
     def _ask(self, name: str, now: float) -> None:
