@@ -123,6 +123,7 @@ class Bench:
         self.heartbeat: Any = None  # the last HEARTBEAT of the autopilot
         self.kinds: set[str] = set()  # every message type received
         self.positions: list[tuple[float, int, int]] = []  # (t, lat, lon) of GLOBAL_POSITION_INT
+        self.param_order: list[str] = []  # the names of the PARAM_VALUEs, as they came
         self._last_override = -1.0
 
     # -- receiving -----------------------------------------------------------------------
@@ -145,6 +146,7 @@ class Bench:
             self.acks.append((self.t, msg.command, msg.result))
         elif kind == "PARAM_VALUE":
             self.param_values[msg.param_id] = (msg.param_value, msg.param_type)
+            self.param_order.append(msg.param_id)
         elif kind == "RC_CHANNELS":
             self.rc = msg
         elif kind == "GLOBAL_POSITION_INT":

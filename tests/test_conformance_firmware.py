@@ -477,6 +477,36 @@ def test_heartbeat_fields(sides: tuple[Bench, BuiltIn]) -> None:
     assert fw == port == [(0, 65, 4), (0, 193, 4), (4, 129, 3), (4, 1, 3)]
 
 
+def test_reads_are_answered_in_order_and_a_name_it_lacks_not_at_all(
+    sides: tuple[Bench, BuiltIn],
+) -> None:
+    """What the preflight's rule for a missing parameter rests on (`mavlink.preflight`): a
+    burst of PARAM_REQUEST_READ by name is answered in the order asked, and a name the
+    firmware lacks (this 4.7 build has neither SYSID_MYGCS nor MAV_GCS_SYSID_HI) gets no
+    PARAM_VALUE, so a later name's answer passes it over. The port answers in order and
+    leaves out what its table lacks, alike."""
+    fw, port = sides
+    names = ["FRAME_CLASS", "MAV_GCS_SYSID_HI", "SYSID_MYGCS", "RC1_MIN", "MAV_GCS_SYSID",
+             "RC3_MAX"]  # fmt: skip
+    expected = ["FRAME_CLASS", "RC1_MIN", "MAV_GCS_SYSID", "RC3_MAX"]
+    start = len(fw.param_order)
+    for name in names:
+        fw.conn.mav.param_request_read_send(1, 1, name.encode(), -1)
+
+    def answered() -> list[str]:
+        return [n for n in fw.param_order[start:] if n in names]
+
+    assert fw.pump(lambda: len(answered()) >= len(expected), 3.0, 20.0)
+    fw.run_for(1.0)  # time for a late answer to the missing names
+    replies = [port._send(mavlink.MAVLink_param_request_read_message(1, 1, n.encode(), -1))
+               for n in names]  # fmt: skip
+    assert answered() == expected
+    # the port serves MAV_GCS_SYSID_HI, which this build lacks (docs/ARDUPILOT.md)
+    assert [r.param_id for rs in replies for r in rs] == [
+        "FRAME_CLASS", "MAV_GCS_SYSID_HI", "RC1_MIN", "MAV_GCS_SYSID", "RC3_MAX",
+    ]  # fmt: skip
+
+
 def test_parameter_defaults_types_and_rounding(sides: tuple[Bench, BuiltIn]) -> None:
     """Every parameter the port serves, read from both (the shipped file loaded on both);
     PARAM_SET of an integer rounds as AP_Param::set_float."""
