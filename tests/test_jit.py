@@ -67,11 +67,11 @@ def test_the_compiled_search_makes_the_decisions_of_its_python_source(
     # the Python path as it runs without numba: lists, not arrays
     monkeypatch.setattr(backup, "search", backup.search.py_func)
     monkeypatch.setattr(backup, "available", lambda: False)
-    backup._Family.of.cache_clear()
+    backup._columns.cache_clear()
     try:
         python = run()
     finally:
-        backup._Family.of.cache_clear()
+        backup._columns.cache_clear()
     assert [c.index for c in compiled] == [c.index for c in python]
     for a, b in zip(compiled, python, strict=True):
         assert a.margin == b.margin or abs(a.margin - b.margin) < 1e-9

@@ -43,7 +43,15 @@ from typing import NamedTuple
 import numpy as np
 
 from usv_companion.control.allocation import Actuation, actuate, limits
-from usv_companion.control.backup_flight import DragGap, Flight, Motion, Rows, search, settled_speed
+from usv_companion.control.backup_flight import (
+    Columns,
+    DragGap,
+    Flight,
+    Motion,
+    Rows,
+    search,
+    settled_speed,
+)
 from usv_companion.control.barrier import TargetState
 from usv_companion.control.robust import (
     SafetyConfig,
@@ -52,7 +60,6 @@ from usv_companion.control.robust import (
 )
 from usv_companion.jit import available
 from usv_companion.model import (
-    Coefficients,
     VesselParams,
     VesselState,
     derivative,
@@ -179,7 +186,7 @@ def _setup(p: VesselParams, cfg: SafetyConfig) -> _Setup:
     fly = _flying(cfg)
     dt = float(cfg.backup_step_s)
     flight = (
-        Coefficients(*_floats(p.coefficients)), _floats(limits(p)),
+        _floats(p.coefficients), _floats(limits(p)),
         float(p.thruster_time_constant_s), _floats(heading_law(p, fly)),
         float(p.m11 * fly.speed_gain), dt, math.ceil(cfg.backup_horizon_s / dt),
         float(cfg.backup_growth_mps),
@@ -196,7 +203,7 @@ def _motion(p: VesselParams, plant: VesselParams) -> Motion:
         for unit in ((1.0, 0.0), (0.0, 1.0))
     )
     return (
-        Coefficients(*_floats(plant.coefficients)), per_tau_x, per_tau_psi, plant is p,
+        _floats(plant.coefficients), per_tau_x, per_tau_psi, plant is p,
         _floats(_drag_gap(p, plant, _full_speed(p, plant))),
     )  # type: ignore[return-value]  # fmt: skip
 
@@ -214,28 +221,21 @@ def warm_up() -> None:
              manoeuvres(cfg))  # fmt: skip
 
 
-class _Family(NamedTuple):
+@lru_cache(maxsize=64)
+def _columns(family: tuple[Manoeuvre, ...]) -> Columns:
     """Manoeuvres as the search takes them: whether each is a brake, its course (0 for a
     brake), signed bow speed and bow axis (`_axis`; 0 for a brake); arrays when the
-    kernel is compiled."""
-
-    brake: list[bool] | np.ndarray
-    course: list[float] | np.ndarray
-    speed: list[float] | np.ndarray
-    axis: list[float] | np.ndarray
-
-    @staticmethod
-    @lru_cache(maxsize=64)
-    def of(family: tuple[Manoeuvre, ...]) -> _Family:
-        columns = (
-            [m.course is None for m in family],
-            [0.0 if m.course is None else float(m.course) for m in family],
-            [float(m.speed) for m in family],
-            [0.0 if (a := _axis(m)) is None else a for m in family],
-        )
-        if available():
-            return _Family(*(np.array(c) for c in columns))
-        return _Family(*columns)
+    kernel is compiled. A plain tuple, as every argument of the kernel: numba types a
+    named tuple's fields in Python at every call, a plain one in C."""
+    columns = (
+        [m.course is None for m in family],
+        [0.0 if m.course is None else float(m.course) for m in family],
+        [float(m.speed) for m in family],
+        [0.0 if (a := _axis(m)) is None else a for m in family],
+    )
+    if available():
+        return tuple(np.array(c) for c in columns)  # type: ignore[return-value]
+    return columns
 
 
 def check(
@@ -290,16 +290,16 @@ def _searched(
     if not family:
         raise ValueError("no manoeuvre to check")
     numbers = (*s, *thrust, *(lead or ()), *(v for tg in circles for v in tg[:5]))
-    if not all(math.isfinite(x) for x in numbers):
+    if not all(map(math.isfinite, numbers)):
         return Check(-math.inf, 0)  # nothing is checked from a state nobody knows
     setup, near = _setup(p, cfg), _Circles.around(s, circles)
-    lead_of = (0.0, 0.0, 0.0) if lead is None else tuple(float(x) for x in lead)
+    lead_of = (0.0, 0.0, 0.0) if lead is None else tuple(map(float, lead))
     start = (
-        tuple(float(x) for x in s), (float(thrust[0]), float(thrust[1])), lead is not None,
+        tuple(map(float, s)), (float(thrust[0]), float(thrust[1])), lead is not None,
         lead_of,
     )  # fmt: skip
     margin, index = search(
-        setup.flight, setup.plants, _Family.of(family), start, tuple(near), float(spare)
+        setup.flight, setup.plants, _columns(family), start, tuple(near), float(spare)
     )
     return Check(margin, int(index))
 

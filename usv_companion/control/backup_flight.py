@@ -21,9 +21,9 @@ import numpy as np
 from usv_companion.control.allocation import Limits, actuated
 from usv_companion.control.robust import HeadingLaw, heading_command
 from usv_companion.jit import jitable, kernel
-from usv_companion.model import Coefficients, rates, wrap_angle
+from usv_companion.model import rates, wrap_angle
 
-#: Manoeuvres as `search` takes them (`backup._Family`): whether each is a brake, its
+#: Manoeuvres as `search` takes them (`backup._columns`): whether each is a brake, its
 #: course, signed bow speed and bow axis; arrays when the kernel is compiled.
 Columns = tuple[
     list[bool] | np.ndarray, list[float] | np.ndarray, list[float] | np.ndarray,
@@ -50,14 +50,18 @@ _ROUNDING = 1e-6
 DragGap = tuple[float, float, float, float]
 
 
+#: A vessel's `model.Coefficients` as a plain tuple, in their order: every argument of the
+#: kernel is a plain tuple, whose types numba reads in C (a named tuple's, in Python, cost
+#: more than the search itself at every call).
+Constants = tuple[float, ...]
 #: A flight's model and settings (`_Setup`): the model's coefficients, actuator limits,
 #: thruster time constant, heading-stage constants, m11 x the speed gain (`settled_speed`),
 #: Euler step, steps and growth.
-Flight = tuple[Coefficients, Limits, float, HeadingLaw, float, float, int, float]
+Flight = tuple[Constants, Limits, float, HeadingLaw, float, float, int, float]
 #: A plant as a flight needs it (`_motion`): coefficients, input columns, whether it is
 #: the model, and its `_drag_gap`.
 Motion = tuple[
-    Coefficients, tuple[float, float, float], tuple[float, float, float], bool, DragGap
+    Constants, tuple[float, float, float], tuple[float, float, float], bool, DragGap
 ]
 
 
