@@ -5,9 +5,10 @@ received bytes into messages, dropping what does not parse and, when signing is 
 `Signing.check` rejects. Every rejection is reported by reason to `on_reject`.
 
 With `wanted` (a set of message ids), a datagram's packets are framed here first, from
-their headers (`frames`), and only those with a wanted id are decoded, each by pymavlink's
-`MAVLink.decode` directly (which checks its length and CRC; its byte-wise parser, which a
-framed packet does not need, is skipped), then `Signing.check` checks its signature; the
+their headers (`frames`), and only those with a wanted id are decoded, each by
+`fast_decode` (a message of scalar fields) or else pymavlink's `MAVLink.decode` directly
+(both check its length and CRC and give the same message; pymavlink's byte-wise parser,
+which a framed packet does not need, is skipped), then `Signing.check` checks its signature; the
 others are handed back as raw bytes, unchecked, for the log. Bytes that do not frame as a
 whole packet go to the byte-wise parser as before. A byte stream (serial, TCP) is parsed
 whole.
@@ -20,6 +21,7 @@ from typing import Any
 
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
+from usv_companion.mavlink import fast_decode
 from usv_companion.mavlink.signing import Header, Signing, reframe
 
 #: Called with the reason of each rejected packet.
@@ -114,15 +116,18 @@ class Wire:
         return out + (self._decode(rest, True) if rest else [])
 
     def _decode_packet(self, packet: bytes) -> list[Any]:
-        """One framed packet: pymavlink's `decode` (no byte-wise parsing), then `_accept`."""
+        """One framed packet: `fast_decode`, else pymavlink's `decode` (no byte-wise
+        parsing), then `_accept`."""
         if packet[0] == 0xFD and packet[2] & ~SIGNED_FLAG:
             self.on_reject(BAD_PACKET)
             return []
-        try:
-            msg = self.parser.decode(bytearray(packet))
-        except Exception:  # pymavlink raises more than MAVError on hostile bytes
-            self.on_reject(BAD_PACKET)
-            return []
+        msg = fast_decode.decode(self.parser, packet)
+        if msg is None:
+            try:
+                msg = self.parser.decode(bytearray(packet))
+            except Exception:  # pymavlink raises more than MAVError on hostile bytes
+                self.on_reject(BAD_PACKET)
+                return []
         return self._accept([msg])
 
     def _decode(self, data: bytes, datagram: bool) -> list[Any]:
