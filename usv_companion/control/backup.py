@@ -98,7 +98,7 @@ def backup_circles(cfg: SafetyConfig, targets: Sequence[TargetState]) -> list[Ta
     the guard's circle less the guard's own margin, so the backup is a backstop to it."""
     k, nav2 = cfg.confidence_sigmas, cfg.nav_accuracy_m**2
     return [
-        tg._replace(radius=tg.radius + k * math.sqrt(nav2 + tg.sigma**2) + cfg.backup_margin_m)
+        tg.with_radius(tg.radius + k * math.sqrt(nav2 + tg.sigma**2) + cfg.backup_margin_m)
         for tg in targets
     ]
 

@@ -35,12 +35,23 @@ class TargetState(NamedTuple):
     radius: float
     sigma: float = 0.0
 
+    def with_radius(self, radius: float) -> TargetState:
+        """This target with `radius` (what `_replace(radius=...)` gives, a few times faster:
+        a step widens every target's radius two or three times)."""
+        return TargetState(self.x, self.y, self.vx, self.vy, radius, self.sigma)
+
+    def moved(self, dt: float) -> TargetState:
+        """This target `dt` seconds on at its constant velocity."""
+        return TargetState(
+            self.x + self.vx * dt, self.y + self.vy * dt, self.vx, self.vy, self.radius, self.sigma
+        )
+
 
 def widened(targets: Sequence[TargetState], k_sigma: float) -> list[TargetState]:
     """The paper's law with uncertain targets: each radius grown by k_sigma sigma."""
     if k_sigma == 0.0:
         return list(targets)
-    return [tg._replace(radius=tg.radius + k_sigma * tg.sigma) for tg in targets]
+    return [tg.with_radius(tg.radius + k_sigma * tg.sigma) for tg in targets]
 
 
 class FilterResult(NamedTuple):

@@ -226,10 +226,10 @@ def radii(
         d = math.hypot(dx, dy) or 1.0
         if d - rho > cfg.relevance_m + 5.0 * math.hypot(tg.vx, tg.vy):
             continue
-        guard.append(tg._replace(radius=rho))
+        guard.append(tg.with_radius(rho))
         closing = (dx * tg.vx + dy * tg.vy) / d
         plan_radius = rho + cfg.plan_margin_m + cfg.reaction_s * max(0.0, closing)
-        plan.append(tg._replace(radius=plan_radius))
+        plan.append(tg.with_radius(plan_radius))
     return guard, plan
 
 
@@ -257,7 +257,7 @@ def predict(
     """State and targets `age` seconds after they were measured, under the held input."""
     if age <= 0:
         return s, targets
-    moved = [tg._replace(x=tg.x + tg.vx * age, y=tg.y + tg.vy * age) for tg in targets]
+    moved = [tg.moved(age) for tg in targets]
     return rk4_step(p, s, tau[0], tau[1], age), moved
 
 
