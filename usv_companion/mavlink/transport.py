@@ -97,15 +97,14 @@ class Transport:
         self.wire.set_identity(system, component)
 
     def send(self, msg: Any, t_us: int | None = None) -> int:
-        """Pack (MAVLink 2, signed if signing is on) and send one message; its tlog record
-        (-1: none)."""
+        """Pack (MAVLink 2, signed if signing is on) and send one message, then log it (the
+        message does not wait for the log); its tlog record (-1: none)."""
         buf = self.wire.encode(msg)
-        record = -1
-        if self.tlog is not None:
-            record = self.tlog.write(for_log(buf), self.stamp(None) if t_us is None else t_us)
+        if self.tlog is not None and t_us is None:
+            t_us = self.stamp(None)
         self.sent += 1
         self._write(buf)
-        return record
+        return -1 if self.tlog is None else self.tlog.write(for_log(buf), t_us)
 
     def deliver(self, msgs: list[Any]) -> None:
         """Log and hand on accepted messages (log only the raw packets not decoded)."""
