@@ -1,7 +1,8 @@
 """The step follows the state: one setpoint per complete new vehicle state, none on a repeated
 or half one, the watchdog's step for a late one (the session alone, then the lock-step
-harness, which steps it as the service does); and only the messages the session uses are
-decoded, still checked, while every packet is logged."""
+harness, which steps it as the service does); only the messages the session uses are
+decoded, still checked, while every packet is logged; and a setpoint goes out before it is
+logged and before its row is made."""
 
 from __future__ import annotations
 
@@ -13,6 +14,9 @@ from test_faults import harness
 from test_session import Driver, attitude, heartbeat, make_session, position, sent
 
 from usv_companion.harness.lockstep import FROM_SERVICE, TO_SERVICE
+from usv_companion.mavlink import control_step
+from usv_companion.mavlink.control_step import SAMPLE_COLUMNS
+from usv_companion.mavlink.events import Sample, Send
 from usv_companion.mavlink.session_settings import RECEIVED_IDS
 from usv_companion.mavlink.signing import Signing
 from usv_companion.mavlink.step_clock import MIN_SPACING_PERIODS, WATCHDOG_PERIODS
@@ -170,6 +174,57 @@ def test_a_framed_packet_decodes_as_pymavlinks_parser_decodes_it() -> None:
     short[1] -= 1  # frames as a shorter packet: the rest does not frame, nothing decodes
     assert [m for m in wire.decode(bytes(short), datagram=True) if not isinstance(m, bytes)] == []
     assert rejected[0] == BAD_PACKET and len(rejected) >= 2
+
+
+def test_a_setpoint_is_sent_before_its_tlog_record_is_written(tmp_path: Path) -> None:
+    order: list[str] = []
+
+    class Tlog(TlogWriter):
+        def write(self, packet: bytes, t_us: int | None = None) -> int:
+            order.append("tlog")
+            return super().write(packet, t_us)
+
+    class Udp:
+        def sendto(self, buf: bytes, addr: Any) -> None:
+            order.append("sendto")
+
+        def close(self) -> None:
+            pass
+
+    tr = UdpTransport(lambda msg: None, Tlog(tmp_path / "t.tlog"), Wire(255, 190))
+    tr._udp, tr.peer = Udp(), ("127.0.0.1", 9)  # type: ignore[assignment]
+    msg = mavlink.MAVLink_rc_channels_override_message(1, 1, *[65535] * 8)
+    assert tr.send(msg, 1234) == 0
+    tr.close()
+    assert order == ["sendto", "tlog"]
+    ((t_us, packet),) = tlog_records((tmp_path / "t.tlog").read_bytes())
+    assert t_us == 1234 and packet == bytes(msg.pack(mavlink.MAVLink(None, 255, 190)))
+
+
+def test_a_steps_row_is_made_when_read_after_its_setpoint(monkeypatch: Any) -> None:
+    made: list[dict[str, float]] = []
+
+    def sample_row(*args: Any) -> dict[str, float]:
+        made.append(row := real(*args))
+        return row
+
+    real = control_step.sample_row
+    monkeypatch.setattr(control_step, "sample_row", sample_row)
+    s = make_session()
+    d = Driver(s)
+    d.engage()
+    t = d.t
+    s.receive(position(t, t - 10, t - 10), t)
+    s.receive(attitude(t), t)
+    events = s.timer(t)
+    n = len(made)
+    first = next(i for i, e in enumerate(events) if isinstance(e, Sample))
+    assert isinstance(events[first - 1], Send) and events[first - 1].msg.get_type() == OVERRIDE
+    assert len(made) == n  # not made by the step
+    row = events[first].row
+    assert list(row) == list(SAMPLE_COLUMNS) and row["t"] == s.last_sample["t"]
+    assert events[first].row is row and len(made) == n + 1  # made once
+    assert Sample(dict(row)) == events[first]
 
 
 def test_the_soak_clock_keeps_the_simulated_time_of_the_sitl() -> None:

@@ -1,5 +1,6 @@
 """One control period of the engaged service: the controller's step, its setpoint message,
-its CSV row and its NAMED_VALUE_FLOAT telemetry.
+its CSV row (made when first read, after the setpoint has gone) and its NAMED_VALUE_FLOAT
+telemetry.
 
 Pure but for `time.perf_counter_ns`, which only times the step (the law reads no clock).
 
@@ -15,13 +16,15 @@ from __future__ import annotations
 import math
 import time
 from collections.abc import Sequence
+from functools import partial
 from typing import Any, NamedTuple
 
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
 from usv_companion.control.barrier import TargetState
-from usv_companion.control.controller import Controller
+from usv_companion.control.controller import Controller, StepResult
 from usv_companion.mavlink.decode import TimedState
+from usv_companion.mavlink.events import Sample
 from usv_companion.mavlink.output import OutputEncoder
 
 #: The longest sample period given to the controller, in nominal periods.
@@ -37,10 +40,11 @@ SAMPLE_COLUMNS = (
 
 
 class StepOutput(NamedTuple):
-    """What one step gives: the setpoint message, the row, and the outpaced flag."""
+    """What one step gives: the setpoint message, its sample (the row made when first
+    read), and the outpaced flag."""
 
     setpoint: Any
-    row: dict[str, float]
+    sample: Sample
     outpaced: bool
 
 
@@ -74,23 +78,40 @@ class ControlStep:
         out = self.controller.step(t, s, targets, dt, age)
         step_ns = time.perf_counter_ns() - t0
         left, right = self.encoder.normalised(out.t_left, out.t_right)
-        f = out.safety
-        nearest = min((math.hypot(s.x - g.x, s.y - g.y) for g in targets), default=math.inf)
-        row = {
-            "t": t, "vehicle_time_s": position_boot_s + (now - cur.t_position),
-            "x": s.x, "y": s.y, "psi": s.psi, "u": s.u, "v": s.v, "r": s.r,
-            "x_d": s.x - out.ex, "y_d": s.y - out.ey, "tracking_error": math.hypot(out.ex, out.ey),
-            "tau_x": out.tau_x, "tau_psi": out.tau_psi, "tau_x_cmd": out.tau_x_cmd,
-            "tau_psi_cmd": out.tau_psi_cmd, "t_left": out.t_left, "t_right": out.t_right,
-            "n_left": left, "n_right": right, "u_c": out.u_c, "v_c": out.v_c, "r_c": out.r_c,
-            "filter_active": float(f.active), "B": f.B, "I": f.I, "J": f.J,
-            "multiplier": f.multiplier, "nearest_distance": nearest,
-            "guard_active": float(out.guard_active),
-            "guard_infeasible": float(not out.guard_feasible), "outpaced": float(out.outpaced),
-            "backup": float(out.backup), "trapped": float(out.trapped),
-            "state_age_s": now - cur.t, "step_ns": step_ns,
-        }  # fmt: skip
-        return StepOutput(self.encoder.setpoint(sysid, left, right), row, out.outpaced)
+        row = partial(sample_row, t, now, cur, position_boot_s, targets, out, left, right, step_ns)
+        setpoint = self.encoder.setpoint(sysid, left, right)
+        return StepOutput(setpoint, Sample(build=row), out.outpaced)
+
+
+def sample_row(
+    t: float,
+    now: float,
+    cur: TimedState,
+    position_boot_s: float,
+    targets: Sequence[TargetState],
+    out: StepResult,
+    left: float,
+    right: float,
+    step_ns: int,
+) -> dict[str, float]:
+    """The CSV row of one step (`SAMPLE_COLUMNS`): its inputs, the controller's result `out`,
+    the normalised thrusts and the step's time."""
+    s, f = cur.state, out.safety
+    nearest = min((math.hypot(s.x - g.x, s.y - g.y) for g in targets), default=math.inf)
+    return {
+        "t": t, "vehicle_time_s": position_boot_s + (now - cur.t_position),
+        "x": s.x, "y": s.y, "psi": s.psi, "u": s.u, "v": s.v, "r": s.r,
+        "x_d": s.x - out.ex, "y_d": s.y - out.ey, "tracking_error": math.hypot(out.ex, out.ey),
+        "tau_x": out.tau_x, "tau_psi": out.tau_psi, "tau_x_cmd": out.tau_x_cmd,
+        "tau_psi_cmd": out.tau_psi_cmd, "t_left": out.t_left, "t_right": out.t_right,
+        "n_left": left, "n_right": right, "u_c": out.u_c, "v_c": out.v_c, "r_c": out.r_c,
+        "filter_active": float(f.active), "B": f.B, "I": f.I, "J": f.J,
+        "multiplier": f.multiplier, "nearest_distance": nearest,
+        "guard_active": float(out.guard_active),
+        "guard_infeasible": float(not out.guard_feasible), "outpaced": float(out.outpaced),
+        "backup": float(out.backup), "trapped": float(out.trapped),
+        "state_age_s": now - cur.t, "step_ns": step_ns,
+    }  # fmt: skip
 
 
 def telemetry(row: dict[str, float], ms: int) -> Sequence[Any]:

@@ -5,6 +5,7 @@ Each `Notice` is one log line, and also one STATUSTEXT once the autopilot is kno
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any, NamedTuple
 
@@ -38,10 +39,38 @@ class Notice(NamedTuple):
     text: str
 
 
-class Sample(NamedTuple):
-    """The controller internals of one control period (one CSV row)."""
+class Sample:
+    """The controller internals of one control period (one CSV row): the `row` given, or
+    made by `build` when first read, once (so that a step's setpoint goes out before its
+    row is made)."""
 
-    row: dict[str, float]
+    __slots__ = ("_build", "_row")
+
+    def __init__(
+        self,
+        row: dict[str, float] | None = None,
+        build: Callable[[], dict[str, float]] | None = None,
+    ) -> None:
+        if (row is None) == (build is None):
+            raise ValueError("a Sample takes a row or a build, one of them")
+        self._row = row
+        self._build = build
+
+    @property
+    def row(self) -> dict[str, float]:
+        """The row (made now if it was not yet)."""
+        if self._row is None:
+            assert self._build is not None
+            self._row, self._build = self._build(), None
+        return self._row
+
+    def __eq__(self, other: object) -> bool:
+        return isinstance(other, Sample) and self.row == other.row
+
+    __hash__ = None  # type: ignore[assignment]
+
+    def __repr__(self) -> str:
+        return f"Sample({self.row!r})"
 
 
 Event = Send | Notice | Sample

@@ -95,7 +95,7 @@ class Session:
         self._lost_warned: set[str] = set()
         self._t0: float | None = None
         self.clock = StepClock(settings.period_s)
-        self.last_sample: dict[str, float] | None = None
+        self._last_sample: Sample | None = None
         #: The operator's settings in force (None without `settings.fields`).
         self.field: FieldValues | None = (
             None if settings.fields is None else settings.fields.defaults
@@ -295,9 +295,14 @@ class Session:
         ap = self.link
         return ap.link_ok and ap.armed and ap.custom_mode == self.mode
 
+    @property
+    def last_sample(self) -> dict[str, float] | None:
+        """The row of the last control sample (None before one)."""
+        return None if self._last_sample is None else self._last_sample.row
+
     def _state_fresh(self, now: float) -> bool:
-        cur = self.decoder.current()
-        return cur is not None and now - cur.t <= self.settings.state_timeout_s
+        """A state received within the timeout (`state_s`: -inf before one, never fresh)."""
+        return now - self.decoder.state_s <= self.settings.state_timeout_s
 
     def _blocker(self, now: float) -> str:
         """Why the service cannot drive now ('' if it can)."""
@@ -457,10 +462,10 @@ class Session:
             )
         except (ArithmeticError, ValueError) as e:  # e.g. a target reported on the boat
             return self._fail(f"controller error ({type(e).__name__}): neutral", "neutral")
-        self.last_sample = out.row
-        events: list[Event] = [self.out.send(out.setpoint), Sample(out.row)]
+        self._last_sample = out.sample
+        events: list[Event] = [self.out.send(out.setpoint), out.sample]
         if (outpaced := self.report.outpaced_notice(out.outpaced)) is not None:
             events += self._notice(*outpaced)
         since = now - (self._t0 or 0.0)
         rate = self.settings.telemetry_rate_hz
-        return events + [Send(m) for m in self.report.telemetry(out.row, now, rate, since)]
+        return events + [Send(m) for m in self.report.telemetry(out.sample, now, rate, since)]

@@ -7,7 +7,7 @@ import math
 from typing import Any
 
 from usv_companion.mavlink.control_step import telemetry
-from usv_companion.mavlink.events import INFO, WARNING
+from usv_companion.mavlink.events import INFO, WARNING, Sample
 
 
 class StepReport:
@@ -27,11 +27,11 @@ class StepReport:
         return INFO, "no target outpacing the plan"
 
     def telemetry(
-        self, row: dict[str, float], now: float, rate_hz: float, since_start_s: float
+        self, sample: Sample, now: float, rate_hz: float, since_start_s: float
     ) -> list[Any]:
-        """The telemetry of a step's `row` at `now` if due at `rate_hz` (0: none), stamped
-        `since_start_s` after the session's start."""
+        """The telemetry of a step's `sample` at `now` if due at `rate_hz` (0: none), stamped
+        `since_start_s` after the session's start (its row is read only then)."""
         if not (rate_hz > 0 and now >= self.next_telemetry):
             return []
         self.next_telemetry = now + 1.0 / rate_hz
-        return list(telemetry(row, int(1000.0 * since_start_s) & 0xFFFFFFFF))
+        return list(telemetry(sample.row, int(1000.0 * since_start_s) & 0xFFFFFFFF))
