@@ -21,7 +21,7 @@ from typing import Any
 
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
-from usv_companion.mavlink import fast_decode
+from usv_companion.mavlink import fast_decode, fast_encode
 from usv_companion.mavlink.signing import Header, Signing, reframe
 
 #: Called with the reason of each rejected packet.
@@ -91,8 +91,11 @@ class Wire:
         self.packer.srcSystem, self.packer.srcComponent = system, component
 
     def encode(self, msg: Any) -> bytes:
-        """One message as a MAVLink 2 packet (signed when signing is on)."""
-        buf = bytes(msg.pack(self.packer))
+        """One message as a MAVLink 2 packet (signed when signing is on): `fast_encode`'s
+        pack where it can, else pymavlink's (the same bytes)."""
+        buf = fast_encode.encode(msg, self.packer)
+        if buf is None:
+            buf = bytes(msg.pack(self.packer))
         self.packer.seq = (self.packer.seq + 1) % 256
         return self.signing.sign(buf) if self.signing is not None else buf
 
