@@ -79,6 +79,10 @@ def _ignore(ch: int) -> int:
     return UINT16_MAX if ch <= 8 else 0
 
 
+#: RC_CHANNELS_OVERRIDE's 18 channels, each left alone.
+IGNORED = tuple(_ignore(ch) for ch in range(1, 19))
+
+
 def _release(ch: int) -> int:
     return 0 if ch <= 8 else UINT16_MAX - 1
 
@@ -88,9 +92,11 @@ def rc_override(target_system: int, values: dict[int, int]) -> Any:
 
     Channels 17 and 18 are always "ignore": ArduPilot does not apply them.
     """
-    if any(not 1 <= ch <= MAX_RC_CHANNEL for ch in values):
-        raise ValueError(f"RC override channels are 1..{MAX_RC_CHANNEL}: {sorted(values)}")
-    raw = [values.get(ch, _ignore(ch)) for ch in range(1, 19)]
+    raw = list(IGNORED)
+    for ch, value in values.items():
+        if not 1 <= ch <= MAX_RC_CHANNEL:
+            raise ValueError(f"RC override channels are 1..{MAX_RC_CHANNEL}: {sorted(values)}")
+        raw[ch - 1] = value
     return mavlink.MAVLink_rc_channels_override_message(target_system, 1, *raw)
 
 
