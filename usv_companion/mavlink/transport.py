@@ -146,8 +146,10 @@ class UdpTransport(Transport, asyncio.DatagramProtocol):
 
     def datagram_received(self, data: bytes, addr: tuple[str, int]) -> None:
         msgs = self.wire.decode(data, datagram=True)
-        if any(not isinstance(m, bytes) for m in msgs):  # raw ones were not checked
-            self.peer = addr
+        for m in msgs:
+            if not isinstance(m, bytes):  # raw ones were not checked
+                self.peer = addr
+                break
         self.deliver(msgs)
 
     def _write(self, buf: bytes) -> None:
