@@ -136,6 +136,20 @@ def field_params(m: Mission) -> field.FieldParams:
     return field.field_params(targets, defaults, owners)
 
 
+def tracking_rule(m: Mission) -> TrackingRule:
+    """The target table's uncertainty rule and treatment of other traffic."""
+    fs, tr = m.failsafe, m.tracking
+    return TrackingRule(
+        speed_sigma_mps=tr.speed_sigma_mps,
+        unknown_speed_sigma_mps=tr.unknown_speed_sigma_mps,
+        r_avoid_m=tr.r_avoid_m,
+        other_max_age_s=tr.other_max_age_s,
+        other_accuracy_m=tr.other_accuracy_m,
+        plausible_speed_mps=fs.plausible_speed_mps,
+        jump_margin_m=fs.jump_margin_m,
+    )
+
+
 def session_settings(m: Mission, r: Rates, p: Plan) -> SessionSettings:
     """The session's settings: link, failsafes, tracking, engagement, preflight, as plain
     values."""
@@ -161,15 +175,7 @@ def session_settings(m: Mission, r: Rates, p: Plan) -> SessionSettings:
         ),
         limits=limits,
         interests=interests(m),
-        tracking=TrackingRule(
-            speed_sigma_mps=tr.speed_sigma_mps,
-            unknown_speed_sigma_mps=tr.unknown_speed_sigma_mps,
-            r_avoid_m=tr.r_avoid_m,
-            other_max_age_s=tr.other_max_age_s,
-            other_accuracy_m=tr.other_accuracy_m,
-            plausible_speed_mps=fs.plausible_speed_mps,
-            jump_margin_m=fs.jump_margin_m,
-        ),
+        tracking=tracking_rule(m),
         planned=tuple(t for t in p.targets if t.name not in reported),
         target_sources=tuple(tuple(s) for s in tr.sources),  # type: ignore[misc]
         gcs_sysids=tuple(link.gcs_sysids),
@@ -231,4 +237,6 @@ def run_offline(m: Mission) -> SimResult:
         physics_hz=r.physics_hz,
         realism=m.sim.realism,
         seed=m.sim.seed,
+        reports=m.sim.target_reports,
+        tracking=tracking_rule(m),
     )

@@ -40,6 +40,7 @@ from usv_companion.settings.service import (
 from usv_companion.settings.sitl import SitlConfig
 from usv_companion.simulation.offline import substeps
 from usv_companion.simulation.realism import RealismConfig
+from usv_companion.simulation.reports import TargetReports
 
 Pair = tuple[float, float]
 
@@ -246,8 +247,17 @@ class SimConfig:
         RealismConfig(), doc="corruptions between plant and controller (all off)"
     )
     seed: int = spec(0, doc="seed of the noise and packet-loss generator", ge=0)
+    target_reports: TargetReports = spec(
+        TargetReports(), doc="how the targets are reported: every step, exact (the default), "
+        "or in AIS-like slots, late and quantised (`simulation/reports.py`)",
+    )  # fmt: skip
 
     def check(self) -> None:
+        tr = self.target_reports
+        if not tr.slotted and (tr.untold_delay_s or tr.speed_step_mps):
+            raise ConfigError(
+                "target_reports", "untold_delay_s and speed_step_mps need interval_s > 0"
+            )
         if self.rate_hz > self.physics_hz:
             raise ConfigError("rate_hz", f"controller rate {self.rate_hz:g} Hz is above physics_hz")
         try:

@@ -18,9 +18,10 @@ import numpy as np
 from usv_companion.control.allocation import combine
 from usv_companion.control.barrier import TargetState
 from usv_companion.control.controller import Controller
-from usv_companion.control.targets import PlannedTarget
+from usv_companion.control.targets import PlannedTarget, TrackingRule
 from usv_companion.model import VesselParams, VesselState, derivative, rk4_step
 from usv_companion.simulation.realism import RealismConfig, ThrusterLag, noisy_state
+from usv_companion.simulation.reports import SlottedReports, TargetReports
 
 #: Columns of the control-rate time series, in order.
 COLUMNS = (
@@ -80,6 +81,8 @@ def simulate(
     physics_hz: float = 1000.0,
     realism: RealismConfig | None = None,
     seed: int = 0,
+    reports: TargetReports | None = None,
+    tracking: TrackingRule | None = None,
 ) -> SimResult:
     """Run the closed loop for `duration_s`.
 
@@ -87,6 +90,8 @@ def simulate(
     follows the command through the thruster lag, and the controller sees the state and
     target reports `sensor_delay_s` late (told as the measurement age), with noise, and
     loses whole samples at the packet-loss rate (it then reuses the last one, older).
+    With `reports` in slots, the targets are those of `SlottedReports` (predicted by a
+    target table with the uncertainty rule `tracking`) at the measurement's time.
     """
     sub = substeps(physics_hz, rate_hz)
     cfg = realism or RealismConfig()
@@ -112,12 +117,19 @@ def simulate(
     wall0 = time.perf_counter()
     traj = controller.trajectory
     n_done = 0
+    feed = None
+    if reports is not None and reports.slotted:
+        feed = SlottedReports(reports, targets, tracking or TrackingRule())
     for n in range(n_ctrl):
         t = n * h_ctrl
         true_targets = [tg.state(t) for tg in targets]
         if seen is None or rng.random() >= cfg.packet_loss:
             t_meas = t - delay_steps * h_phys
-            seen = (noisy_state(cfg, history[0], rng), [tg.reported(t_meas) for tg in targets])
+            if feed is not None:
+                told = feed.seen(t_meas)
+            else:
+                told = [tg.reported(t_meas) for tg in targets]
+            seen = (noisy_state(cfg, history[0], rng), told)
             age = delay_steps * h_phys
         t0 = time.perf_counter_ns()
         out = controller.step(t, seen[0], seen[1], h_ctrl, age)
