@@ -61,6 +61,10 @@ callbacks also send `EXTEND_TIMEOUT_USEC=$WATCHDOG_USEC` (without a watchdog: 15
 The timer is set for the next keep-alive when that comes before the next step's due time.
 Its lateness counts from its due time and from the previous step or callback, whichever
 path ran it; a step on a state that comes after the timer was due counts as the timer's.
+
+The event loop is the caller's (`service.event_loop`: uvloop's where installed). A timer
+callback that comes before the step is due, by no more than `EARLY_TIMER_S` (uvloop's
+timers can), is set again once for just after the due time, without calling the session.
 """
 
 from __future__ import annotations
@@ -106,6 +110,9 @@ WATCHDOG_LATE_PERIODS = 2.0
 EXTEND_INTERVAL_S = 5.0
 #: The timer runs again not sooner than this many periods after it ran.
 IDLE_WAIT_PERIODS = 1.0
+#: A timer callback this little before the step is due (wall s) came early: it is set again
+#: for this long after the due time, once (uvloop's timers run up to about 1.5 ms early).
+EARLY_TIMER_S = 0.002
 #: Messages whose time_boot_ms is the autopilot's clock (for the simulated clock).
 BOOT_STAMPED = frozenset(
     (mavlink.MAVLINK_MSG_ID_GLOBAL_POSITION_INT, mavlink.MAVLINK_MSG_ID_ATTITUDE)
@@ -193,6 +200,7 @@ class Service:
         self._timer: asyncio.TimerHandle | None = None
         self._armed_s = math.inf  # when the timer is due, service clock
         self._armed_wall = 0.0  # and on the event loop's clock
+        self._early_due = math.nan  # the due time a timer callback came early for
         self._served_wall = math.inf  # the last step or timer callback, event loop's clock
         self._notify: Notifier | None = None
 
@@ -387,7 +395,15 @@ class Service:
     def _on_timer(self) -> None:
         self._timer = None
         h = self.session.h
-        late = self._lateness(asyncio.get_running_loop().time())
+        loop = asyncio.get_running_loop()
+        due, now = self.session.next_step_s(), self.clock.now()
+        ahead = (due - now) / self.clock.scale
+        if DUE_SLACK_S < ahead <= EARLY_TIMER_S and due != self._early_due:
+            # come early (uvloop's clock counts milliseconds): once more, just after the due
+            self._early_due = due
+            self._timer = loop.call_later(ahead + EARLY_TIMER_S, self._on_timer)
+            return
+        late = self._lateness(loop.time())
         if self._notify is not None:
             self._keepalive(self._notify, late)
         if self.probe is not None:
