@@ -249,7 +249,8 @@ def _service_lines(s: dict[str, Any]) -> list[str]:
 
     return [
         f"Case B, rCBF (robust), {s['setpoints']} setpoints in {s['seconds']:g} s "
-        f"({s['rate_hz']:g} Hz: the step follows the SITL's state stream), engaged.",
+        f"({s['rate_hz']:g} Hz: the step follows the SITL's state stream), engaged, on "
+        f"{s.get('event_loop', 'asyncio')}'s event loop.",
         "",
         "| figure | p50 | p99 | target |",
         "|---|---|---|---|",
@@ -322,28 +323,29 @@ offline simulator, divided by the simulated time; the min distance is checked at
   derivatives and IPOPT, warm-started, solves it in about 3 ms. It solves at 5 Hz while
   the rCBF controller steps at 50 Hz, so per simulated second the gap is ten times smaller
   than per control update (one solve against one step): the figures of section 1.
-- Loop latency and CPU (section 4): the step runs when the state arrives, so state
-  arrival → setpoint is the step's own time, and the service's CPU is its work on the
-  messages and the step. Where the targets are missed, the profile under section 4 says why:
-  about a quarter is the controller's step (shown apart, the controller's to make cheaper),
-  and the rest is Python spread thin: the event loop's wake-ups (one per datagram: the SITL
-  sends GLOBAL_POSITION_INT and ATTITUDE in datagrams of their
-  own at 40 Hz, Rover's cap of 0.8 × its 50 Hz loop, so two wake-ups and two decodes a step),
-  pymavlink's decode of those two messages (already framed from the header and decoded
-  without pymavlink's byte-wise parser), the session's housekeeping each step, and the pack
-  and send of the setpoint. No one part holds the missing share. Timed part by part inside
-  the loop (issue 26, p50 per call): the controller's step 289 µs, the rest of the step and
-  its row 70 µs, the session's checks before it 50 µs, the send of the setpoint 112 µs
-  (mostly the kernel: a loopback `sendto` wakes the SITL's process), a datagram's decode
-  60 µs and the session's `receive` 27 µs; the same controller step takes 85 µs in a hot
-  loop, so most of the latency is each wake-up's cold caches. uvloop was measured as the
-  event loop (three runs each, alternated in one process): CPU 4.40 / 4.30 / 3.89 % against
-  asyncio's 4.57 / 3.71 / 3.68 %, latency no better, so it is not an extra. What would help:
-  a compiled MAVLink codec, which the core's three dependencies exclude; one state message
-  instead of two (the autopilot's link batching them into one datagram, or a single
-  message carrying position and attitude); or a controller step compiled whole, not only
-  its backup check. On a Raspberry Pi, section 6 shows the same loop under a quarter of a
-  core.
+- Loop latency and CPU (section 4): the step runs when the state arrives, so state arrival
+  → setpoint is the step's own time, and the service's CPU is its work on the messages and
+  the step. Where the targets are missed, the profile under section 4 says why: about a
+  quarter is the controller's step (shown apart, the controller's to make cheaper), and the
+  rest is Python spread thin: the event loop's wake-ups (one per datagram: the SITL sends
+  GLOBAL_POSITION_INT and ATTITUDE in datagrams of their own at 40 Hz, Rover's cap of 0.8 ×
+  its 50 Hz loop, so two wake-ups and two decodes a step), the decode of those two messages
+  (framed from the header and unpacked with the layout of pymavlink's own message classes,
+  `mavlink/fast_decode.py`), the session's housekeeping each step, and the pack and send of
+  the setpoint. No one part holds the missing share. Timed part by part inside the loop
+  (issue 26, p50 per call): the controller's step 289 µs, the rest of the step and its row
+  70 µs, the session's checks before it 50 µs, the send of the setpoint 112 µs (mostly the
+  kernel: a loopback `sendto` wakes the SITL's process), a datagram's decode 60 µs and the
+  session's `receive` 27 µs; the same controller step takes 85 µs in a hot loop, so most of
+  the latency is each wake-up's cold caches. The event loop is uvloop's where the `uvloop`
+  extra is installed (`service/event_loop.py`; the bench says which ran): a wake-up by a
+  datagram costs the service about half the CPU on it, the latency no less (an earlier
+  measurement, alternated in one process, had found no gain; each in a process of its own,
+  uvloop's took about a fifth of the service's CPU off). What would help: a compiled
+  MAVLink codec, which the core's three dependencies exclude; one state message instead of
+  two (the autopilot's link batching them into one datagram, or a single message carrying
+  position and attitude); or a controller step compiled whole, not only its backup check.
+  On a Raspberry Pi, section 6 shows the same loop under a quarter of a core.
 - The machine is shared (see the load average): p99 figures and the 2-worker campaign
   suffer most from other work on the two cores; a p99 of a few ms is a scheduling delay of
   the process, not work. The loop is the other way round: on this virtual machine it is

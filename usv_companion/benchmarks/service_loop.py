@@ -1,5 +1,6 @@
 """The service loop over loopback: the service (in this process, rCBF robust) against the
-SITL (a child process, wall clock) over UDP at 50 Hz, Case B, once engaged.
+SITL (a child process, wall clock) over UDP at 50 Hz, Case B, once engaged, on the event
+loop `usv-companion run` takes (`service.event_loop`: uvloop's where installed).
 
 Latency: from the arrival of the newest state message (GLOBAL_POSITION_INT or ATTITUDE,
 before the session sees it) to the RC override handed to the transport; processing: from
@@ -35,6 +36,7 @@ from usv_companion import assemble
 from usv_companion.benchmarks.missions import CONFIG_DIR, mission_variant
 from usv_companion.harness.pilot import Pilot, free_udp_port, until_bound
 from usv_companion.mavlink.events import Sample
+from usv_companion.service import event_loop
 from usv_companion.service.companion import Service
 
 #: The state messages whose arrival starts the latency.
@@ -168,7 +170,7 @@ def service_loop(
         return w1 - w0, c1 - c0, left
 
     try:
-        wall, cpu, left = asyncio.run(serve())
+        wall, cpu, left = event_loop.run(serve())
     except (RuntimeError, OSError) as e:
         return {"measured": False, "note": f"not measured ({e})"}
     finally:
@@ -181,6 +183,7 @@ def service_loop(
     return {
         "measured": bool(engaged and len(lat_ms)),
         "engaged": engaged,
+        "event_loop": event_loop.name(),
         "seconds": round(wall, 2),
         "setpoints": len(lat_ms),
         "rate_hz": round(len(lat_ms) / wall, 1),

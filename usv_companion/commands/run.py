@@ -12,7 +12,6 @@ WATCHDOG and STOPPING (see deploy/usv-companion.service).
 from __future__ import annotations
 
 import argparse
-import asyncio
 import functools
 import logging
 import time
@@ -20,7 +19,7 @@ from pathlib import Path
 
 from usv_companion import assemble
 from usv_companion.live.view import LiveView, serve_with
-from usv_companion.service import param_store, retention
+from usv_companion.service import event_loop, param_store, retention
 from usv_companion.service.companion import Service
 from usv_companion.service.systemd import Notifier
 from usv_companion.settings.mission import Mission, load_mission
@@ -113,4 +112,4 @@ def main(args: argparse.Namespace) -> int:
         observers=() if live is None else (live.feed,),
     )
     announce = functools.partial(logging.info, "live page: %s")
-    return asyncio.run(serve_with(live, service.run(), announce))
+    return event_loop.run(serve_with(live, service.run(), announce))
