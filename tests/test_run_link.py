@@ -11,6 +11,8 @@ from pathlib import Path
 import pytest
 from test_service_e2e import mission_file
 
+from usv_companion.mavlink.transport import listen_error
+
 
 @pytest.mark.parametrize("command", ["run", "preflight"])
 def test_a_udp_port_in_use_is_one_line_naming_it(tmp_path: Path, command: str) -> None:
@@ -30,3 +32,19 @@ def test_a_udp_port_in_use_is_one_line_naming_it(tmp_path: Path, command: str) -
     if command == "run":
         log = (tmp_path / "run" / "service.log").read_text()
         assert "listening on" not in log  # it never listened
+
+
+def test_a_port_in_use_is_named_whichever_event_loop_raised() -> None:
+    """asyncio raises the system's error; uvloop an error of its own from it."""
+    system = OSError(98, "Address already in use")
+    uvloop_error = OSError("could not bind to local_addr ('0.0.0.0', 14550)")
+    uvloop_error.__cause__ = system
+    for e in (system, uvloop_error):
+        assert str(listen_error("0.0.0.0", 14550, e)).startswith(
+            "UDP port 14550 is already in use on 0.0.0.0"
+        )
+    other = OSError("could not bind")
+    other.__cause__ = OSError(99, "Cannot assign requested address")
+    assert str(listen_error("10.9.9.9", 5, other)) == (
+        "cannot listen on UDP 10.9.9.9:5: Cannot assign requested address"
+    )

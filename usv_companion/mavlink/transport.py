@@ -41,7 +41,10 @@ class LinkError(SetupError):
 
 
 def listen_error(host: str, port: int, e: OSError) -> LinkError:
-    """The one line for a UDP port that cannot be listened on."""
+    """The one line for a UDP port that cannot be listened on (uvloop's event loop raises an
+    error of its own, without an errno, from the system's)."""
+    if e.errno is None and isinstance(e.__cause__, OSError):
+        e = e.__cause__
     if e.errno == errno.EADDRINUSE:
         return LinkError(
             f"UDP port {port} is already in use on {host} (another service, MAVProxy or a "
