@@ -24,7 +24,7 @@ REPO = Path(__file__).resolve().parents[1]
 
 #: Layers from the bottom; a node may import nodes of its layer or a lower one.
 LAYERS: tuple[tuple[str, ...], ...] = (
-    ("usv_companion", "usv_companion.schema", "usv_companion.jit"),
+    ("usv_companion", "usv_companion.schema", "usv_companion.jit", "usv_companion.optional_import"),
     ("usv_companion.model",),
     ("usv_companion.control",),
     ("usv_companion.mavlink", "usv_companion.simulation"),

@@ -33,6 +33,8 @@ from functools import lru_cache
 from pathlib import Path
 from typing import Any, Generic, TypeVar
 
+from usv_companion.optional_import import optional_module
+
 F = TypeVar("F", bound=Callable[..., Any])
 
 #: The functions a kernel may call, registered with numba when the first kernel compiles.
@@ -44,13 +46,7 @@ _KNOWN: list[Callable[..., Any]] = []
 @lru_cache(maxsize=1)
 def available() -> bool:
     """Whether kernels compile: numba is installed and USV_COMPANION_JIT is not 0."""
-    if os.environ.get("USV_COMPANION_JIT", "1") == "0":
-        return False
-    try:
-        import numba  # noqa: F401
-    except ImportError:
-        return False
-    return True
+    return optional_module("numba", "USV_COMPANION_JIT") is not None
 
 
 def jitable(f: F) -> F:

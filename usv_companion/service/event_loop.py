@@ -13,10 +13,11 @@ time (`Service._on_timer`).
 from __future__ import annotations
 
 import asyncio
-import os
 from collections.abc import Coroutine
 from functools import lru_cache
 from typing import Any, TypeVar
+
+from usv_companion.optional_import import optional_module
 
 T = TypeVar("T")
 
@@ -24,13 +25,7 @@ T = TypeVar("T")
 @lru_cache(maxsize=1)
 def uvloop_module() -> Any | None:
     """uvloop, where it is installed and not turned off (`USV_COMPANION_UVLOOP=0`)."""
-    if os.environ.get("USV_COMPANION_UVLOOP", "1") == "0":
-        return None
-    try:
-        import uvloop
-    except ImportError:
-        return None
-    return uvloop
+    return optional_module("uvloop", "USV_COMPANION_UVLOOP")
 
 
 def name() -> str:
