@@ -410,6 +410,9 @@ def test_install_dry_run_prints_the_steps_and_touches_nothing(
         f"{prefix}/venv/bin/pip install --only-binary numba,llvmlite '{REPO}[serial,fast]' || {{",
         "install: no numba wheel for this machine: the backup check will run as Python",
         f"  {prefix}/venv/bin/pip install '{REPO}[serial]'\n}}",
+        f"{prefix}/venv/bin/pip install --only-binary uvloop '{REPO}[uvloop]' || echo",
+        "install: no uvloop wheel for this machine: the service will run on the asyncio event "
+        "loop' >&2",
         f"install -m 0640 -o root -g usv-companion {mission} /etc/usv-companion/mission.yaml",
         "install -d -m 0750 -o usv-companion -g usv-companion /var/lib/usv-companion "
         "/var/lib/usv-companion/runs /var/lib/usv-companion/numba",

@@ -11,7 +11,8 @@ the system is touched; the output is a shell script that does the same):
    (a copy of this checkout: the venv does not depend on it afterwards), numba and llvmlite
    from wheels only (they publish aarch64 wheels for CPython 3.11); where there is none it
    says so and installs `SOURCE[serial]`: the backup check then runs as Python, several
-   times slower (docs/BENCHMARKS.md);
+   times slower (docs/BENCHMARKS.md); then `SOURCE[uvloop]`, uvloop from a wheel only
+   (aarch64 wheels are published), else it says so and the service runs on asyncio's loop;
 4. /etc/usv-companion/ (root-owned, readable by the service's group), with FILE copied to
    /etc/usv-companion/mission.yaml unless that file exists, and checked (`usv-companion check`);
 5. /var/lib/usv-companion/runs/ (the service's run folders) and /var/lib/usv-companion/numba/
@@ -93,6 +94,13 @@ def steps(
             f"  echo 'install: no numba wheel for this machine: the backup check will run as "
             f"Python (slower)' >&2\n"
             f"  {q(venv + '/bin/pip')} install {q(str(source) + '[serial]')}\n}}",
+        ),
+        Step(
+            "uvloop, the service's event loop (about a fifth of its CPU off; "
+            "`service/event_loop.py`)",
+            f"{q(venv + '/bin/pip')} install --only-binary uvloop {q(str(source) + '[uvloop]')} "
+            f"|| echo 'install: no uvloop wheel for this machine: the service will run on "
+            f"the asyncio event loop' >&2",
         ),
     ]
     conf = f"install -d -m 0750 -o root -g {USER} {ETC}"
