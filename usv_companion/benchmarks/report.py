@@ -333,11 +333,15 @@ offline simulator, divided by the simulated time; the min distance is checked at
   (framed from the header and unpacked with the layout of pymavlink's own message classes,
   `mavlink/fast_decode.py`), the session's housekeeping each step, and the pack and send of
   the setpoint. No one part holds the missing share. Timed part by part inside the loop
-  (issue 26, p50 per call): the controller's step 289 µs, the rest of the step and its row
-  70 µs, the session's checks before it 50 µs, the send of the setpoint 112 µs (mostly the
-  kernel: a loopback `sendto` wakes the SITL's process), a datagram's decode 60 µs and the
-  session's `receive` 27 µs; the same controller step takes 85 µs in a hot loop, so most of
-  the latency is each wake-up's cold caches. The event loop is uvloop's where the `uvloop`
+  (issue 26, session 12, p50 per call): the setpoint's `sendto` about 250 µs, most of it
+  the kernel running the SITL it wakes on the service's own core before `sendto` returns
+  (one run with the SITL pinned to the other core: the send 283 -> 65 µs, state ->
+  setpoint 0.904 -> 0.605 ms; on the boat the autopilot is another computer); the
+  controller's step about 260 µs, against 60-80 µs for the same step in a hot loop (section
+  2), so most of it is each wake-up's cold caches; a datagram's decode 60 µs, the
+  freshness check before the step 19 µs, the work after it 41 µs, the encode 35 µs. The
+  setpoint now goes out before its CSV row and its tlog record are made (the same
+  content). The event loop is uvloop's where the `uvloop`
   extra is installed (`service/event_loop.py`; the bench says which ran): a wake-up by a
   datagram costs the service about half the CPU on it, the latency no less (an earlier
   measurement, alternated in one process, had found no gain; each in a process of its own,
