@@ -13,7 +13,7 @@ from hypothesis import strategies as st
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 from test_fast_decode import message, state
 
-from usv_companion.mavlink import fast_encode
+from usv_companion.mavlink import fast_decode, fast_encode
 from usv_companion.mavlink.output import rc_override
 from usv_companion.mavlink.wire import Wire
 
@@ -69,7 +69,7 @@ def test_without_the_native_crc_pymavlinks_python_crc_is_used(
 ) -> None:
     msg = rc_override(1, {1: 1600, 3: 1400})
     want = bytes(copy.deepcopy(msg).pack(mavlink.MAVLink(None, 255, 191)))
-    monkeypatch.setattr(fast_encode, "MCRF4XX", None)
+    monkeypatch.setattr(fast_decode, "MCRF4XX", None)  # the one copy of the CRC
     monkeypatch.setattr(mavlink, "x25crc", mavlink._x25crc_slow)
     assert fast_encode.encode(msg, mavlink.MAVLink(None, 255, 191)) == want
 

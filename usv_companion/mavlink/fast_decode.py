@@ -27,6 +27,12 @@ SIGNED, SIGNATURE_LEN = mavlink.MAVLINK_IFLAG_SIGNED, mavlink.MAVLINK_SIGNATURE_
 MCRF4XX = getattr(mavlink, "mcrf4xx", None)
 
 
+def crc16(data: bytes) -> int:
+    """The MAVLink CRC of `data` (header after the magic, payload, crc_extra), as pymavlink's
+    `x25crc` gives it: its native CRC where it has one."""
+    return MCRF4XX(data, 0xFFFF) if MCRF4XX is not None else mavlink.x25crc(data).crc
+
+
 class Layout(NamedTuple):
     """What decoding one message class takes, all from the class."""
 
@@ -83,8 +89,7 @@ def decode(parser: Any, packet: bytes) -> Any | None:
         return None
     crc = packet[end] | packet[end + 1] << 8
     data = packet[1:end] + layout.crc_extra
-    ok = crc == (MCRF4XX(data, 0xFFFF) if MCRF4XX is not None else mavlink.x25crc(data).crc)
-    if not (ok or mavlink.MAVLINK_IGNORE_CRC):
+    if not (crc == crc16(data) or mavlink.MAVLINK_IGNORE_CRC):
         return None
     if signature_len:
         parser.signing.sig_count += 1

@@ -17,7 +17,7 @@ from typing import Any
 
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
-from usv_companion.mavlink.fast_decode import MCRF4XX, scalar_only
+from usv_companion.mavlink.fast_decode import crc16, scalar_only
 
 #: The CRC as `_pack` appends it.
 CRC = struct.Struct("<H")
@@ -25,7 +25,9 @@ CRC = struct.Struct("<H")
 
 def packers() -> dict[type, tuple[Any, tuple[str, ...], bytes]]:
     """Each scalar message class's `unpacker.pack`, `ordered_fieldnames` and `crc_extra`
-    byte."""
+    byte (none unless the dialect packs MAVLink 2)."""
+    if float(mavlink.WIRE_PROTOCOL_VERSION) != 2.0:
+        return {}
     return {
         cls: (cls.unpacker.pack, tuple(cls.ordered_fieldnames), bytes((cls.crc_extra,)))
         for cls in mavlink.mavlink_map.values()
@@ -41,7 +43,7 @@ def encode(msg: Any, packer: Any) -> bytes | None:
     """`bytes(msg.pack(packer))`, or None where this does not pack it (see the module
     docstring)."""
     how = PACKERS.get(type(msg))
-    if how is None or packer.signing.sign_outgoing or float(mavlink.WIRE_PROTOCOL_VERSION) != 2.0:
+    if how is None or packer.signing.sign_outgoing:
         return None
     pack, names, crc_extra = how
     full = pack(*[getattr(msg, name) for name in names])
@@ -52,7 +54,7 @@ def encode(msg: Any, packer: Any) -> bytes | None:
     buf = bytearray(header.pack())
     buf += payload
     data = bytes(buf[1:]) + crc_extra
-    crc = MCRF4XX(data, 0xFFFF) if MCRF4XX is not None else mavlink.x25crc(data).crc
+    crc = crc16(data)
     msg._payload, msg._header, msg._crc = payload, header, crc
     buf += CRC.pack(crc)
     msg._msgbuf = buf
