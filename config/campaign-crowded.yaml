@@ -25,3 +25,8 @@ after_s: 30.0
 physics_hz: 200.0
 gains: {filter_start: command}
 safety: {mode: robust}
+# Half the scenarios see their targets only through AIS reports (simulation/reports.py):
+# every 2-10 s, each 0.1-0.4 s later than told (the firmware's AP_AIS: 0.15-0.26 s in real
+# time, 0.31-0.43 s at speedup 5), speeds in 0.1 kn; the table predicts them 0.2 s older
+# with 0.07 s of spread (tracking.ais_delay_s / ais_delay_sigma_s, the mission's defaults).
+ais: {fraction: 0.5}

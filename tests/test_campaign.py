@@ -11,7 +11,8 @@ from pathlib import Path
 import pytest
 
 from usv_companion.commands.campaign import load_spec, run_campaign
-from usv_companion.simulation.campaign import CampaignSpec, draw, scenario_row
+from usv_companion.schema import ConfigError
+from usv_companion.simulation.campaign import AisSpec, CampaignSpec, aggregate, draw, scenario_row
 
 SPEC_FILE = Path(__file__).resolve().parents[1] / "config" / "campaign.yaml"
 CROWDED_FILE = SPEC_FILE.with_name("campaign-crowded.yaml")
@@ -89,8 +90,9 @@ def test_scenarios_that_once_got_in_keep_r_min(spec: CampaignSpec, seed: int, in
     """Covered scenarios of earlier designs that came inside r_min (docs/SAFETY.md): two
     targets squeezing the boat between them, 0.19-0.29 s of thruster lag, a guard that
     spun the boat up while it fled astern or fast ahead; and seed 10 #1515, 2 mm outside
-    with the escapes checked on the nominal model alone (the design of 109bd9d)."""
-    row = scenario_row(spec, seed, index)
+    with the escapes checked on the nominal model alone (the design of 109bd9d). They were
+    drawn before the spec had AIS scenarios: their targets are seen at every step."""
+    row = scenario_row(replace(spec, ais=AisSpec()), seed, index)
     assert row["covered"]
     assert row["min_clearance_m"] >= 0.0
 
@@ -98,9 +100,10 @@ def test_scenarios_that_once_got_in_keep_r_min(spec: CampaignSpec, seed: int, in
 def test_model_error_does_not_carry_the_boat_in_when_it_is_declared() -> None:
     """Crowded seed 2 #944: the mismatch, lag, delay and noise together carry a layer that
     checks its escapes on the nominal model alone (`backup_mismatch` 0) inside r_min;
-    with the spec's 10 % mismatch declared (the default), it keeps r_min."""
+    with the spec's 10 % mismatch declared (the default), it keeps r_min. Drawn before the
+    spec had AIS scenarios: its targets are seen at every step."""
     seed, index = 2, 944
-    declared = load_spec(str(SPEC_FILE.parent / "campaign-crowded.yaml"))
+    declared = replace(load_spec(str(SPEC_FILE.parent / "campaign-crowded.yaml")), ais=AisSpec())
     assert declared.safety.backup_mismatch == declared.mismatch
     exact = replace(declared, safety=replace(declared.safety, backup_mismatch=0.0))
     nominal = scenario_row(exact, seed, index)
@@ -153,3 +156,50 @@ def test_dask_cluster_gives_the_same_rows(spec: CampaignSpec) -> None:
         rows = run_campaign(spec, seed=3, n=4, scheduler=cluster.scheduler_address)
     local = [scenario_row(spec, 3, i) for i in range(4)]
     assert rows == local
+
+
+def test_ais_scenarios_are_drawn_last_and_leave_the_rest_of_the_draw_as_it_was(
+    spec: CampaignSpec,
+) -> None:
+    """The AIS share is drawn after everything else: with it, each scenario is the one drawn
+    without it (the same plan, targets, loop), some of them seen through AIS reports in the
+    spec's ranges, at about the spec's share."""
+    plain = replace(spec, ais=AisSpec())
+    half = replace(spec, ais=AisSpec(fraction=0.5))
+    n_ais = 0
+    for i in range(200):
+        a, b = draw(plain, 3, i), draw(half, 3, i)
+        assert a.reports is None
+        assert (a.description, a.realism, a.rate_hz, a.targets) == (
+            b.description, b.realism, b.rate_hz, b.targets)  # fmt: skip
+        if b.reports is not None:
+            n_ais += 1
+            lo, hi = half.ais.interval_s
+            assert lo <= b.reports.interval_s <= hi
+            lo, hi = half.ais.untold_delay_s
+            assert lo <= b.reports.untold_delay_s <= hi
+            assert b.reports.speed_step_mps == pytest.approx(0.0514444, abs=1e-6)
+    assert 70 <= n_ais <= 130
+
+
+def test_an_ais_scenario_sees_its_targets_only_through_the_reports() -> None:
+    """A target seen through AIS reports every 10 s, 0.4 s late: the controller's view is
+    the table's prediction, so the run differs from the same scenario seen at every step,
+    keeps r_min, and the summary counts it among the AIS scenarios."""
+    spec_ = replace(load_spec(str(SPEC_FILE)), ais=AisSpec(fraction=1.0, interval_s=(10.0, 10.0),
+                                                            untold_delay_s=(0.4, 0.4)))  # fmt: skip
+    rows = [scenario_row(spec_, 3, i) for i in range(4)]
+    plain = [scenario_row(replace(spec_, ais=AisSpec()), 3, i) for i in range(4)]
+    assert all(r["ais_interval_s"] == 10.0 and r["ais_untold_delay_s"] == 0.4 for r in rows)
+    assert all(p["ais_interval_s"] is None for p in plain)
+    assert [r["min_distance_m"] for r in rows] != [p["min_distance_m"] for p in plain]
+    covered = [r for r in rows if r["covered"]]
+    assert covered and all(r["min_clearance_m"] >= 0.0 for r in covered)
+    summary = aggregate(rows)["ais"]
+    assert summary["covered_scenarios"] == len(covered)
+    assert summary["violations"] == 0
+
+
+def test_an_empty_ais_range_is_named() -> None:
+    with pytest.raises(ConfigError, match=r"ais\.untold_delay_s"):
+        replace(CampaignSpec(), ais=AisSpec(untold_delay_s=(0.3, 0.1))).check()

@@ -49,9 +49,12 @@ def test_the_paper_case_keeps_r_min_on_the_firmware(
     assert len(d) > 0.9 * 50.0 * 400  # the whole mission flown, at the firmware's 400 Hz
     # Case B's vessel is known only from AIS position reports 10 s apart (M.1371, class A at
     # 2 kn), the last one about 5 s old at the closest approach, and the service keeps 3 sigma
-    # of its growing uncertainty beyond r_min (tracking.speed_sigma_mps 0.02 m/s: 0.3 m then).
-    # Measured 5.42 and 5.43 m (sim 5.16 m, the built-in SITL's 3 s reports 5.30 m).
-    upper = 5.5
+    # of its growing uncertainty beyond r_min (tracking.speed_sigma_mps 0.02 m/s: 0.3 m then),
+    # the reports predicted 0.2 s older than their tslc says with 0.07 s of spread
+    # (tracking.ais_delay_s / ais_delay_sigma_s: AP_AIS decodes at 5 Hz, tslc is whole
+    # seconds). Measured 5.613-5.624 m (three runs; 5.38-5.43 m before the delay was
+    # covered, when the estimate lagged the vessel; sim 5.16 m with exact reports).
+    upper = 5.5 if case == "case_a" else 5.75
     assert 5.0 <= d.min() <= upper, f"min distance {d.min():.3f} m"
     if case == "case_b":
         log = mavutil.mavlink_connection(str(tmp_path / "service" / "mavlink.tlog"))

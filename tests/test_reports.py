@@ -89,3 +89,16 @@ def test_case_b_with_ais_slots_keeps_r_min_and_further_out_than_with_exact_repor
     assert slotted.min_distance > exact.min_distance + 0.1
     s = slotted.series
     assert 15.0 < s["t"][int(s["nearest_distance"].argmin())] < 35.0
+
+
+@given(delay=st.floats(0.0, 2.0), t=st.floats(3.0, 59.0))
+def test_a_table_told_the_untold_delay_predicts_the_vessel_exactly(delay: float, t: float) -> None:
+    """Exact speeds and the table's `ais_delay_s` equal to the path's untold delay: the
+    prediction is the vessel's true position at every instant after the first report."""
+    cfg = TargetReports(interval_s=10.0, untold_delay_s=delay)
+    rule = TrackingRule(speed_sigma_mps=0.02, ais_delay_s=delay)
+    feed = SlottedReports(cfg, [VESSEL], rule)
+    if t < delay:
+        return
+    (seen,) = feed.seen(t)
+    assert (seen.x, seen.y) == pytest.approx((0.0, t - 25.0), abs=1e-9)

@@ -99,3 +99,41 @@ def test_a_report_without_velocity_grows_sigma_at_its_own_speed_sigma() -> None:
     tt.update(Report("ais", 55, 0.0, 20.0, 0.0, 0.0, 0.0, 0.0, speed_sigma_mps=0.1))
     (other,) = tt.others(4.0)
     assert other.sigma_m == pytest.approx(0.5 * 4.0)
+
+
+def test_an_ais_report_is_predicted_its_untold_delay_older_its_spread_in_sigma() -> None:
+    """tracking.ais_delay_s / ais_delay_sigma_s: an AIS report told 3 s old is predicted as
+    3.2 s old, and its sigma_0 gains speed x 0.07 s, worked out by hand."""
+    tt = table(speed_sigma_mps=0.5, ais_delay_s=0.2, ais_delay_sigma_s=0.07)
+    tt.update(Report("ais", 1001, 10.0, 100.0, 50.0, 3.0, -4.0, 0.0))  # 5 m/s
+    v = tt.interest_view(SHIP, 13.0)
+    assert v is not None
+    assert (v.state.x, v.state.y) == pytest.approx((100.0 + 3.0 * 3.2, 50.0 - 4.0 * 3.2))
+    assert v.age_s == 3.0  # the told age: staleness is judged on it
+    # sqrt(3^2 + (5 * 0.07)^2 + (0.5 * 3.2)^2)
+    assert v.sigma_m == pytest.approx(math.sqrt(9.0 + 0.35**2 + 1.6**2))
+    assert v.state.sigma == v.sigma_m
+
+
+def test_the_untold_delay_is_the_ais_paths_only() -> None:
+    tt = table(speed_sigma_mps=0.0, ais_delay_s=0.2, ais_delay_sigma_s=0.07)
+    tt.update(Report("radar", 7, 0.0, 0.0, 0.0, 2.0, 0.0, 1.0))
+    v = tt.interest_view(BUOY, 1.0)
+    assert v is not None and (v.state.x, v.state.sigma) == pytest.approx((2.0, 1.0))
+
+
+def test_an_ais_report_without_velocity_spreads_its_delay_at_its_speed_sigma() -> None:
+    """No velocity: the target stays where it was seen; the delay's spread counts at the
+    report's speed sigma (0.8 m/s), the growth over the told age plus the mean delay."""
+    tt = table(speed_sigma_mps=0.05, ais_delay_s=0.2, ais_delay_sigma_s=0.1)
+    tt.update(Report("ais", 1001, 0.0, 10.0, 20.0, 0.0, 0.0, 0.0, speed_sigma_mps=0.8))
+    v = tt.interest_view(SHIP, 1.0)
+    assert v is not None and (v.state.x, v.state.y) == (10.0, 20.0)
+    assert v.sigma_m == pytest.approx(math.sqrt(9.0 + 0.08**2 + (0.8 * 1.2) ** 2))
+
+
+def test_other_ais_traffic_is_predicted_with_the_same_delay() -> None:
+    tt = table(speed_sigma_mps=0.0, r_avoid_m=20.0, ais_delay_s=0.3, ais_delay_sigma_s=0.0)
+    tt.update(Report("ais", 42, 0.0, 0.0, 0.0, 0.0, 10.0, 0.0))
+    (v,) = tt.others(1.0)
+    assert v.state.y == pytest.approx(13.0)

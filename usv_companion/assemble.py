@@ -147,6 +147,8 @@ def tracking_rule(m: Mission) -> TrackingRule:
         other_accuracy_m=tr.other_accuracy_m,
         plausible_speed_mps=fs.plausible_speed_mps,
         jump_margin_m=fs.jump_margin_m,
+        ais_delay_s=tr.ais_delay_s,
+        ais_delay_sigma_s=tr.ais_delay_sigma_s,
     )
 
 

@@ -7,6 +7,16 @@ is predicted at constant velocity; its 1-sigma position error at age a = t - t_o
 sigma(a) = sqrt(sigma_0^2 + (speed_sigma * a)^2). The table hands the controller r_min and
 sigma(a); how far beyond r_min an uncertain target is kept is the controller's rule.
 
+Untold delay. An AIS report reaches the service later than its age says: AIS_VESSEL's `tslc`
+counts whole seconds from the autopilot's decode, and the decode itself runs on a schedule
+(Rover: `AP_AIS::update` at 5 Hz, `Rover/Rover.cpp` `scheduler_tasks`). The rule's
+`ais_delay_s` is the mean of that untold delay and `ais_delay_sigma_s` its 1-sigma spread:
+an AIS report is predicted as `ais_delay_s` older than told, and a target moving at speed v
+(its report's speed sigma where the velocity is unknown) gets v * ais_delay_sigma_s more
+sigma_0 (in quadrature):
+sigma = sqrt(sigma_0^2 + (v * delay_sigma)^2 + (speed_sigma * (a + delay))^2).
+The age the table reports (`TrackView.age_s`, staleness) stays the told one.
+
 Unknown velocity. A report that gives no velocity (an AIS_VESSEL whose COG or speed is not
 flagged valid) is kept with zero velocity and its own `speed_sigma_mps`: the prediction
 stays where the target was seen and its sigma grows at max(rule speed_sigma, the report's)
@@ -135,6 +145,8 @@ class TrackingRule:
     other_accuracy_m: float = 10.0
     plausible_speed_mps: float = 15.0
     jump_margin_m: float = 5.0
+    ais_delay_s: float = 0.0
+    ais_delay_sigma_s: float = 0.0
 
 
 class TargetTable:
@@ -195,8 +207,15 @@ class TargetTable:
     def _view(self, name: str, rep: Report, t: float, r_min: float, sigma_0: float,
               of_interest: bool) -> TrackView:  # fmt: skip
         age = t - rep.t_obs
-        dt = max(0.0, age)
-        sig = self.sigma(sigma_0, age, self.speed_sigma(rep))
+        rate = self.speed_sigma(rep)
+        if rep.source == "ais":
+            delay = self.rule.ais_delay_s
+            speed = math.hypot(rep.vx, rep.vy) if rep.velocity_known else rate
+            sigma_0 = math.hypot(sigma_0, speed * self.rule.ais_delay_sigma_s)
+        else:
+            delay = 0.0
+        dt = max(0.0, age) + delay
+        sig = self.sigma(sigma_0, dt, rate)
         state = TargetState(rep.x + rep.vx * dt, rep.y + rep.vy * dt, rep.vx, rep.vy, r_min, sig)
         return TrackView(name, state, age, sig, of_interest)
 

@@ -201,6 +201,22 @@ class TrackingConfig:
         unit="m/s",
         ge=0,
     )
+    ais_delay_s: float = spec(
+        0.2,
+        doc="mean delay of an AIS report beyond the age its tslc tells (whole seconds from "
+        "the autopilot's decode; Rover decodes at 5 Hz): reports are predicted this much older",
+        unit="s",
+        ge=0,
+        le=5,
+    )
+    ais_delay_sigma_s: float = spec(
+        0.07,
+        doc="1-sigma spread of that delay: a target moving at v gets v * this more position "
+        "sigma",
+        unit="s",
+        ge=0,
+        le=5,
+    )
     r_avoid_m: float | None = spec(
         None,
         doc="keep this distance from every AIS vessel that is not a target of interest "

@@ -20,14 +20,48 @@ from usv_companion.control.backup import escape_exists
 from usv_companion.control.controller import Controller
 from usv_companion.control.gains import Gains
 from usv_companion.control.robust import SafetyConfig
-from usv_companion.control.targets import PlannedTarget
+from usv_companion.control.targets import PlannedTarget, TrackingRule
 from usv_companion.control.trajectory import LineTrajectory, Trajectory, waypoint_path
 from usv_companion.model import VesselParams, VesselState
 from usv_companion.schema import ConfigError, spec
 from usv_companion.simulation.offline import SimResult, simulate, substeps
 from usv_companion.simulation.realism import RealismConfig
+from usv_companion.simulation.reports import AIS_SPEED_STEP_MPS, TargetReports
 
 Range = tuple[float, float]
+
+
+@dataclass(frozen=True)
+class AisSpec:
+    """Scenarios whose targets are seen only through AIS reports (`simulation/reports.py`):
+    in slots, each late by an untold delay, speeds in 0.1 kn; predicted between reports by
+    the service's target table with the rule declared here."""
+
+    fraction: float = spec(0.0, doc="share of scenarios with AIS reports", ge=0, le=1)
+    interval_s: Range = spec(
+        (2.0, 10.0), doc="time between reports (ITU-R M.1371: 10 s for a Class A vessel "
+        "underway below 14 kn, 2-3.3 s turning or faster)", unit="s",
+    )  # fmt: skip
+    untold_delay_s: Range = spec(
+        (0.1, 0.4), doc="each report's delay beyond its told age (the firmware's AP_AIS: "
+        "0.15-0.26 s in real time, 0.31-0.43 s at speedup 5)", unit="s",
+    )  # fmt: skip
+    speed_sigma_mps: float = spec(
+        0.05, doc="the table's tracking.speed_sigma_mps", unit="m/s", ge=0
+    )
+    delay_s: float = spec(0.2, doc="the table's tracking.ais_delay_s", unit="s", ge=0)
+    delay_sigma_s: float = spec(
+        0.07, doc="the table's tracking.ais_delay_sigma_s", unit="s", ge=0
+    )
+
+    @property
+    def rule(self) -> TrackingRule:
+        """The target table's rule the scenarios' controller is given."""
+        return TrackingRule(
+            speed_sigma_mps=self.speed_sigma_mps,
+            ais_delay_s=self.delay_s,
+            ais_delay_sigma_s=self.delay_sigma_s,
+        )
 
 
 @dataclass(frozen=True)
@@ -70,13 +104,21 @@ class CampaignSpec:
     vehicle: VesselParams = spec(VesselParams(), doc="the controller's vessel model")
     gains: Gains = spec(Gains(filter_start="command"), doc="controller gains")
     safety: SafetyConfig = spec(SafetyConfig(), doc="safety law and its settings")
+    ais: AisSpec = spec(AisSpec(), doc="targets seen through AIS reports in some scenarios")
 
     def check(self) -> None:
-        for key in ("plan_speed_mps", "offset_m", "target_speed_mps", "r_min_m", "delay_s",
-                    "target_accuracy_m", "thruster_lag_s", "turn_deg", "targets"):  # fmt: skip
-            lo, hi = getattr(self, key)
+        ranges = {key: getattr(self, key) for key in (
+            "plan_speed_mps", "offset_m", "target_speed_mps", "r_min_m", "delay_s",
+            "target_accuracy_m", "thruster_lag_s", "turn_deg", "targets")}  # fmt: skip
+        ranges["ais.interval_s"] = self.ais.interval_s
+        ranges["ais.untold_delay_s"] = self.ais.untold_delay_s
+        for key, (lo, hi) in ranges.items():
             if lo > hi:
                 raise ConfigError(key, f"range [{lo:g}, {hi:g}] is empty")
+        if self.ais.interval_s[0] <= 0:
+            raise ConfigError("ais.interval_s", "intervals must be positive")
+        if self.ais.untold_delay_s[0] < 0:
+            raise ConfigError("ais.untold_delay_s", "delays cannot be negative")
         if self.plan_speed_mps[0] <= 0:
             raise ConfigError("plan_speed_mps", "speeds must be positive")
         if self.r_min_m[0] <= 0:
@@ -104,6 +146,8 @@ class Scenario(NamedTuple):
     nav_sigma_m: float
     duration_s: float
     description: dict[str, Any]
+    #: The targets' AIS reports; None: their state at every step (less the sensor delay).
+    reports: TargetReports | None = None
 
 
 #: Corner radius of a curved plan, m: smaller only where the first leg (plan speed times
@@ -185,8 +229,16 @@ def draw(spec_: CampaignSpec, seed: int, index: int) -> Scenario:
             k for k, (a, b) in enumerate(zip(targets, cleared, strict=True)) if a != b
         ],
     }
+    # Drawn last, so that a spec without AIS draws every scenario as it did before.
+    reports = None
+    if spec_.ais.fraction > 0 and rng.random() < spec_.ais.fraction:
+        reports = TargetReports(
+            interval_s=u(*spec_.ais.interval_s),
+            untold_delay_s=u(*spec_.ais.untold_delay_s),
+            speed_step_mps=AIS_SPEED_STEP_MPS,
+        )
     return Scenario(index, rate, traj, initial, cleared, realism, nav_sigma,
-                    tc + spec_.after_s, desc)  # fmt: skip
+                    tc + spec_.after_s, desc, reports)  # fmt: skip
 
 
 def _bounded_bias(rng: random.Random, sigma: float, bound_sigmas: float) -> tuple[float, float]:
@@ -225,7 +277,7 @@ def run_scenario(spec_: CampaignSpec, sc: Scenario, seed: int) -> SimResult:
     controller = Controller(declared, spec_.gains, sc.trajectory, safety)
     return simulate(
         spec_.vehicle, controller, sc.initial, sc.targets, sc.duration_s, sc.rate_hz,
-        spec_.physics_hz, sc.realism, seed * 1_000_003 + sc.id,
+        spec_.physics_hz, sc.realism, seed * 1_000_003 + sc.id, sc.reports, spec_.ais.rule,
     )  # fmt: skip
 
 
@@ -266,6 +318,8 @@ def scenario_row(spec_: CampaignSpec, seed: int, index: int) -> dict[str, Any]:
         "max_target_speed_mps": max(t["speed_mps"] for t in sc.description["targets"]),
         "r_min_m": sc.description["r_min_m"],
         "delay_s": round(r.sensor_delay_s, 4),
+        "ais_interval_s": round(sc.reports.interval_s, 3) if sc.reports else None,
+        "ais_untold_delay_s": round(sc.reports.untold_delay_s, 4) if sc.reports else None,
         "position_noise_m": round(r.position_noise_m, 4),
         "heading_noise_deg": round(r.heading_noise_deg, 3),
         "thruster_lag_s": round(r.thruster_lag_s, 3),
@@ -323,6 +377,7 @@ def aggregate(rows: list[dict[str, Any]]) -> dict[str, Any]:
         },
         "non_finite": sum(1 for r in rows if not r["finite"]),
         "within_0_5_m": sum(1 for r in covered if r["min_clearance_m"] <= 0.5),
+        "ais": _ais_summary([r for r in covered if r.get("ais_interval_s") is not None]),
         "uncovered": {
             "scenarios": len(other),
             "entered": len(entered),
@@ -333,6 +388,18 @@ def aggregate(rows: list[dict[str, Any]]) -> dict[str, Any]:
             ),
             "ids": sorted(r["id"] for r in entered)[:50],
         },
+    }
+
+
+def _ais_summary(rows: list[dict[str, Any]]) -> dict[str, Any]:
+    """The covered scenarios whose targets were seen through AIS reports: how many, how
+    many came inside r_min, their clearance."""
+    worst = min(rows, key=lambda r: r["min_clearance_m"]) if rows else None
+    return {
+        "covered_scenarios": len(rows),
+        "violations": sum(1 for r in rows if r["violation"]),
+        "clearance_m": _dist(np.array([r["min_clearance_m"] for r in rows]), (0, 1, 50)),
+        "worst_id": worst["id"] if worst else None,
     }
 
 
