@@ -5,12 +5,15 @@ giving the very object pymavlink's `MAVLink.decode` gives.
 It does what that decode does for such a message, in the same order and with the same
 checks (pymavlink's generated dialect, `MAVLink.decode`): the header, the length, the CRC
 with the message's `crc_extra` (pymavlink's own CRC), the payload padded with the
-zeros MAVLink 2 trims and cut to the class's `unpacker` size, its fields put back in the
-constructor's order by the class's `orders`, the message built by its class. Every layout
-comes from pymavlink's class, none is written here. It declines (None) whatever it does
-not decode that way: another message, a packet pymavlink would refuse (bad CRC or length,
-unknown magic), or a parser that checks signatures itself (a secret key set); the caller
-then asks pymavlink, which decodes or raises as before.
+zeros MAVLink 2 trims and cut to the class's `unpacker` size, its fields named by the
+class's `ordered_fieldnames`, the message made as its class's constructor makes it: the
+attributes that constructor sets, taken once from a message it built (`Layout.template`),
+then the fields and what `decode` sets after (the constructor's three Python calls, its own,
+the base class's and a header's, spared). Every layout comes from pymavlink's class, none is
+written here. It declines (None) whatever it does not decode that way: another message, a
+packet pymavlink would refuse (bad CRC or length, unknown magic), or a parser that checks
+signatures itself (a secret key set); the caller then asks pymavlink, which decodes or
+raises as before.
 """
 
 from __future__ import annotations
@@ -27,10 +30,13 @@ SIGNED, SIGNATURE_LEN = mavlink.MAVLINK_IFLAG_SIGNED, mavlink.MAVLINK_SIGNATURE_
 MCRF4XX = getattr(mavlink, "mcrf4xx", None)
 
 
-def crc16(data: bytes) -> int:
-    """The MAVLink CRC of `data` (header after the magic, payload, crc_extra), as pymavlink's
-    `x25crc` gives it: its native CRC where it has one."""
-    return MCRF4XX(data, 0xFFFF) if MCRF4XX is not None else mavlink.x25crc(data).crc
+def crc16(data: bytes, crc_extra: bytes) -> int:
+    """The MAVLink CRC of `data` (header after the magic, payload) then `crc_extra`, as
+    pymavlink's `x25crc` gives it of the two joined: its native CRC where it has one (the
+    two accumulated, not joined: no copy of the packet)."""
+    if MCRF4XX is not None:
+        return MCRF4XX(crc_extra, MCRF4XX(data, 0xFFFF))
+    return mavlink.x25crc(data + crc_extra).crc
 
 
 class Layout(NamedTuple):
@@ -39,8 +45,9 @@ class Layout(NamedTuple):
     cls: type
     unpack: Any  # the class's `unpacker.unpack`
     size: int  # its `unpacker.size`
-    orders: tuple[int, ...]
+    names: tuple[str, ...]  # its `ordered_fieldnames`: the unpacked fields' names
     crc_extra: bytes  # its `crc_extra`, as the one byte appended to the CRC's input
+    template: dict[str, Any]  # the attributes its constructor sets (fields zero)
 
 
 def scalar_only(cls: Any) -> bool:
@@ -52,7 +59,10 @@ def scalar_only(cls: Any) -> bool:
 def layout(cls: Any) -> Layout:
     """The layout of one pymavlink message class."""
     u = cls.unpacker
-    return Layout(cls, u.unpack, u.size, tuple(cls.orders), bytes((cls.crc_extra,)))
+    zero = u.unpack(bytes(u.size))
+    template = vars(cls(*[zero[i] for i in cls.orders]))
+    return Layout(cls, u.unpack, u.size, tuple(cls.ordered_fieldnames),
+                  bytes((cls.crc_extra,)), template)  # fmt: skip
 
 
 def layouts() -> dict[int, Layout]:
@@ -70,7 +80,7 @@ def decode(parser: Any, packet: bytes) -> Any | None:
     if parser.signing.secret_key is not None:
         return None
     n = len(packet)
-    if n < V1_HEADER or packet[0] not in (V2_MAGIC, V1_MAGIC):
+    if n < V1_HEADER:
         return None
     if packet[0] == V2_MAGIC:
         if n < V2_HEADER:
@@ -78,18 +88,19 @@ def decode(parser: Any, packet: bytes) -> Any | None:
         header_len = V2_HEADER
         mlen, incompat, compat, seq, system, component = packet[1:7]
         msg_id = packet[7] | packet[8] << 8 | packet[9] << 16
-    else:
+    elif packet[0] == V1_MAGIC:
         header_len = V1_HEADER
         mlen, seq, system, component, msg_id = packet[1:6]
         incompat = compat = 0
+    else:
+        return None
     signature_len = SIGNATURE_LEN if incompat & SIGNED else 0
     layout = LAYOUTS.get(msg_id)
     end = n - 2 - signature_len
     if layout is None or mlen != end - header_len:
         return None
     crc = packet[end] | packet[end + 1] << 8
-    data = packet[1:end] + layout.crc_extra
-    if not (crc == crc16(data) or mavlink.MAVLINK_IGNORE_CRC):
+    if not (crc == crc16(packet[1:end], layout.crc_extra) or mavlink.MAVLINK_IGNORE_CRC):
         return None
     if signature_len:
         parser.signing.sig_count += 1
@@ -97,11 +108,15 @@ def decode(parser: Any, packet: bytes) -> Any | None:
     payload = packet[header_len:end]
     if len(payload) < layout.size:
         payload += bytes(layout.size - len(payload))
-    t = layout.unpack(payload[: layout.size])
-    m = layout.cls(*[t[i] for i in layout.orders])
-    m._signed = False
-    m._msgbuf = msgbuf
-    m._payload = msgbuf[6:end]
-    m._crc = crc
-    m._header = mavlink.MAVLink_header(msg_id, incompat, compat, mlen, seq, system, component)
+    # as the constructor makes it (the template's attributes in its order), then its fields
+    attrs = layout.template.copy()
+    attrs.update(zip(layout.names, layout.unpack(payload[: layout.size]), strict=True))
+    attrs["_msgbuf"] = msgbuf
+    attrs["_payload"] = msgbuf[6:end]
+    attrs["_crc"] = crc
+    attrs["_header"] = mavlink.MAVLink_header(
+        msg_id, incompat, compat, mlen, seq, system, component
+    )
+    m = layout.cls.__new__(layout.cls)
+    m.__dict__ = attrs
     return m

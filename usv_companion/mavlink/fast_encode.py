@@ -2,17 +2,21 @@
 most of what the service sends) as MAVLink 2, giving the very bytes pymavlink's `pack` gives.
 
 It does what `MAVLink_message._pack` does (pymavlink's generated dialect), in the same
-order: the fields packed by the class's `unpacker` in its `ordered_fieldnames`' order, the
-trailing zero bytes trimmed (all but the first), pymavlink's header object packed, the CRC
-with the class's `crc_extra` (pymavlink's own CRC), and it leaves on the message what
-`_pack` leaves (`_payload`, `_header`, `_msgbuf`, `_crc`). It declines (None) whatever it
-does not pack that way: another message, or a packer that signs (pymavlink's own signing;
-the service signs with `mavlink.signing` after packing).
+order: the fields packed by the class's `unpacker` in its `ordered_fieldnames`' order (read
+in one call, `operator.attrgetter`), the trailing zero bytes trimmed (all but the first),
+the header packed as pymavlink's header object packs it (in the packer's own MAVLink 2
+header layout, `mav20_unpacker`), the CRC with the class's `crc_extra` (pymavlink's own
+CRC), and it leaves on the message what `_pack` leaves (`_payload`, `_header`, `_msgbuf`,
+`_crc`). It declines (None) whatever it does not pack that way: another message, or a
+packer that signs (pymavlink's own signing; the service signs with `mavlink.signing` after
+packing).
 """
 
 from __future__ import annotations
 
+import operator
 import struct
+from collections.abc import Callable
 from typing import Any
 
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
@@ -21,15 +25,29 @@ from usv_companion.mavlink.fast_decode import crc16, scalar_only
 
 #: The CRC as `_pack` appends it.
 CRC = struct.Struct("<H")
+#: The magic of a MAVLink 2 header, as its layout's first field (`c`) takes it.
+V2_MAGIC = bytes((mavlink.PROTOCOL_MARKER_V2,))
+#: What packing one class takes: its `unpacker.pack`, a getter of its fields in
+#: `ordered_fieldnames`' order, and its `crc_extra` byte.
+Packer = tuple[Any, Callable[[Any], tuple[Any, ...]], bytes]
 
 
-def packers() -> dict[type, tuple[Any, tuple[str, ...], bytes]]:
-    """Each scalar message class's `unpacker.pack`, `ordered_fieldnames` and `crc_extra`
-    byte (none unless the dialect packs MAVLink 2)."""
+def field_getter(names: tuple[str, ...]) -> Callable[[Any], tuple[Any, ...]]:
+    """A message's values of `names`, as a tuple (attrgetter gives one name's bare)."""
+    get = operator.attrgetter(*names)
+    return (lambda msg: (get(msg),)) if len(names) == 1 else get
+
+
+def packers() -> dict[type, Packer]:
+    """Each scalar message class's `Packer` (none unless the dialect packs MAVLink 2)."""
     if float(mavlink.WIRE_PROTOCOL_VERSION) != 2.0:
         return {}
     return {
-        cls: (cls.unpacker.pack, tuple(cls.ordered_fieldnames), bytes((cls.crc_extra,)))
+        cls: (
+            cls.unpacker.pack,
+            field_getter(tuple(cls.ordered_fieldnames)),
+            bytes((cls.crc_extra,)),
+        )
         for cls in mavlink.mavlink_map.values()
         if scalar_only(cls)
     }
@@ -45,17 +63,16 @@ def encode(msg: Any, packer: Any) -> bytes | None:
     how = PACKERS.get(type(msg))
     if how is None or packer.signing.sign_outgoing:
         return None
-    pack, names, crc_extra = how
-    full = pack(*[getattr(msg, name) for name in names])
+    pack, fields, crc_extra = how
+    full = pack(*fields(msg))
     payload = full.rstrip(b"\x00") or full[:1]
-    header = mavlink.MAVLink_header(
-        msg._header.msgId, 0, 0, len(payload), packer.seq, packer.srcSystem, packer.srcComponent
+    msg_id, mlen = msg._header.msgId, len(payload)
+    seq, system, component = packer.seq, packer.srcSystem, packer.srcComponent
+    head = packer.mav20_unpacker.pack(
+        V2_MAGIC, mlen, 0, 0, seq, system, component, msg_id & 0xFFFF, msg_id >> 16
     )
-    buf = bytearray(header.pack())
-    buf += payload
-    data = bytes(buf[1:]) + crc_extra
-    crc = crc16(data)
-    msg._payload, msg._header, msg._crc = payload, header, crc
-    buf += CRC.pack(crc)
-    msg._msgbuf = buf
-    return bytes(buf)
+    crc = crc16(head[1:] + payload, crc_extra)
+    buf = head + payload + CRC.pack(crc)
+    msg._payload, msg._crc, msg._msgbuf = payload, crc, bytearray(buf)
+    msg._header = mavlink.MAVLink_header(msg_id, 0, 0, mlen, seq, system, component)
+    return buf
