@@ -123,12 +123,13 @@ class Session:
         if self._t0 is None:
             self._t0 = now
         kind = msg.get_type()
-        src = (msg.get_srcSystem(), msg.get_srcComponent())
+        header = msg.get_header()
+        src = (header.srcSystem, header.srcComponent)
         if kind == "COMMAND_LONG":
             return self._command(msg, src)
         if kind in REQUESTS:
             return self._param(msg, src)
-        return self.inputs.receive(msg, src, now)
+        return self.inputs.receive(msg, kind, src, now)
 
     def _preflight_events(self, events: list[Event]) -> list[Event]:
         """The preflight's events, its notices also as STATUSTEXT; a failure while engaged

@@ -84,10 +84,10 @@ class Inputs:
     def _reject(self, reason: str | None) -> list[Event]:
         return [] if reason is None else self.rejected(reason)
 
-    def receive(self, msg: Any, src: tuple[int, int], now: float) -> list[Event]:
-        """Take one decoded message from `src` received at `now`: heartbeats, target reports
-        and the autopilot's messages (`AUTOPILOT_KINDS`); any other kind is ignored."""
-        kind = msg.get_type()
+    def receive(self, msg: Any, kind: str, src: tuple[int, int], now: float) -> list[Event]:
+        """Take one decoded message of type `kind` from `src` received at `now`: heartbeats,
+        target reports and the autopilot's messages (`AUTOPILOT_KINDS`); any other kind is
+        ignored."""
         sysid = self.link.sysid
         if kind == "HEARTBEAT":
             return self._heartbeat(msg, src, now)

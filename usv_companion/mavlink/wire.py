@@ -114,24 +114,28 @@ class Wire:
             return self._decode(data, datagram)
         packets, rest = frames(data)
         out: list[Any] = []
+        wanted = self.wanted
         for msg_id, packet in packets:
-            out += self._decode_packet(packet) if msg_id in self.wanted else [packet]
-        return out + (self._decode(rest, True) if rest else [])
+            if msg_id not in wanted:
+                out.append(packet)
+            elif (msg := self._decode_packet(packet)) is not None:
+                out.append(msg)
+        return out + self._decode(rest, True) if rest else out
 
-    def _decode_packet(self, packet: bytes) -> list[Any]:
-        """One framed packet: `fast_decode`, else pymavlink's `decode` (no byte-wise
-        parsing), then `_accept`."""
+    def _decode_packet(self, packet: bytes) -> Any | None:
+        """One framed packet's accepted message (None: rejected): `fast_decode`, else
+        pymavlink's `decode` (no byte-wise parsing), then `_accepted`."""
         if packet[0] == 0xFD and packet[2] & ~SIGNED_FLAG:
             self.on_reject(BAD_PACKET)
-            return []
+            return None
         msg = fast_decode.decode(self.parser, packet)
         if msg is None:
             try:
                 msg = self.parser.decode(bytearray(packet))
             except Exception:  # pymavlink raises more than MAVError on hostile bytes
                 self.on_reject(BAD_PACKET)
-                return []
-        return self._accept([msg])
+                return None
+        return self._accepted(msg)
 
     def _decode(self, data: bytes, datagram: bool) -> list[Any]:
         try:
@@ -147,18 +151,19 @@ class Wire:
 
     def _accept(self, msgs: list[Any]) -> list[Any]:
         """The decoded messages that are not bad data and pass the signature check."""
-        out = []
-        for msg in msgs:
-            if msg.get_type() == "BAD_DATA":
-                self.on_reject(BAD_PACKET)
-                continue
-            if self.signing is not None:
-                why = self.signing.check(bytes(msg.get_msgbuf()))
-                if why is not None:
-                    self.on_reject(f"signing: {why}")
-                    continue
-            out.append(msg)
-        return out
+        return [msg for msg in msgs if self._accepted(msg) is not None]
+
+    def _accepted(self, msg: Any) -> Any | None:
+        """`msg` if it is not bad data and passes the signature check, else None (rejected)."""
+        if msg.get_type() == "BAD_DATA":
+            self.on_reject(BAD_PACKET)
+            return None
+        if self.signing is not None:
+            why = self.signing.check(bytes(msg.get_msgbuf()))
+            if why is not None:
+                self.on_reject(f"signing: {why}")
+                return None
+        return msg
 
 
 def for_log(buf: bytes) -> bytes:

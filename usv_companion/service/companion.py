@@ -251,8 +251,8 @@ class Service:
 
     def _stamp(self, msg: Any) -> int:
         """The tlog stamp of a packet received now (the transport's `stamp`)."""
-        boot = None
-        if msg is not None and msg.get_msgId() in BOOT_STAMPED:
+        boot = None  # only a clock that follows the autopilot's reads it
+        if self.clock.follow and msg is not None and msg.get_msgId() in BOOT_STAMPED:
             boot = msg.time_boot_ms / 1000.0
         return self._start_unix_us + self.clock.heard(boot)
 
@@ -264,7 +264,9 @@ class Service:
         self._call_us = tr.last_us - self._start_unix_us
         self._record(session_record.RECEIVE, tr.last_record)
         now = self._call_us / 1e6
-        self._dispatch(self.session.receive(msg, now))
+        events = self.session.receive(msg, now)
+        if events:  # most messages answer nothing
+            self._dispatch(events)
         due = self.session.next_step_s()
         if due <= now + DUE_SLACK_S:  # a new state: step now, and the timer waits from it
             self._lateness(asyncio.get_running_loop().time())
