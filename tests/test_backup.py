@@ -26,7 +26,7 @@ from usv_companion.control.backup import (
 from usv_companion.control.barrier import TargetState
 from usv_companion.control.robust import SafetyConfig
 from usv_companion.model import VesselParams, VesselState, rk4_step
-from usv_companion.simulation.campaign import draw, run_scenario
+from usv_companion.simulation.campaign import AisSpec, draw, run_scenario
 
 P = VesselParams()
 CFG = SafetyConfig(backup_mismatch=0.0)  # the model taken as exact: the nominal plant only
@@ -258,8 +258,14 @@ def test_circles_add_the_declared_uncertainty_and_the_margin() -> None:
 def test_the_layer_takes_over_where_the_guard_once_let_two_targets_in() -> None:
     """Seed 6, scenario 609 of config/campaign.yaml came 0.65 m inside r_min before this
     layer (two targets, 50 Hz, a 1.9 m/s plan): now the backup flies part of it, and it
-    keeps r_min."""
+    keeps r_min. Drawn before the look-ahead and the spec's AIS scenarios: the plan itself
+    tracked, the targets seen at every step; with the look-ahead (the default) the layer is
+    not needed there, and r_min is kept too."""
     spec = load_spec(str(Path(__file__).resolve().parents[1] / "config" / "campaign.yaml"))
-    res = run_scenario(spec, draw(spec, 6, 609), 6)
+    spec = replace(spec, ais=AisSpec())
+    plan = load_spec(str(Path(__file__).resolve().parents[1] / "config" / "campaign.yaml"),
+                     lookahead=False)  # fmt: skip
+    res = run_scenario(replace(plan, ais=AisSpec()), draw(spec, 6, 609), 6)
     assert res.series["backup"].sum() > 0
     assert res.min_clearance >= 0.0
+    assert run_scenario(spec, draw(spec, 6, 609), 6).min_clearance >= 0.0

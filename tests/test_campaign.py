@@ -77,8 +77,9 @@ def test_small_campaign_keeps_r_min_in_every_covered_scenario(spec: CampaignSpec
     assert len(covered) > 30
     assert all(r["finite"] for r in rows)
     assert min(r["min_clearance_m"] for r in covered) >= 0.0
-    # and it hugs: some covered scenario comes within 0.5 m of r_min
-    assert min(r["min_clearance_m"] for r in covered) < 0.5
+    # and it hugs: some covered scenario comes within 0.75 m of r_min (0.600 m here; on the
+    # held-out campaigns of docs/SAFETY.md 3.4-4.9 % of the covered scenarios within 0.5 m)
+    assert min(r["min_clearance_m"] for r in covered) < 0.75
 
 
 @pytest.mark.parametrize(
@@ -101,9 +102,11 @@ def test_model_error_does_not_carry_the_boat_in_when_it_is_declared() -> None:
     """Crowded seed 2 #944: the mismatch, lag, delay and noise together carry a layer that
     checks its escapes on the nominal model alone (`backup_mismatch` 0) inside r_min;
     with the spec's 10 % mismatch declared (the default), it keeps r_min. Drawn before the
-    spec had AIS scenarios: its targets are seen at every step."""
+    look-ahead and the spec's AIS scenarios: the plan itself tracked, its targets seen at
+    every step."""
     seed, index = 2, 944
-    declared = replace(load_spec(str(SPEC_FILE.parent / "campaign-crowded.yaml")), ais=AisSpec())
+    crowded = load_spec(str(SPEC_FILE.parent / "campaign-crowded.yaml"), lookahead=False)
+    declared = replace(crowded, ais=AisSpec())
     assert declared.safety.backup_mismatch == declared.mismatch
     exact = replace(declared, safety=replace(declared.safety, backup_mismatch=0.0))
     nominal = scenario_row(exact, seed, index)

@@ -48,10 +48,10 @@ MAX_ERROR_M = {"a": 5.0, "b": 7.3, "c": 5.0}
 FILLET = 40.0
 
 
-def test_off_by_default() -> None:
-    assert SafetyConfig().lookahead is False
+def test_on_by_default() -> None:
+    assert SafetyConfig().lookahead is True
     for case in "abc":
-        assert load_mission(CONFIG / f"case_{case}.yaml").safety.lookahead is False
+        assert load_mission(CONFIG / f"case_{case}.yaml").safety.lookahead is True
 
 
 # --- geometry -----------------------------------------------------------------------------
@@ -380,16 +380,21 @@ def test_round_several_buoys_the_deviation_is_that_of_the_one_path_round_them(na
     assert R_MIN <= res.min_distance <= R_MIN + 0.35
 
 
-def test_the_campaign_flag_turns_it_on() -> None:
-    assert load_spec(str(CONFIG / "campaign.yaml")).safety.lookahead is False
-    assert load_spec(str(CONFIG / "campaign.yaml"), lookahead=True).safety.lookahead is True
+def test_the_campaign_flag_turns_it_off() -> None:
+    assert load_spec(str(CONFIG / "campaign.yaml")).safety.lookahead is True
+    assert load_spec(str(CONFIG / "campaign.yaml"), lookahead=False).safety.lookahead is False
 
 
-def test_the_sim_flag_turns_it_on(tmp_path: Path) -> None:
-    cmd = [sys.executable, "-m", "usv_companion", "sim", str(CONFIG / "case_a.yaml")]
-    cmd += ["--json", "--no-plots", "--lookahead", "--out", str(tmp_path)]
-    out = subprocess.run(cmd, capture_output=True, text=True, check=True)
-    assert json.loads(out.stdout)["max_tracking_error_m"] <= 5.0
+def test_the_sim_flag_turns_it_off(tmp_path: Path) -> None:
+    """Case A at 50 Hz: 4.61 m of tracking error by default (issue 27: at most 5.0), 6.98 m
+    with the plan itself tracked."""
+    errors = {}
+    for flag in ("--lookahead", "--no-lookahead"):
+        cmd = [sys.executable, "-m", "usv_companion", "sim", str(CONFIG / "case_a.yaml")]
+        cmd += ["--json", "--no-plots", flag, "--out", str(tmp_path / flag)]
+        out = subprocess.run(cmd, capture_output=True, text=True, check=True)
+        errors[flag] = json.loads(out.stdout)["max_tracking_error_m"]
+    assert errors["--lookahead"] <= 5.0 < 6.5 < errors["--no-lookahead"]
 
 
 def test_the_safety_layers_do_not_rely_on_the_detour(monkeypatch: pytest.MonkeyPatch) -> None:

@@ -41,17 +41,19 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--scheduler", metavar="ADDR",
                    help="run on this Dask scheduler, e.g. tcp://127.0.0.1:8786")  # fmt: skip
     p.add_argument("--safety", choices=("robust", "paper"), help="override safety.mode")
-    p.add_argument("--lookahead", action="store_true",
-                   help="safety.lookahead: true (docs/SAFETY.md, not yet the default)")  # fmt: skip
+    p.add_argument("--lookahead", action=argparse.BooleanOptionalAction,
+                   help="override safety.lookahead (on by default; docs/SAFETY.md)")  # fmt: skip
     p.add_argument("--out", metavar="DIR", help="output folder (default: runs/campaign-<time>)")
     p.add_argument("--json", action="store_true", help="print one JSON object")
     p.add_argument("--scenario", type=int, metavar="ID", help="rerun this scenario alone")
     p.add_argument("--no-plots", action="store_true", help="skip the figures")
 
 
-def load_spec(path: str, safety: str | None = None, lookahead: bool = False) -> CampaignSpec:
+def load_spec(
+    path: str, safety: str | None = None, lookahead: bool | None = None
+) -> CampaignSpec:
     """Read a campaign spec; errors name the file and key like mission errors. `safety`
-    overrides safety.mode; `lookahead` sets safety.lookahead."""
+    overrides safety.mode, `lookahead` (unless None) safety.lookahead."""
     data = read_yaml(path)
     try:
         spec = load(CampaignSpec, data)
@@ -59,8 +61,10 @@ def load_spec(path: str, safety: str | None = None, lookahead: bool = False) -> 
         raise MissionError(f"{path}: {e}") from None
     if safety is not None:
         spec = dataclasses.replace(spec, safety=dataclasses.replace(spec.safety, mode=safety))
-    if lookahead:
-        spec = dataclasses.replace(spec, safety=dataclasses.replace(spec.safety, lookahead=True))
+    if lookahead is not None:
+        spec = dataclasses.replace(
+            spec, safety=dataclasses.replace(spec.safety, lookahead=lookahead)
+        )
     return spec
 
 

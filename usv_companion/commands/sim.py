@@ -35,8 +35,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--controller", choices=("rcbf", "mpc_cbf"), help="override controller")
     p.add_argument(
         "--lookahead",
-        action="store_true",
-        help="track the plan detoured round the circles it foresees (safety.lookahead: true)",
+        action=argparse.BooleanOptionalAction,
+        help="override safety.lookahead (on by default): track the plan detoured round the "
+        "circles it foresees, or with --no-lookahead the plan itself",
     )
 
 
@@ -57,9 +58,9 @@ def default_out_dir(name: str) -> Path:
 def main(args: argparse.Namespace) -> int:
     mission = apply_overrides(load_mission(args.mission), args.rate, args.duration)
     mission = mission.with_safety_mode(args.safety)
-    if args.lookahead:
+    if args.lookahead is not None:
         mission = dataclasses.replace(
-            mission, safety=dataclasses.replace(mission.safety, lookahead=True)
+            mission, safety=dataclasses.replace(mission.safety, lookahead=args.lookahead)
         )
     if args.controller:
         mission = dataclasses.replace(mission, controller=args.controller)

@@ -8,7 +8,7 @@ See docs/SAFETY.md for the reasoning. In short, on top of the paper's stages:
    the heading-unstable slow crawl;
 4. the DSC time constant no shorter than a few sample periods (noise gain);
 5. the dynamic-level guard of `guard.py` on (tau_x, tau_psi), on the guard circle.
-With `lookahead` (off by default), the tracking command before 3. follows the plan detoured
+With `lookahead` (on by default), the tracking command before 3. follows the plan detoured
 round every predicted circle (`lookahead.py`); nothing after it changes.
 """
 
@@ -140,9 +140,9 @@ class SafetyConfig:
         gt=0,
     )  # fmt: skip
     lookahead: bool = spec(
-        False, doc="robust: track the plan detoured round every predicted circle "
-        "(`control/lookahead.py`; docs/SAFETY.md: held-out campaigns passed, not yet the default); "
-        "the filter, the guard and the backup layer unchanged",
+        True, doc="robust: track the plan detoured round every predicted circle "
+        "(`control/lookahead.py`, docs/SAFETY.md); false: the plan itself. The filter, the "
+        "guard and the backup layer are the same either way",
     )  # fmt: skip
     lookahead_margin_m: float = spec(
         0.0, doc="robust, lookahead: the detour's radius is the guard radius + this (the "
