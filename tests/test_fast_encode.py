@@ -57,9 +57,22 @@ def test_the_setpoint_packs_as_pymavlink_packs_it_and_decodes_back() -> None:
         assert mavlink.MAVLink(None).decode(bytearray(buf)).to_dict() == msg.to_dict()
 
 
-def test_a_signing_packer_and_messages_with_arrays_or_strings_are_declined() -> None:
+def test_the_telemetry_and_a_statustext_pack_as_pymavlink_packs_them() -> None:
+    """String fields: packed from the raw bytes, as their class's `pack` does."""
+    p = mavlink.MAVLink(None, srcSystem=255, srcComponent=191)
+    for msg in (
+        mavlink.MAVLink_named_value_float_message(1234, b"cbf_B", 0.25),
+        mavlink.MAVLink_statustext_message(6, b"engaged in MANUAL", 0, 0),
+        mavlink.MAVLink_statustext_message(4, b"x" * 50, 7, 1),
+    ):
+        theirs = copy.deepcopy(msg)
+        assert fast_encode.encode(msg, p) == bytes(theirs.pack(p))
+        assert state(msg) == state(theirs)
+
+
+def test_a_signing_packer_and_messages_with_arrays_are_declined() -> None:
     p = mavlink.MAVLink(None, 1, 1)
-    assert fast_encode.encode(mavlink.MAVLink_statustext_message(6, b"hi", 0, 0), p) is None
+    assert fast_encode.encode(mavlink.MAVLink_gps_rtcm_data_message(0, 3, [1, 2, 3]), p) is None
     p.signing.secret_key, p.signing.sign_outgoing = hashlib.sha256(b"k").digest(), True
     assert fast_encode.encode(rc_override(1, {1: 1600}), p) is None
 

@@ -56,13 +56,18 @@ def scalar_only(cls: Any) -> bool:
     return all(n == 1 for n in cls.lengths) and not set(cls.unpacker.format) & set("sc")
 
 
+def zero_message(cls: Any) -> Any:
+    """A message of a class without arrays (strings allowed) as its constructor makes it
+    of an all-zero payload."""
+    zero = cls.unpacker.unpack(bytes(cls.unpacker.size))
+    return cls(*[zero[i] for i in cls.orders])
+
+
 def layout(cls: Any) -> Layout:
     """The layout of one pymavlink message class."""
     u = cls.unpacker
-    zero = u.unpack(bytes(u.size))
-    template = vars(cls(*[zero[i] for i in cls.orders]))
     return Layout(cls, u.unpack, u.size, tuple(cls.ordered_fieldnames),
-                  bytes((cls.crc_extra,)), template)  # fmt: skip
+                  bytes((cls.crc_extra,)), vars(zero_message(cls)))  # fmt: skip
 
 
 def layouts() -> dict[int, Layout]:

@@ -1,9 +1,11 @@
-"""A faster pack of a message of scalar fields only (RC_CHANNELS_OVERRIDE, the setpoint, and
-most of what the service sends) as MAVLink 2, giving the very bytes pymavlink's `pack` gives.
+"""A faster pack of a message of scalar and string fields only, no other arrays
+(RC_CHANNELS_OVERRIDE, the setpoint; NAMED_VALUE_FLOAT, the telemetry; STATUSTEXT; most of
+what the service sends) as MAVLink 2, giving the very bytes pymavlink's `pack` gives.
 
 It does what `MAVLink_message._pack` does (pymavlink's generated dialect), in the same
 order: the fields packed by the class's `unpacker` in its `ordered_fieldnames`' order (read
-in one call, `operator.attrgetter`), the trailing zero bytes trimmed (all but the first),
+in one call, `operator.attrgetter`; a string field, as the class's `pack` reads it, by the
+raw bytes its constructor keeps, `_NAME_raw`), the trailing zero bytes trimmed (all but the first),
 the header packed as pymavlink's header object packs it (in the packer's own MAVLink 2
 header layout, `mav20_unpacker`), the CRC with the class's `crc_extra` (pymavlink's own
 CRC), and it leaves on the message what `_pack` leaves (`_payload`, `_header`, `_msgbuf`,
@@ -21,7 +23,7 @@ from typing import Any
 
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
-from usv_companion.mavlink.fast_decode import crc16, scalar_only
+from usv_companion.mavlink.fast_decode import crc16, zero_message
 
 #: The CRC as `_pack` appends it.
 CRC = struct.Struct("<H")
@@ -38,18 +40,27 @@ def field_getter(names: tuple[str, ...]) -> Callable[[Any], tuple[Any, ...]]:
     return (lambda msg: (get(msg),)) if len(names) == 1 else get
 
 
+def no_arrays(cls: Any) -> bool:
+    """Whether every field of a pymavlink message class is one number or one string (char
+    array: one `s` of its unpacker)."""
+    return all(n == 1 for n in cls.lengths) and "c" not in cls.unpacker.format
+
+
+def packed_names(cls: Any) -> tuple[str, ...]:
+    """The attributes the class's `pack` hands its unpacker, in wire order: a field's own,
+    or the raw bytes its constructor keeps of a string (`_NAME_raw`)."""
+    made = vars(zero_message(cls))
+    return tuple(f"_{n}_raw" if f"_{n}_raw" in made else n for n in cls.ordered_fieldnames)
+
+
 def packers() -> dict[type, Packer]:
-    """Each scalar message class's `Packer` (none unless the dialect packs MAVLink 2)."""
+    """Each `no_arrays` message class's `Packer` (none unless the dialect packs MAVLink 2)."""
     if float(mavlink.WIRE_PROTOCOL_VERSION) != 2.0:
         return {}
     return {
-        cls: (
-            cls.unpacker.pack,
-            field_getter(tuple(cls.ordered_fieldnames)),
-            bytes((cls.crc_extra,)),
-        )
+        cls: (cls.unpacker.pack, field_getter(packed_names(cls)), bytes((cls.crc_extra,)))
         for cls in mavlink.mavlink_map.values()
-        if scalar_only(cls)
+        if no_arrays(cls)
     }
 
 
