@@ -272,12 +272,13 @@ class Session:
         if self._t0 is None:
             self._t0 = now
         queued, self._queued = self._queued, []
-        if self.sysid is None:
+        sysid = self.link.sysid
+        if sysid is None:
             return queued
         events = queued + self.link.watch(now)
         events += self.link.send_requests(now)
-        if self.link.link_ok:
-            events += self._preflight_events(self.preflight.tick(now, self.sysid))
+        if self.link.link_ok and (pf_events := self.preflight.tick(now, sysid)):
+            events += self._preflight_events(pf_events)
         events += self._engagement(now)
         if self.phase != "faulted":
             events += self.link.own_heartbeat(now, self.phase == "engaged")
@@ -451,16 +452,14 @@ class Session:
         return self.feed.current(t_traj, now)
 
     def _control(self, now: float) -> list[Event]:
-        cur = self.decoder.current()
-        assert cur is not None and self.sysid is not None
+        cur, sysid = self.decoder.current(), self.link.sysid
+        assert cur is not None and sysid is not None
         t = now - self._t_engage
         # the robust controller predicts state and targets over the age of the state
         age = max(0.0, now - cur.t) + self.settings.state_latency_s
         targets = self.current_targets(t - age, now - age)
         try:
-            out = self.stepper.step(
-                t, now, cur, self.decoder.position_boot_s, targets, age, self.sysid
-            )
+            out = self.stepper.step(t, now, cur, self.decoder.position_boot_s, targets, age, sysid)
         except (ArithmeticError, ValueError) as e:  # e.g. a target reported on the boat
             return self._fail(f"controller error ({type(e).__name__}): neutral", "neutral")
         self._last_sample = out.sample
