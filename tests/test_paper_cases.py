@@ -1,6 +1,8 @@
 """The paper's Cases A, B and C on the robust mode at 10, 20 and 50 Hz: the figures the
-safety layer must keep (issue 12): min distance in [r_min, r_min + 0.3 m], the tracking
-error at 50 Hz no worse than 7.3 m in A and B, back on the plan at the end, bow first."""
+safety layer must keep (issue 12): min distance in [r_min, r_min + 0.3 m], back on the plan
+at the end, bow first; and with the look-ahead (the default) issue 27's tracking: a max
+tracking error of 5.0 m in A and C (the MPC-CBF baseline's 4.58 m in A) and 7.3 m in B
+(its 7.60 m), at every rate."""
 
 from __future__ import annotations
 
@@ -40,11 +42,12 @@ def test_the_boat_comes_within_0_3_m_of_r_min_and_no_closer(
     assert R_MIN <= runs[(case, rate)].min_distance <= R_MIN + 0.3
 
 
-@pytest.mark.parametrize("case", "ab")
-def test_the_tracking_error_at_50_hz_is_no_worse_than_7_3_m(
-    runs: dict[tuple[str, int], SimResult], case: str
+@pytest.mark.parametrize("rate", RATES_HZ)
+@pytest.mark.parametrize(("case", "bound_m"), [("a", 5.0), ("b", 7.3), ("c", 5.0)])
+def test_the_tracking_error_is_within_issue_27s_bound(
+    runs: dict[tuple[str, int], SimResult], case: str, bound_m: float, rate: int
 ) -> None:
-    assert np.max(runs[(case, 50)].series["tracking_error"]) <= 7.3
+    assert np.max(runs[(case, rate)].series["tracking_error"]) <= bound_m
 
 
 @pytest.mark.parametrize("rate", RATES_HZ)
