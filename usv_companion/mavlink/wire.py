@@ -22,7 +22,7 @@ from typing import Any
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
 from usv_companion.mavlink import fast_decode, fast_encode
-from usv_companion.mavlink.signing import Header, Signing, reframe
+from usv_companion.mavlink.signing import Signing, reframe
 
 #: Called with the reason of each rejected packet.
 OnReject = Callable[[str], object]
@@ -168,6 +168,6 @@ class Wire:
 
 def for_log(buf: bytes) -> bytes:
     """A packet as it may be logged: signature block removed (MAVLink guide, Logging)."""
-    if buf[:1] == b"\xfd" and len(buf) > 2 and Header(buf).signed:
+    if buf[:1] == b"\xfd" and len(buf) > 2 and buf[2] & SIGNED_FLAG:  # MAVLink 2, signed
         return reframe(buf)
     return buf

@@ -235,7 +235,8 @@ class Service:
                     level = logging.ERROR
                 log.log(level, ev.text)
             elif isinstance(ev, Sample) and self._files.controller is not None:
-                self._files.controller.writerow(f"{ev.row[c]:.6g}" for c in SAMPLE_COLUMNS)
+                row = ev.row
+                self._files.controller.writerow([f"{row[c]:.6g}" for c in SAMPLE_COLUMNS])
             elif isinstance(ev, ParamsChanged) and self.params_path is not None:
                 try:
                     param_store.save(self.params_path, ev.values)
