@@ -58,6 +58,7 @@ def test_the_paper_case_keeps_r_min_on_the_firmware(
     # 5.65-5.90 m (four runs; the plan itself tracked: 5.61-5.62 m; sim 5.21 m with exact
     # reports). Case A's buoy is known exactly: 5.21 m.
     upper = 5.5 if case == "case_a" else 6.1
+    print(f"{case} on the firmware: min distance {d.min():.3f} m")  # shown by pytest -rP
     assert 5.0 <= d.min() <= upper, f"min distance {d.min():.3f} m"
     if case == "case_b":
         log = mavutil.mavlink_connection(str(tmp_path / "service" / "mavlink.tlog"))
