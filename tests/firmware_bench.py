@@ -197,6 +197,19 @@ class Bench:
         self.overriding = None if channels is None else dict(channels)
         self._last_override = -1.0
 
+    def until_overridden(self, channels: Mapping[int, int], sim_s: float = 1.0) -> None:
+        """Pump until the firmware's RC_CHANNELS shows `channels`: the override in effect
+        (a test process starved on a loaded machine reads the firmware's time late, so
+        the override it sends may land well after the time it has read)."""
+
+        def shown() -> bool:
+            rc = self.rc
+            return rc is not None and all(
+                getattr(rc, f"chan{c}_raw") == v for c, v in channels.items()
+            )
+
+        assert self.pump(shown, sim_s), f"the override {dict(channels)} is not in effect"
+
     def command(self, cmd: int, *params: float) -> int:
         """COMMAND_LONG to the autopilot; the result of its ACK (bounded wait)."""
         p = [*params, *[0.0] * (7 - len(params))]

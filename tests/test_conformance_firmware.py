@@ -66,6 +66,7 @@ class Side(Protocol):
     heartbeat: Any
 
     def override(self, channels: Mapping[int, int] | None) -> None: ...
+    def until_overridden(self, channels: Mapping[int, int]) -> None: ...
     def send_override(self, channels: Mapping[int, int], sysid: int = GCS_SYSID) -> None: ...
     def send_heartbeat(self) -> None: ...
     def command(self, cmd: int, *params: float) -> int: ...
@@ -109,6 +110,9 @@ class BuiltIn:
     def override(self, channels: Mapping[int, int] | None) -> None:
         self.overriding = None if channels is None else dict(channels)
         self._last_override = -1.0
+
+    def until_overridden(self, channels: Mapping[int, int]) -> None:
+        self.run_for(1.0 / LOOP_HZ)  # sent at the next loop, in effect in it
 
     def send_heartbeat(self) -> None:
         self._send(mavlink.MAVLink_heartbeat_message(mavlink.MAV_TYPE_GCS, 8, 0, 0, 0, 3))
@@ -191,8 +195,10 @@ def arm(side: Side) -> None:
 
 
 def steady(side: Side, channels: Mapping[int, int], sim_s: float = 0.3) -> tuple[int, int]:
-    """(SERVO1, SERVO3) after `channels` has been overridden for `sim_s`."""
+    """(SERVO1, SERVO3) after `channels` has been overridden for `sim_s`, from when the
+    autopilot shows the override in effect."""
     side.override(channels)
+    side.until_overridden(channels)
     side.run_for(sim_s)
     return side.servos[-1].pair
 
