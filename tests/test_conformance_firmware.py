@@ -112,7 +112,7 @@ class BuiltIn:
         self._last_override = -1.0
 
     def until_overridden(self, channels: Mapping[int, int]) -> None:
-        self.run_for(1.0 / LOOP_HZ)  # sent at the next loop, in effect in it
+        """Nothing to wait for: the override goes in at the next loop `run_for` runs."""
 
     def send_heartbeat(self) -> None:
         self._send(mavlink.MAVLink_heartbeat_message(mavlink.MAV_TYPE_GCS, 8, 0, 0, 0, 3))
