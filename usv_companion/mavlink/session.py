@@ -52,7 +52,7 @@ from usv_companion.mavlink.session_inputs import Inputs, notice
 from usv_companion.mavlink.session_output import Outputs
 from usv_companion.mavlink.session_params import answer, changed, loaded, rebuilt, with_r_min
 from usv_companion.mavlink.session_settings import SessionEvent, SessionSettings
-from usv_companion.mavlink.step_clock import StepClock
+from usv_companion.mavlink.step_clock import DUE_SLACK_S, StepClock
 from usv_companion.mavlink.step_report import StepReport
 
 
@@ -257,12 +257,18 @@ class Session:
         return self.clock.steps
 
     def next_step_s(self) -> float:
-        """When `timer` is next due (-inf: now; see `step_clock`)."""
-        return self.clock.next_step_s(self.decoder.state_s)
+        """When `timer` is next due (-inf: now; see `step_clock`); while engaged, no later
+        than just after the state's timeout runs out, so that the state-timeout failsafe
+        acts then, not at the watchdog's next step (up to `WATCHDOG_PERIODS` later)."""
+        state_s = self.decoder.state_s
+        due = self.clock.next_step_s(state_s)
+        if self.phase == "engaged":
+            due = min(due, state_s + self.settings.state_timeout_s + 2.0 * DUE_SLACK_S)
+        return due
 
     def timer(self, now: float) -> list[SessionEvent]:
-        """The caller's timer at `now`: a step if one is due (`step_clock`), else nothing."""
-        if not self.clock.due(now, self.decoder.state_s):
+        """The caller's timer at `now`: a step if one is due (`next_step_s`), else nothing."""
+        if now < self.next_step_s() - DUE_SLACK_S:
             return []
         return self.tick(now)
 

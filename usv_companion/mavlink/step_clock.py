@@ -6,6 +6,8 @@ and `timer(now)` runs it then (and returns nothing before): as soon as a complet
 vehicle state has arrived (a position and an attitude both received after the last step),
 but not sooner than `MIN_SPACING_PERIODS` periods after the last step; without one,
 `WATCHDOG_PERIODS` periods after the last step (a late or lost state, or no autopilot yet).
+While engaged the session adds one due time: just after the state's timeout runs out
+(`Session.next_step_s`), so the state-timeout failsafe does not wait for the watchdog.
 So the caller calls `timer` after each message it gives `receive` when `next_step_s()` has
 come, and from a timer set for `next_step_s()`. The controller predicts over the state's
 true age at the step (now - the older source's receive time, plus `state_latency_s`).
