@@ -5,7 +5,8 @@ control sample, and the controller step times. Not in the CSV, so made here:
 
 - the targets at each sample, as the service saw them: the tlog's received heartbeats,
   autopilot version and target reports fed in order, on the service's clock of their
-  stamps (`RunClock`), into the target table of a fresh session of the run's mission
+  stamps (`RunClock`; one stamped at a sample's own instant only if the tlog has it before
+  the first message sent at that instant, the step's), into the target table of a fresh session of the run's mission
   (`assemble.session`), which predicts each one to the time of the sample's state, as the
   session does (`TargetTable.interest_view`, `others`); planned targets from their motion;
 - the accelerations u_dot, v_dot, r_dot: the model's (`model.derivative`) at the sample's
@@ -66,17 +67,30 @@ def target_tracks(run: RunFolder) -> tuple[dict[str, np.ndarray], dict[str, floa
         for i, ti in enumerate(t):
             p = tg.motion.sample(float(ti - age[i]))
             put(tg.name, i, p.x, p.y, tg.r_min)
+    records = run.tlog.records
+    # a report stamped at a step's own instant came before the step if it is in the tlog
+    # before the first message sent at that instant (the step's)
+    first_sent: dict[int, int] = {}
+    for j, r in enumerate(records):
+        if r.direction != TO_SERVICE:
+            first_sent.setdefault(r.stamp_us, j)
     received = [
-        r for r in run.tlog.records if r.direction == TO_SERVICE and r.msg.get_type() in _FEED
-    ]
+        (j, r) for j, r in enumerate(records)
+        if r.direction == TO_SERVICE and r.msg.get_type() in _FEED
+    ]  # fmt: skip
     clock, k = run.clock, 0
     table = session.targets
     for i, ti in enumerate(t):
         if clock is None:
             break
         stamp = clock.stamp_us(float(ti))
-        while k < len(received) and received[k].stamp_us <= stamp:
-            session.receive(received[k].msg, clock.service_s(received[k].stamp_us))
+        before = first_sent.get(stamp, len(records))
+        while k < len(received) and (
+            received[k][1].stamp_us < stamp
+            or (received[k][1].stamp_us == stamp and received[k][0] < before)
+        ):
+            r = received[k][1]
+            session.receive(r.msg, clock.service_s(r.stamp_us))
             k += 1
         then = clock.service_s(stamp) - float(age[i])
         views = [table.interest_view(j, then) for j in table.interests]
