@@ -125,7 +125,6 @@ class Autopilot:
         self.radio_in: dict[int, int] = {}  # channel -> PWM; held when an override ends
         self.motors = motors.SkidMotors.from_params(params.values)
         self.schedule = StreamSchedule(self.firmware, params.stream_rates())
-        self.last_sent: dict[int, float] = {}
         self.requested: list[int] = []
         self.failsafe: set[str] = set()  # "Radio", "GCS": Rover's failsafe.bits
         self.triggered: set[str] = set()  # failsafe.triggered
@@ -212,9 +211,7 @@ class Autopilot:
         elif cmd == mavlink.MAV_CMD_DO_SET_MODE:
             result = self._set_mode(int(p[0]), int(p[1]))
         elif cmd == mavlink.MAV_CMD_SET_MESSAGE_INTERVAL:
-            result = self.schedule.set_message_interval(p[0], p[1], p[2])
-            if result == mavlink.MAV_RESULT_ACCEPTED:
-                self.last_sent.pop(int(p[0]), None)
+            result = self.schedule.set_message_interval(p[0], p[1], p[2], t)
         elif cmd == mavlink.MAV_CMD_GET_MESSAGE_INTERVAL:
             result, interval_us = self.schedule.get_message_interval(p[0])
             if result == mavlink.MAV_RESULT_ACCEPTED:
@@ -289,9 +286,8 @@ class Autopilot:
 
     def _data_stream(self, msg: Message, t: float) -> list[Message]:
         self.schedule.request_data_stream(
-            msg.req_stream_id, msg.req_message_rate, msg.start_stop
+            msg.req_stream_id, msg.req_message_rate, msg.start_stop, t
         )
-        self.last_sent.clear()
         return []
 
     # -- parameters --------------------------------------------------------------------
@@ -463,15 +459,13 @@ class Autopilot:
 
     # -- streams -----------------------------------------------------------------------
 
-    def due(self, t: float) -> list[int]:
-        """Ids of the messages to send at time t: the requested ones and the streams due
-        (the loop's STATUSTEXTs are in `texts`)."""
-        out, self.requested = self.requested, []
-        for msg_id in SENT:
-            if self.schedule.due(msg_id, self.last_sent.get(msg_id), t):
-                self.last_sent[msg_id] = t
-                out.append(msg_id)
-        return out
+    def due(self, t: float, sendable: frozenset[int] = SENT) -> list[int]:
+        """Ids of the messages of `sendable` to send at time t, in ``update_send``'s order:
+        the heartbeat when due, the requested ones, then the streams' buckets due
+        (`StreamSchedule.due`; the loop's STATUSTEXTs are in `texts`)."""
+        requested, self.requested = self.requested, []
+        own, streamed = self.schedule.due(t, sendable)
+        return own + requested + streamed
 
     def heartbeat(self) -> Message:
         """HEARTBEAT as `GCS_MAVLINK_Rover::base_mode` and `vehicle_system_status` fill it."""

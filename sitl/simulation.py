@@ -37,7 +37,7 @@ from usv_companion.settings.mission import Mission, TargetConfig
 from usv_companion.simulation.realism import DelayLine, lost, noisy_state
 
 from . import telemetry as tm
-from .autopilot import LEFT_SERVO, RIGHT_SERVO, Autopilot, Message
+from .autopilot import LEFT_SERVO, RIGHT_SERVO, SENT, Autopilot, Message
 from .faults import within
 from .plant import Plant
 from .rover.params import ParamTable
@@ -229,12 +229,9 @@ class Simulation:
         if self.down():
             return []
         t, ap = self.t_boot, self.autopilot
-        ids = ap.due(t)
-        # EKF_STATUS_REPORT is scheduled as any stream but is not in the autopilot's `SENT`
+        # EKF_STATUS_REPORT is scheduled as any stream but built here, not by the autopilot
         ekf = mavlink.MAVLINK_MSG_ID_EKF_STATUS_REPORT
-        if ap.schedule.due(ekf, ap.last_sent.get(ekf), t):
-            ap.last_sent[ekf] = t
-            ids.append(ekf)
+        ids = ap.due(t, _SENT_HERE)
         if not ids and not ap.texts:
             return []
         est: tm.Estimate | None = None
@@ -281,6 +278,8 @@ RADAR_COMPID = mavlink.MAV_COMP_ID_PERIPHERAL
 #: One knot in m/s (AIS speeds are in 0.1 knot).
 KNOT_MPS = 1852.0 / 3600.0
 
+#: What `outgoing` sends: the autopilot's messages and EKF_STATUS_REPORT.
+_SENT_HERE = SENT | {mavlink.MAVLINK_MSG_ID_EKF_STATUS_REPORT}
 _NEEDS_ESTIMATE = frozenset(
     (
         mavlink.MAVLINK_MSG_ID_GLOBAL_POSITION_INT,

@@ -306,16 +306,17 @@ def test_autopilot_reboot_mid_run(tmp_path: Path) -> None:
         {"reboot_at_s": 12.0, "reboot_s": 1.0},
         failsafe={"state_timeout_s": 0.5},  # shorter than the reboot
     )
-    h.run_until(15.0)
+    h.run_until(16.0)
     cleared = "failsafe cleared: pilot has control"
     fault = neutral_within_timeout(h, until=cleared)
     assert within(12.0, 1.0, fault.t)  # while the autopilot was silent
     # the rebooted autopilot is disarmed: the failsafe clears in the control period of its
-    # first heartbeat, and the outputs are released
+    # first heartbeat, one second after it booted (its interval, set at boot: GCS_Common.cpp
+    # set_ap_message_interval), and the outputs are released
     i_clear = sent_text(h, cleared)
     hb = next(s for s in h.log if s.direction == TO_SERVICE and s.msg.get_type() == "HEARTBEAT"
               and s.t >= 13.0)  # fmt: skip
-    assert hb.t == pytest.approx(13.0)
+    assert hb.t == pytest.approx(14.0)
     assert not hb.msg.base_mode & mavlink.MAV_MODE_FLAG_SAFETY_ARMED
     assert 0.0 <= h.log[i_clear].t - hb.t <= h.h
     released = overrides(h.log[i_clear:])
@@ -327,7 +328,8 @@ def test_autopilot_reboot_mid_run(tmp_path: Path) -> None:
     assert len(rebooted) == 1
     first_state = next(s for s in h.log if s.direction == TO_SERVICE and s.t >= 13.0
                        and s.msg.get_type() in ("GLOBAL_POSITION_INT", "ATTITUDE"))  # fmt: skip
-    assert first_state.msg.time_boot_ms < 100
+    # Rover's default streams (1 Hz) first go out one interval after boot
+    assert first_state.msg.time_boot_ms == 1000
     assert rebooted[0].t == first_state.t
     # ... and the streams are asked for again: the same requests as at the first boot,
     # each once, every one acknowledged, and the rebooted autopilot streams as asked

@@ -415,8 +415,61 @@ def test_stream_groups():
         assert "GLOBAL_POSITION_INT" in streams.STREAM_GROUPS[fw]["POSITION"]
     assert streams.STREAM_GROUPS["4.5"]["RAW_CTRL"] == ("RC_CHANNELS_SCALED",)
     assert streams.STREAM_GROUPS["4.7"]["RAW_CTRL"] == ()
+
+
+ATT = mavlink.MAVLINK_MSG_ID_ATTITUDE
+HEARTBEAT = mavlink.MAVLINK_MSG_ID_HEARTBEAT
+#: Every message the schedule knows but PARAM_VALUE (on its own at 100 ms; ArduPilot sends
+#: one only while parameters are queued).
+EVERY = frozenset(streams.msg_id(n) for n in streams.KNOWN_MESSAGES["4.5"]) - {PARAM_VALUE}
+
+
+def test_a_bucket_goes_out_together_in_ap_message_order():
+    """GCS_Common.cpp: messages of one interval share a bucket, sent back to back in
+    ap_message order, first one interval after they were set (Rover's 1 Hz defaults)."""
     s = streams.StreamSchedule("4.5")
-    assert s.due(GPI, None, 0.0) and not s.due(GPI, 0.0, 0.5) and s.due(GPI, 0.0, 1.0)
+    assert s.due(0.0, EVERY) == ([], []) and s.due(0.999, EVERY) == ([], [])
+    own, streamed = s.due(1.0, EVERY)
+    assert own == [HEARTBEAT]
+    assert streamed.index(ATT) < streamed.index(GPI)  # MSG_ATTITUDE before MSG_LOCATION
+    gps, ekf = mavlink.MAVLINK_MSG_ID_GPS_RAW_INT, mavlink.MAVLINK_MSG_ID_EKF_STATUS_REPORT
+    assert streamed.index(gps) < streamed.index(ekf)  # the firmware's log agrees
+    assert len(streamed) == len(set(streamed)) and s.due(1.001, EVERY) == ([], [])
+    assert s.due(2.0, frozenset({GPI})) == ([], [GPI])  # only what can be sent is listed
+
+
+def test_the_state_stream_at_40_hz_is_one_bucket_on_a_regular_clock():
+    s = streams.StreamSchedule("4.5")
+    for mid in (ATT, GPI):
+        assert s.set_message_interval(mid, 25000, 0.0, now_s=10.0) == streams.ACCEPTED
+    assert s.interval_ms(ATT) == s.interval_ms(GPI) == 25
+    together = sent = 0
+    for k in range(1, 1001):  # 1 s, the loop every 1 ms
+        _, out = s.due(10.0 + k * 0.001, frozenset({ATT, GPI}))
+        sent += ATT in out
+        together += out[:2] == [ATT, GPI]
+    assert sent == together == 40  # at 10.025, 10.050, ..., 11.000
+    # called every 7 ms the bucket still averages its interval (last_sent += interval)
+    n = sum(ATT in s.due(11.0 + k * 0.007, EVERY)[1] for k in range(1, 1001))
+    assert 279 <= n <= 280  # 7 s at 40 Hz; last_sent = now would give 7000 / 28 = 250
+
+
+def test_an_eleventh_interval_shares_the_closest_bucket():
+    """Ten buckets (GCS.h); with none free a message joins the bucket of the closest
+    interval, which GET_MESSAGE_INTERVAL then reports; an emptied bucket is freed."""
+    s = streams.StreamSchedule("4.5")  # every default stream in the 1000 ms bucket
+    names = ("SYS_STATUS", "VFR_HUD", "SERVO_OUTPUT_RAW", "RC_CHANNELS", "GPS_RAW_INT",
+             "SYSTEM_TIME", "ATTITUDE", "LOCAL_POSITION_NED", "EKF_STATUS_REPORT")
+    for i, name in enumerate(names):  # nine more intervals: 100, 200, ..., 900 ms
+        s.set_message_interval(streams.msg_id(name), (i + 1) * 100_000)
+    s.set_message_interval(GPI, 330_000)
+    assert s.interval_ms(GPI) == 300  # the closest of 100..1000 ms
+    assert s.get_message_interval(GPI) == (streams.ACCEPTED, 300_000)
+    vfr = streams.msg_id("VFR_HUD")
+    s.set_message_interval(vfr, -1)  # the 200 ms bucket empties, and is free again
+    assert s.interval_ms(vfr) == 0
+    s.set_message_interval(GPI, 330_000)
+    assert s.interval_ms(GPI) == 330
 
 
 # --------------------------------------------------------------------------------------

@@ -246,8 +246,9 @@ def test_streams_as_rover_defaults_and_set_message_interval_rules() -> None:
     for k in range(10001):  # 10 s at 1 kHz
         for msg_id in ap.due(k * 0.001):
             counts[msg_id] = counts.get(msg_id, 0) + 1
-    assert counts[mavlink.MAVLINK_MSG_ID_HEARTBEAT] == 11  # t = 0, 1, ..., 10
-    assert counts[mavlink.MAVLINK_MSG_ID_ATTITUDE] == 11  # SR0_EXTRA1 = 1 Hz
+    # t = 1, 2, ..., 10: one interval after they were set at boot (GCS_Common.cpp)
+    assert counts[mavlink.MAVLINK_MSG_ID_HEARTBEAT] == 10
+    assert counts[mavlink.MAVLINK_MSG_ID_ATTITUDE] == 10  # SR0_EXTRA1 = 1 Hz
     assert mavlink.MAVLINK_MSG_ID_AIS_VESSEL not in counts  # SR0_ADSB = 0
     att = mavlink.MAVLINK_MSG_ID_ATTITUDE
     ack = ap.handle(command(mavlink.MAV_CMD_SET_MESSAGE_INTERVAL, att, 20000), 10.0)

@@ -6,16 +6,29 @@ Ports ``GCS_MAVLINK::handle_command_set_message_interval``, ``set_message_interv
 ``mavlink_id_to_ap_message_id`` (libraries/GCS_MAVLink/GCS_Common.cpp), plus
 ``handle_request_data_stream`` (libraries/GCS_MAVLink/GCS_Param.cpp). The stream groups are
 Rover/GCS_Mavlink.cpp (4.5) and libraries/GCS_MAVLink/GCS_MAVLink_Parameters.cpp (4.7).
-ArduPilot's buckets (messages sharing a slot at the closest interval) are not modelled.
+
+When messages go out is ArduPilot's too (GCS_Common.cpp): HEARTBEAT and PARAM_VALUE are
+scheduled each on its own (``deferred_message``); every other streamed message is in one of
+ten buckets (``deferred_message_bucket``), one per interval, a message set to an interval no
+bucket has going to a free one, or when none is free to the bucket of the closest interval
+(``set_ap_message_interval``, ``remove_message_from_bucket``). A bucket's messages go out
+together, in ``ap_message`` order (``next_deferred_bucket_message_to_send``): the state's
+ATTITUDE and GLOBAL_POSITION_INT of the same instant, back to back, as the firmware sends
+them. A bucket or a message set at time t first goes out one interval after t, then on a
+regular clock (``update_send``: ``last_sent_ms += interval``, caught up to now when it is
+more than an interval behind); the bucket due soonest goes first (``find_next_bucket_to_send``).
+Not modelled: ``get_reschedule_interval_ms``'s slow-downs (parameter and mission transfers,
+``stream_slowdown_ms``) and ``update_send``'s time budget.
 """
 
 from __future__ import annotations
 
-from collections.abc import Mapping
+from collections.abc import Collection, Mapping
+from dataclasses import dataclass, field
 
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
-from sitl.rover.overrides import check_firmware
+from sitl.rover.overrides import check_firmware, millis
 from sitl.rover.params import STREAM_DEFAULT_RATES_HZ
 
 ACCEPTED = mavlink.MAV_RESULT_ACCEPTED
@@ -87,6 +100,30 @@ KNOWN_MESSAGES: dict[str, frozenset[str]] = {
                       "AVAILABLE_MODES", "AVAILABLE_MODES_MONITOR")),
 }
 
+#: ``enum ap_message`` (libraries/GCS_MAVLink/ap_message.h) as MAVLink messages, in order: the
+#: order a bucket's messages go out in (the firmware's log agrees: ATTITUDE before
+#: GLOBAL_POSITION_INT, GPS_RAW_INT before EKF_STATUS_REPORT). Others go after, by id.
+AP_MESSAGE_ORDER = (
+    "HEARTBEAT", "ATTITUDE", "ATTITUDE_QUATERNION", "GLOBAL_POSITION_INT", "SYS_STATUS",
+    "POWER_STATUS", "MEMINFO", "NAV_CONTROLLER_OUTPUT", "MISSION_CURRENT", "VFR_HUD",
+    "SERVO_OUTPUT_RAW", "RC_CHANNELS", "RC_CHANNELS_RAW", "RAW_IMU", "SCALED_IMU",
+    "SCALED_IMU2", "SCALED_IMU3", "SCALED_PRESSURE", "SCALED_PRESSURE2", "SCALED_PRESSURE3",
+    "GPS_RAW_INT", "GPS_RTK", "GPS2_RAW", "GPS2_RTK", "SYSTEM_TIME", "RC_CHANNELS_SCALED",
+    "PARAM_VALUE", "FENCE_STATUS", "AHRS", "SIMSTATE", "SIM_STATE", "AHRS2", "HWSTATUS",
+    "WIND", "RANGEFINDER", "DISTANCE_SENSOR", "TERRAIN_REQUEST", "BATTERY2",
+    "OPTICAL_FLOW", "MAG_CAL_PROGRESS", "MAG_CAL_REPORT", "EKF_STATUS_REPORT",
+    "LOCAL_POSITION_NED", "PID_TUNING", "VIBRATION", "RPM", "WHEEL_DISTANCE",
+    "MISSION_ITEM_REACHED", "POSITION_TARGET_GLOBAL_INT", "POSITION_TARGET_LOCAL_NED",
+    "ADSB_VEHICLE", "BATTERY_STATUS", "AOA_SSA", "ESC_TELEMETRY_1_TO_4", "EXTENDED_SYS_STATE",
+    "AUTOPILOT_VERSION", "EFI_STATUS", "GENERATOR_STATUS", "WINCH_STATUS", "WATER_DEPTH",
+    "HIGH_LATENCY2", "AIS_VESSEL",
+)  # fmt: skip
+#: Streamed messages scheduled each on its own (``GCS_MAVLINK::deferred_message``), not in a
+#: bucket.
+ON_THEIR_OWN = frozenset((mavlink.MAVLINK_MSG_ID_HEARTBEAT, mavlink.MAVLINK_MSG_ID_PARAM_VALUE))
+#: ``GCS_MAVLINK::deferred_message_bucket[10]`` (GCS.h).
+BUCKETS = 10
+
 #: REQUEST_DATA_STREAM stream ids -> group (GCS_Param.cpp ``handle_request_data_stream``).
 DATA_STREAM_GROUPS: dict[int, str] = {
     mavlink.MAV_DATA_STREAM_RAW_SENSORS: "RAW_SENS",
@@ -129,8 +166,43 @@ def loop_cap_ms(interval_ms: int, loop_rate_hz: int = ROVER_LOOP_RATE_HZ) -> int
     return interval_ms
 
 
+_ORDER = {msg_id(name): i for i, name in enumerate(AP_MESSAGE_ORDER)}
+
+
+def _send_order(mid: int) -> tuple[int, int]:
+    """A message's place in a bucket's output (`AP_MESSAGE_ORDER`)."""
+    return (_ORDER.get(mid, len(_ORDER)), mid)
+
+
+@dataclass
+class _Slot:
+    """A bucket (``deferred_message_bucket_t``), or a message on its own: its interval
+    (0: a free bucket), its messages and when it last went out (ms since boot)."""
+
+    interval_ms: int = 0
+    ids: set[int] = field(default_factory=set)
+    last_sent_ms: int = 0
+
+    def wait_ms(self, now_ms: int) -> int:
+        """How long until it is due (0: due, or overdue)."""
+        return max(0, self.interval_ms - (now_ms - self.last_sent_ms))
+
+    def remove(self, mid: int) -> None:
+        """``remove_message_from_bucket``: an empty bucket is freed."""
+        self.ids.discard(mid)
+        if not self.ids:
+            self.interval_ms = self.last_sent_ms = 0
+
+    def sent(self, now_ms: int) -> None:
+        """``update_send``'s reschedule: on a regular clock, caught up when far behind."""
+        self.last_sent_ms += self.interval_ms
+        if now_ms - self.last_sent_ms > self.interval_ms:
+            self.last_sent_ms = now_ms
+
+
 class StreamSchedule:
-    """Message intervals of one MAVLink link (0 ms = not sent)."""
+    """Message intervals of one MAVLink link (0 ms = not sent) and when each goes out
+    (`due`; see the module docstring): times in seconds since boot."""
 
     def __init__(self, firmware: str = "4.5", rates_hz: Mapping[str, int] | None = None,
                  loop_rate_hz: int = ROVER_LOOP_RATE_HZ, ignore_streamrate: bool = False) -> None:
@@ -141,30 +213,57 @@ class StreamSchedule:
         self.rates_hz = {**STREAM_DEFAULT_RATES_HZ, **(rates_hz or {})}
         self._groups = STREAM_GROUPS[firmware]
         self._known = {msg_id(n) for n in KNOWN_MESSAGES[firmware]}
-        self._interval: dict[int, int] = {}
+        self._own: dict[int, _Slot] = {}
+        self._buckets = [_Slot() for _ in range(BUCKETS)]
         for group in self.rates_hz:  # initialise_message_intervals_from_streamrates
-            self._init_group(group)
-        self._set(msg_id("HEARTBEAT"), 1000)
+            self._init_group(group, 0)
+        self._set(msg_id("HEARTBEAT"), 1000, 0)
 
-    def _init_group(self, group: str) -> None:
+    def _init_group(self, group: str, now_ms: int) -> None:
         """``initialise_message_intervals_for_stream``."""
         interval = interval_for_rate(self.rates_hz[group])
         for name in self._groups[group]:
-            self._set(msg_id(name), interval)
+            self._set(msg_id(name), interval, now_ms)
 
-    def _set(self, mid: int, interval_ms: int) -> None:
-        """``set_ap_message_interval``: PARAM_VALUE forced into 100..1000 ms, loop cap."""
+    def _set(self, mid: int, interval_ms: int, now_ms: int) -> None:
+        """``set_ap_message_interval``: PARAM_VALUE forced into 100..1000 ms, loop cap; a
+        message of `ON_THEIR_OWN` restarts its clock, any other goes to a bucket."""
         if mid == mavlink.MAVLINK_MSG_ID_PARAM_VALUE:
             interval_ms = 100 if interval_ms == 0 else min(interval_ms, 1000)
-        self._interval[mid] = loop_cap_ms(interval_ms, self.loop_rate_hz)
+        interval_ms = loop_cap_ms(interval_ms, self.loop_rate_hz)
+        if mid in ON_THEIR_OWN:
+            self._own[mid] = _Slot(interval_ms, {mid}, now_ms)
+            return
+        used = [b for b in self._buckets if b.interval_ms]
+        current = next((b for b in used if mid in b.ids), None)
+        closest = min(used, key=lambda b: abs(b.interval_ms - interval_ms), default=None)
+        free = next((b for b in self._buckets if not b.interval_ms), None)
+        if current is not None:
+            if closest is current and current.interval_ms == interval_ms:
+                return
+            current.remove(mid)
+            if free is None and not current.ids:
+                free = current
+        if interval_ms == 0:
+            return
+        if free is not None and (closest is None or closest.interval_ms != interval_ms):
+            free.interval_ms, free.last_sent_ms = interval_ms, now_ms
+            closest = free
+        assert closest is not None  # ten buckets: one is free or in use
+        closest.ids.add(mid)
 
     def intervals(self) -> tuple[tuple[int, int], ...]:
-        """(message id, interval ms) of every message, sorted: the schedule's whole state."""
-        return tuple(sorted(self._interval.items()))
+        """(message id, interval ms) of every message scheduled, sorted."""
+        ids = {*self._own, *(m for b in self._buckets for m in b.ids)}
+        return tuple(sorted((m, self.interval_ms(m)) for m in ids))
 
     def interval_ms(self, mid: int) -> int:
-        """Current interval of message ``mid`` in ms; 0 = not sent."""
-        return self._interval.get(mid, 0)
+        """Current interval of message ``mid`` in ms (its bucket's); 0 = not sent
+        (``get_ap_message_interval``)."""
+        own = self._own.get(mid)
+        if own is not None:
+            return own.interval_ms
+        return next((b.interval_ms for b in self._buckets if mid in b.ids), 0)
 
     def default_interval_ms(self, mid: int) -> int | None:
         """``get_default_interval_for_ap_message``: heartbeat 1000, else its stream's interval."""
@@ -175,8 +274,11 @@ class StreamSchedule:
                 return interval_for_rate(self.rates_hz[group])
         return None
 
-    def set_message_interval(self, param1: float, param2: float, param3: float = 0.0) -> int:
-        """MAV_CMD_SET_MESSAGE_INTERVAL (message id, interval us, instance); returns MAV_RESULT."""
+    def set_message_interval(
+        self, param1: float, param2: float, param3: float = 0.0, now_s: float = 0.0
+    ) -> int:
+        """MAV_CMD_SET_MESSAGE_INTERVAL (message id, interval us, instance) at `now_s`;
+        returns MAV_RESULT."""
         if self.firmware == "4.7" and abs(param3) >= _FLT_EPSILON:  # !is_zero(packet.param3)
             return DENIED
         mid, interval_us = int(param1), int(param2)
@@ -197,7 +299,7 @@ class StreamSchedule:
         if (self.firmware == "4.7" and interval_ms != 0
                 and loop_cap_ms(interval_ms, self.loop_rate_hz) > interval_ms):
             return DENIED
-        self._set(mid, interval_ms)
+        self._set(mid, interval_ms, millis(now_s))
         return ACCEPTED
 
     def get_message_interval(self, param1: float) -> tuple[int, int]:
@@ -208,8 +310,10 @@ class StreamSchedule:
         interval = self.interval_ms(mid)
         return ACCEPTED, (interval * 1000 if interval else -1)
 
-    def request_data_stream(self, stream_id: int, rate_hz: int, start_stop: int) -> None:
-        """REQUEST_DATA_STREAM: sets the group rate and re-initialises its messages.
+    def request_data_stream(
+        self, stream_id: int, rate_hz: int, start_stop: int, now_s: float = 0.0
+    ) -> None:
+        """REQUEST_DATA_STREAM at `now_s`: sets the group rate and re-initialises its messages.
 
         start_stop 0 = rate 0, 1 = ``rate_hz``, anything else is ignored;
         MAV_DATA_STREAM_ALL sets every group except PARAMS (ADSB included).
@@ -225,11 +329,24 @@ class StreamSchedule:
             return
         for group in groups:
             self.rates_hz[group] = freq
-            self._init_group(group)
+            self._init_group(group, millis(now_s))
 
-    def due(self, mid: int, last_sent: float | None, now: float) -> bool:
-        """Whether message ``mid`` last sent at ``last_sent`` (s) is due at ``now`` (s)."""
-        interval = self.interval_ms(mid)
-        if interval == 0:
-            return False
-        return last_sent is None or (now - last_sent) * 1000.0 >= interval - 1e-6
+    def due(self, now_s: float, sendable: Collection[int]) -> tuple[list[int], list[int]]:
+        """The messages that go out at `now_s`, of those in `sendable`: (those on their own,
+        the buckets'), in the order ``update_send`` sends them; each slot sent is
+        rescheduled."""
+        now_ms = millis(now_s)
+        own: list[int] = []
+        for mid, slot in sorted(self._own.items()):
+            if slot.interval_ms and slot.wait_ms(now_ms) == 0:
+                slot.sent(now_ms)
+                if mid in sendable:
+                    own.append(mid)
+        streamed: list[int] = []
+        while True:
+            used = [b for b in self._buckets if b.ids]
+            nxt = min(used, key=lambda b: b.wait_ms(now_ms), default=None)
+            if nxt is None or now_ms - nxt.last_sent_ms < nxt.interval_ms:
+                return own, streamed
+            streamed += sorted((m for m in nxt.ids if m in sendable), key=_send_order)
+            nxt.sent(now_ms)
