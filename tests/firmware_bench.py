@@ -122,6 +122,7 @@ class Bench:
         self.overriding: dict[int, int] | None = None
         self.heartbeat: Any = None  # the last HEARTBEAT of the autopilot
         self.kinds: set[str] = set()  # every message type received
+        self.sequence: list[str] = []  # the type of every message received, in order
         self.positions: list[tuple[float, int, int]] = []  # (t, lat, lon) of GLOBAL_POSITION_INT
         self.param_order: list[str] = []  # the names of the PARAM_VALUEs, as they came
         self._last_override = -1.0
@@ -131,6 +132,7 @@ class Bench:
     def _handle(self, msg: Any) -> None:
         kind = msg.get_type()
         self.kinds.add(kind)
+        self.sequence.append(kind)
         if kind == "SERVO_OUTPUT_RAW":
             self.t = msg.time_usec / 1e6
             raw = (msg.servo1_raw, msg.servo2_raw, msg.servo3_raw, msg.servo4_raw)

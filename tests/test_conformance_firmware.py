@@ -15,6 +15,7 @@ why.
 from __future__ import annotations
 
 from collections.abc import Callable, Iterator, Mapping
+from itertools import pairwise
 from pathlib import Path
 from typing import Any, Protocol
 
@@ -549,3 +550,41 @@ def test_the_firmware_never_sends_follow_target(firmware: Bench) -> None:
     """Every message type the module's firmware sent: FOLLOW_TARGET is not among them (the
     built-in SITL's radar tracks come from the radar driver's component instead)."""
     assert "SERVO_OUTPUT_RAW" in firmware.kinds and "FOLLOW_TARGET" not in firmware.kinds
+
+
+def test_one_interval_goes_out_together_in_ap_message_order(sides: tuple[Bench, BuiltIn]) -> None:
+    """GCS_Common.cpp's buckets: ATTITUDE set to 100 ms, then GLOBAL_POSITION_INT 37 ms
+    later, join one bucket (with RC_CHANNELS, at 100 ms since the bench's boot) and go out
+    back to back, ATTITUDE first (ap_message order). Each message on its own clock, as the
+    built-in SITL had them, would send them 37 ms apart."""
+    att, gpi = mavlink.MAVLINK_MSG_ID_ATTITUDE, mavlink.MAVLINK_MSG_ID_GLOBAL_POSITION_INT
+    fw, port = sides
+    interval = mavlink.MAV_CMD_SET_MESSAGE_INTERVAL
+
+    def pairs(kinds: list[str]) -> tuple[int, int]:
+        """(how many GLOBAL_POSITION_INT, how many of them right after an ATTITUDE)."""
+        after = [a for a, b in pairwise(kinds) if b == "GLOBAL_POSITION_INT"]
+        return len(after), sum(a == "ATTITUDE" for a in after)
+
+    assert fw.command(interval, att, 100_000) == ACCEPTED
+    fw.run_for(0.037)
+    assert fw.command(interval, gpi, 100_000) == ACCEPTED
+    fw.run_for(0.5)  # the move settles
+    n = len(fw.sequence)
+    fw.run_for(3.0)
+    fw_n, fw_together = pairs(fw.sequence[n:])
+    fw.command(interval, att, 0)  # back to the stream's default
+    fw.command(interval, gpi, 200_000)  # the bench's
+    ap, sequence = port.ap, []
+    for msg_id, us in ((mavlink.MAVLINK_MSG_ID_SERVO_OUTPUT_RAW, 25_000),
+                       (mavlink.MAVLINK_MSG_ID_RC_CHANNELS, 100_000), (gpi, 200_000),
+                       (att, 100_000)):  # fmt: skip
+        ap.handle(decoded(mavlink.MAVLink_command_long_message(
+            1, 1, interval, 0, msg_id, us, 0, 0, 0, 0, 0)), 10.0)  # fmt: skip
+    ap.handle(decoded(mavlink.MAVLink_command_long_message(
+        1, 1, interval, 0, gpi, 100_000, 0, 0, 0, 0, 0)), 10.037)  # fmt: skip
+    for k in range(500, 3500):  # 10.5 to 13.5 s, at 1 kHz
+        sequence += [mavlink.mavlink_map[m].msgname for m in ap.due(10.0 + k * 0.001)]
+    port_n, port_together = pairs(sequence)
+    assert port_n == 30 and port_together == 30
+    assert fw_n >= 25 and fw_together >= 0.9 * fw_n, (fw_n, fw_together)
