@@ -327,9 +327,13 @@ offline simulator, divided by the simulated time; the min distance is checked at
   → setpoint is the step's own time, and the service's CPU is its work on the messages and
   the step. Where the targets are missed, the profile under section 4 says why: about a
   quarter is the controller's step (shown apart, the controller's to make cheaper), and the
-  rest is Python spread thin: the event loop's wake-ups (one per datagram: the SITL sends
-  GLOBAL_POSITION_INT and ATTITUDE in datagrams of their own at 40 Hz, Rover's cap of 0.8 ×
-  its 50 Hz loop, so two wake-ups and two decodes a step), the decode of those two messages
+  rest is Python spread thin: the event loop's wake-ups (a datagram wakes it unless the
+  next is already waiting: the SITL sends ATTITUDE and GLOBAL_POSITION_INT at 40 Hz,
+  Rover's cap of 0.8 × its 50 Hz loop, in datagrams of their own but back to back, as
+  ArduPilot's buckets send one interval's messages; since session 14 the built-in SITL
+  does too, and the service wakes about 56 times a second for 106 datagrams, where it
+  woke 100 times when the SITL sent each message on its own clock: CPU 5.5 -> 4.2 %,
+  state -> setpoint p50 0.67 -> 0.58 ms), the decode of those two messages
   (framed from the header and unpacked with the layout of pymavlink's own message classes,
   `mavlink/fast_decode.py`), the session's housekeeping each step, and the pack and send of
   the setpoint. No one part holds the missing share. Timed part by part inside the loop
