@@ -6,9 +6,10 @@ control sample, and the controller step times. Not in the CSV, so made here:
 - the targets at each sample, as the service saw them: the tlog's received heartbeats,
   autopilot version and target reports fed in order, on the service's clock of their
   stamps (`RunClock`; one stamped at a sample's own instant only if the tlog has it before
-  the first message sent at that instant, the step's), into the target table of a fresh session of the run's mission
-  (`assemble.session`), which predicts each one to the time of the sample's state, as the
-  session does (`TargetTable.interest_view`, `others`); planned targets from their motion;
+  the first message sent at that instant, the step's), into the target table of a fresh
+  session of the run's mission (`assemble.session`), which predicts each one to the time
+  of the sample's state, as the session does (`TargetTable.interest_view`, `others`);
+  planned targets from their motion;
 - the accelerations u_dot, v_dot, r_dot: the model's (`model.derivative`) at the sample's
   state and applied tau, as `sim` records them.
 
