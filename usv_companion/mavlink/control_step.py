@@ -5,8 +5,8 @@ telemetry.
 Pure but for `time.perf_counter_ns`, which only times the step (the law reads no clock).
 
 The step follows the state, so the time between two steps is the state's interval
-(`link.state_rate_hz`, on the autopilot's own loop: every 25 to 30 ms from the SITL at the
-default 40 Hz), not the nominal period:
+(`link.state_rate_hz`, on the autopilot's own loop: every 25 ms from the built-in SITL at
+the default 40 Hz, on ArduPilot's regular clock), not the nominal period:
 the controller is given the trajectory time since the previous step of the engagement as its
 sample period (the nominal period at the first step, and at most `MAX_DT_PERIODS` of it).
 """
