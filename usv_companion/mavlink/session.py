@@ -35,6 +35,7 @@ heartbeat of its own.
 
 from __future__ import annotations
 
+import math
 from dataclasses import replace
 from typing import Any
 
@@ -257,20 +258,21 @@ class Session:
         return self.clock.steps
 
     def next_step_s(self) -> float:
-        """When `timer` is next due (-inf: now; see `step_clock`); while engaged, no later
-        than just after the state's timeout runs out, so that the state-timeout failsafe
-        acts then, not at the watchdog's next step (up to `WATCHDOG_PERIODS` later)."""
-        state_s = self.decoder.state_s
-        due = self.clock.next_step_s(state_s)
-        if self.phase == "engaged":
-            due = min(due, state_s + self.settings.state_timeout_s + 2.0 * DUE_SLACK_S)
-        return due
+        """When `timer` is next due (-inf: now; see `step_clock`)."""
+        return self.clock.next_step_s(self.decoder.state_s, self._state_deadline_s())
 
     def timer(self, now: float) -> list[SessionEvent]:
-        """The caller's timer at `now`: a step if one is due (`next_step_s`), else nothing."""
-        if now < self.next_step_s() - DUE_SLACK_S:
+        """The caller's timer at `now`: a step if one is due (`step_clock`), else nothing."""
+        if not self.clock.due(now, self.decoder.state_s, self._state_deadline_s()):
             return []
         return self.tick(now)
+
+    def _state_deadline_s(self) -> float:
+        """While engaged, just after the state's timeout runs out: the state-timeout failsafe
+        acts then, not at the watchdog's next step (up to `WATCHDOG_PERIODS` later)."""
+        if self.phase != "engaged":
+            return math.inf
+        return self.decoder.state_s + self.settings.state_timeout_s + 2.0 * DUE_SLACK_S
 
     def tick(self, now: float) -> list[SessionEvent]:
         """One step at `now`, due or not: housekeeping, engagement, one controller step."""

@@ -6,8 +6,8 @@ and `timer(now)` runs it then (and returns nothing before): as soon as a complet
 vehicle state has arrived (a position and an attitude both received after the last step),
 but not sooner than `MIN_SPACING_PERIODS` periods after the last step; without one,
 `WATCHDOG_PERIODS` periods after the last step (a late or lost state, or no autopilot yet).
-While engaged the session adds one due time: just after the state's timeout runs out
-(`Session.next_step_s`), so the state-timeout failsafe does not wait for the watchdog.
+A deadline caps the due time: while engaged the session gives the instant just after the
+state's timeout runs out, so the state-timeout failsafe does not wait for the watchdog.
 So the caller calls `timer` after each message it gives `receive` when `next_step_s()` has
 come, and from a timer set for `next_step_s()`. The controller predicts over the state's
 true age at the step (now - the older source's receive time, plus `state_latency_s`).
@@ -35,19 +35,19 @@ class StepClock:
         self.last_step_s: float | None = None
         self.steps = 0
 
-    def next_step_s(self, state_s: float) -> float:
+    def next_step_s(self, state_s: float, deadline_s: float = math.inf) -> float:
         """When the next step is due (-inf: now), the newest complete vehicle state received
         at `state_s`: the spacing's end if it is newer than the last step, else the
-        watchdog's."""
+        watchdog's; never after `deadline_s` (a timeout running out then)."""
         last = self.last_step_s
         if last is None:
             return -math.inf
         periods = MIN_SPACING_PERIODS if state_s > last else WATCHDOG_PERIODS
-        return last + periods * self.period_s
+        return min(last + periods * self.period_s, deadline_s)
 
-    def due(self, now: float, state_s: float) -> bool:
+    def due(self, now: float, state_s: float, deadline_s: float = math.inf) -> bool:
         """Whether a step is due at `now` (see `next_step_s`)."""
-        return not now < self.next_step_s(state_s) - DUE_SLACK_S
+        return not now < self.next_step_s(state_s, deadline_s) - DUE_SLACK_S
 
     def stepped(self, now: float) -> None:
         """A step ran at `now`."""
