@@ -121,7 +121,6 @@ class Bench:
         self.modes: list[tuple[float, int]] = []  # (t, custom_mode) of every HEARTBEAT
         self.overriding: dict[int, int] | None = None
         self.heartbeat: Any = None  # the last HEARTBEAT of the autopilot
-        self.kinds: set[str] = set()  # every message type received
         self.sequence: list[str] = []  # the type of every message received, in order
         self.positions: list[tuple[float, int, int]] = []  # (t, lat, lon) of GLOBAL_POSITION_INT
         self.param_order: list[str] = []  # the names of the PARAM_VALUEs, as they came
@@ -129,9 +128,13 @@ class Bench:
 
     # -- receiving -----------------------------------------------------------------------
 
+    @property
+    def kinds(self) -> set[str]:
+        """Every message type received."""
+        return set(self.sequence)
+
     def _handle(self, msg: Any) -> None:
         kind = msg.get_type()
-        self.kinds.add(kind)
         self.sequence.append(kind)
         if kind == "SERVO_OUTPUT_RAW":
             self.t = msg.time_usec / 1e6
