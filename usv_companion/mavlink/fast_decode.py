@@ -50,10 +50,16 @@ class Layout(NamedTuple):
     template: dict[str, Any]  # the attributes its constructor sets (fields zero)
 
 
+def no_arrays(cls: Any) -> bool:
+    """Whether every field of a pymavlink message class is one number or one string (char
+    array: one `s` of its unpacker)."""
+    return all(n == 1 for n in cls.lengths) and "c" not in cls.unpacker.format
+
+
 def scalar_only(cls: Any) -> bool:
     """Whether every field of a pymavlink message class is one number (no array, no
     string)."""
-    return all(n == 1 for n in cls.lengths) and not set(cls.unpacker.format) & set("sc")
+    return no_arrays(cls) and "s" not in cls.unpacker.format
 
 
 def zero_message(cls: Any) -> Any:

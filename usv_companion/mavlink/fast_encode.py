@@ -23,7 +23,7 @@ from typing import Any
 
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
-from usv_companion.mavlink.fast_decode import crc16, zero_message
+from usv_companion.mavlink.fast_decode import crc16, no_arrays, zero_message
 
 #: The CRC as `_pack` appends it.
 CRC = struct.Struct("<H")
@@ -38,12 +38,6 @@ def field_getter(names: tuple[str, ...]) -> Callable[[Any], tuple[Any, ...]]:
     """A message's values of `names`, as a tuple (attrgetter gives one name's bare)."""
     get = operator.attrgetter(*names)
     return (lambda msg: (get(msg),)) if len(names) == 1 else get
-
-
-def no_arrays(cls: Any) -> bool:
-    """Whether every field of a pymavlink message class is one number or one string (char
-    array: one `s` of its unpacker)."""
-    return all(n == 1 for n in cls.lengths) and "c" not in cls.unpacker.format
 
 
 def packed_names(cls: Any) -> tuple[str, ...]:
