@@ -24,7 +24,6 @@ from usv_companion.control.targets import PlannedTarget, TrackingRule
 from usv_companion.control.trajectory import LineTrajectory, Trajectory, waypoint_path
 from usv_companion.model import VesselParams, VesselState
 from usv_companion.schema import ConfigError, spec
-from usv_companion.settings.service import TrackingConfig
 from usv_companion.simulation.offline import SimResult, simulate, substeps
 from usv_companion.simulation.realism import RealismConfig
 from usv_companion.simulation.reports import AIS_SPEED_STEP_MPS, TargetReports
@@ -50,14 +49,10 @@ class AisSpec:
     speed_sigma_mps: float = spec(
         0.05, doc="the table's tracking.speed_sigma_mps", unit="m/s", ge=0
     )
-    delay_s: float = spec(
-        TrackingConfig.ais_delay_s, doc="the table's tracking.ais_delay_s (the service's "
-        "default)", unit="s", ge=0,
-    )  # fmt: skip
+    delay_s: float = spec(0.2, doc="the table's tracking.ais_delay_s", unit="s", ge=0)
     delay_sigma_s: float = spec(
-        TrackingConfig.ais_delay_sigma_s, doc="the table's tracking.ais_delay_sigma_s (the "
-        "service's default)", unit="s", ge=0,
-    )  # fmt: skip
+        0.07, doc="the table's tracking.ais_delay_sigma_s", unit="s", ge=0
+    )
 
     @property
     def rule(self) -> TrackingRule:
