@@ -134,6 +134,13 @@ class TrackView(NamedTuple):
     of_interest: bool
 
 
+#: The service's default untold AIS delay and its spread, s (`tracking.ais_delay_s`,
+#: `ais_delay_sigma_s`): AP_AIS decodes at 5 Hz and the 10 Hz stream adds its own wait
+#: (measured on the firmware, 0.15-0.26 s in real time; uniform waits give 0.065 s of spread).
+AIS_DELAY_S = 0.2
+AIS_DELAY_SIGMA_S = 0.07
+
+
 @dataclass(frozen=True)
 class TrackingRule:
     """Uncertainty growth and the treatment of other traffic (see the module docstring)."""

@@ -11,6 +11,7 @@ from dataclasses import dataclass
 from datetime import datetime
 from typing import Literal
 
+from usv_companion.control.targets import AIS_DELAY_S, AIS_DELAY_SIGMA_S
 from usv_companion.mavlink.protocol import ROVER_MODES, parse_endpoint
 from usv_companion.mavlink.signing import SigningConfig
 from usv_companion.schema import ConfigError, spec
@@ -202,7 +203,7 @@ class TrackingConfig:
         ge=0,
     )
     ais_delay_s: float = spec(
-        0.2,
+        AIS_DELAY_S,
         doc="mean delay of an AIS report beyond the age its tslc tells (whole seconds from "
         "the autopilot's decode; Rover decodes at 5 Hz): reports are predicted this much older",
         unit="s",
@@ -210,7 +211,7 @@ class TrackingConfig:
         le=5,
     )
     ais_delay_sigma_s: float = spec(
-        0.07,
+        AIS_DELAY_SIGMA_S,
         doc="1-sigma spread of that delay: a target moving at v gets v * this more position "
         "sigma",
         unit="s",

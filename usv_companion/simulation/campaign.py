@@ -20,7 +20,12 @@ from usv_companion.control.backup import escape_exists
 from usv_companion.control.controller import Controller
 from usv_companion.control.gains import Gains
 from usv_companion.control.robust import SafetyConfig
-from usv_companion.control.targets import PlannedTarget, TrackingRule
+from usv_companion.control.targets import (
+    AIS_DELAY_S,
+    AIS_DELAY_SIGMA_S,
+    PlannedTarget,
+    TrackingRule,
+)
 from usv_companion.control.trajectory import LineTrajectory, Trajectory, waypoint_path
 from usv_companion.model import VesselParams, VesselState
 from usv_companion.schema import ConfigError, spec
@@ -49,9 +54,11 @@ class AisSpec:
     speed_sigma_mps: float = spec(
         0.05, doc="the table's tracking.speed_sigma_mps", unit="m/s", ge=0
     )
-    delay_s: float = spec(0.2, doc="the table's tracking.ais_delay_s", unit="s", ge=0)
+    delay_s: float = spec(
+        AIS_DELAY_S, doc="the table's tracking.ais_delay_s", unit="s", ge=0
+    )
     delay_sigma_s: float = spec(
-        0.07, doc="the table's tracking.ais_delay_sigma_s", unit="s", ge=0
+        AIS_DELAY_SIGMA_S, doc="the table's tracking.ais_delay_sigma_s", unit="s", ge=0
     )
 
     @property
