@@ -8,6 +8,7 @@ import math
 import os
 import subprocess
 import sys
+import threading
 from dataclasses import replace
 
 import numpy as np
@@ -49,6 +50,41 @@ def _cases(seed: int, n: int) -> list[tuple[object, ...]]:
     return out
 
 
+def test_checks_in_threads_at_once_make_the_decisions_made_one_by_one(
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    """The kernel's circle rows are written in place (`backup._RowBuffers`): four threads
+    checking different circles of the same count at once, switching every few bytecodes,
+    choose what the same checks choose one after another."""
+    cases = [c for c in _cases(12, 400) if len(c[4]) == 3]
+    assert len(cases) > 40
+
+    def run(chunk: list[tuple[object, ...]]) -> list[backup.Check]:
+        return [
+            backup.best(p, cfg, s, thrust, circles, backup.manoeuvres(cfg), lead, 0.1)
+            for p, cfg, s, thrust, circles, lead in chunk
+        ]
+
+    alone = run(cases)
+    chunks = [cases[k::4] for k in range(4)]
+    results: dict[int, list[backup.Check]] = {}
+    interval = sys.getswitchinterval()
+    sys.setswitchinterval(1e-6)
+    try:
+        threads = [
+            threading.Thread(target=lambda k=k: results.__setitem__(k, run(chunks[k])))
+            for k in range(4)
+        ]
+        for t in threads:
+            t.start()
+        for t in threads:
+            t.join()
+    finally:
+        sys.setswitchinterval(interval)
+    for k in range(4):
+        assert results[k] == alone[k::4]
+
+
 def test_the_compiled_search_makes_the_decisions_of_its_python_source(
     monkeypatch: pytest.MonkeyPatch,
 ) -> None:
@@ -67,6 +103,7 @@ def test_the_compiled_search_makes_the_decisions_of_its_python_source(
     # the Python path as it runs without numba: lists, not arrays
     monkeypatch.setattr(backup, "search", backup.search.py_func)
     monkeypatch.setattr(backup, "available", lambda: False)
+    monkeypatch.setattr(backup, "_last_prepared", [])
     backup._columns.cache_clear()
     try:
         python = run()

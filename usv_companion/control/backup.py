@@ -35,6 +35,7 @@ The search over manoeuvres and plants is the compiled kernel of `backup_flight`.
 from __future__ import annotations
 
 import math
+import threading
 from collections.abc import Sequence
 from dataclasses import replace
 from functools import lru_cache
@@ -292,16 +293,34 @@ def _searched(
     numbers = (*s, *thrust, *(lead or ()), *(v for tg in circles for v in tg[:5]))
     if not all(map(math.isfinite, numbers)):
         return Check(-math.inf, 0)  # nothing is checked from a state nobody knows
-    setup, near = _setup(p, cfg), _Circles.around(s, circles)
+    (flight, plants), columns = _prepared(p, cfg, family)
+    near = _Circles.around(s, circles)
     lead_of = (0.0, 0.0, 0.0) if lead is None else tuple(map(float, lead))
     start = (
         tuple(map(float, s)), (float(thrust[0]), float(thrust[1])), lead is not None,
         lead_of,
     )  # fmt: skip
-    margin, index = search(
-        setup.flight, setup.plants, _columns(family), start, tuple(near), float(spare)
-    )
+    margin, index = search(flight, plants, columns, start, tuple(near), float(spare))
     return Check(margin, int(index))
+
+
+#: The last `_prepared`: (p, cfg, family, its setup, its columns).
+_last_prepared: list[tuple[VesselParams, SafetyConfig, tuple[Manoeuvre, ...], _Setup, Columns]] = []
+
+
+def _prepared(
+    p: VesselParams, cfg: SafetyConfig, family: tuple[Manoeuvre, ...]
+) -> tuple[_Setup, Columns]:
+    """`_setup(p, cfg)` and `_columns(family)`; the last call's again while the same
+    objects come (a controller's, every step): their caches hash every field of `p`, `cfg`
+    and the family at each call, some 25 µs a step in the service's loop (issue 26)."""
+    if _last_prepared:
+        last_p, last_cfg, last_family, setup, columns = _last_prepared[0]
+        if p is last_p and cfg is last_cfg and family is last_family:
+            return setup, columns
+    setup, columns = _setup(p, cfg), _columns(family)
+    _last_prepared[:] = [(p, cfg, family, setup, columns)]
+    return setup, columns
 
 
 class _Circles(NamedTuple):
@@ -321,10 +340,37 @@ class _Circles(NamedTuple):
         ]
         rows.sort(key=lambda row: row[0])
         return _Circles(
-            np.array(rows, dtype=float).reshape(-1, 6) if available() else rows,
+            _ROW_BUFFERS.hold(rows) if available() else rows,
             float(max((math.hypot(tg.vx, tg.vy) for tg in circles), default=0.0)),
             float(min((tg.radius for tg in circles), default=math.inf)),
         )
+
+
+class _RowBuffers(threading.local):
+    """The compiled kernel's circle rows: an array per number of circles, this thread's,
+    written in place through a memoryview. Building a new array every step runs numpy's
+    array construction, and a step in the service's loop runs with cold caches, where that
+    costs some 50 µs (issue 26); a memoryview's stores are the interpreter's own code."""
+
+    def __init__(self) -> None:
+        self.by_count: dict[int, tuple[np.ndarray, memoryview]] = {}
+
+    def hold(self, rows: Sequence[tuple[float, ...]]) -> np.ndarray:
+        """`rows` in this thread's array of their count (valid until its next `hold`)."""
+        held = self.by_count.get(len(rows))
+        if held is None:
+            values = np.zeros(6 * len(rows))
+            held = self.by_count[len(rows)] = (values.reshape(-1, 6), memoryview(values))
+        array, flat = held
+        i = 0
+        for row in rows:
+            for value in row:
+                flat[i] = value
+                i += 1
+        return array
+
+
+_ROW_BUFFERS = _RowBuffers()
 
 
 def escape_exists(
