@@ -105,10 +105,12 @@ def test_the_compiled_search_makes_the_decisions_of_its_python_source(
     monkeypatch.setattr(backup, "available", lambda: False)
     monkeypatch.setattr(backup, "_last_prepared", [])
     backup._columns.cache_clear()
+    backup._setup.cache_clear()
     try:
         python = run()
     finally:
         backup._columns.cache_clear()
+        backup._setup.cache_clear()
     assert [c.index for c in compiled] == [c.index for c in python]
     for a, b in zip(compiled, python, strict=True):
         assert a.margin == b.margin or abs(a.margin - b.margin) < 1e-9
@@ -123,7 +125,7 @@ def test_after_warm_up_nothing_compiles_again() -> None:
     dispatcher = backup.search.compiled
     assert dispatcher is not None
     before = len(dispatcher.signatures)
-    assert before == 2  # one plant and five
+    assert before == 1  # one plant and five alike: rows of one array of constants
     integral = replace(SafetyConfig(), backup_step_s=1, backup_growth_mps=0, backup_speed_mps=2)
     p = replace(P, m11=189, drag_u_lin=50, thruster_time_constant_s=1)
     s = VesselState(0, 0, 0, 1, 0, 0)
@@ -176,9 +178,9 @@ def test_a_warm_cache_loads_the_kernel_and_any_source_change_misses_it(tmp_path)
                              text=True, check=True).stdout.split()  # fmt: skip
         return int(out[0]), int(out[1])
 
-    assert start() == (0, 2)  # two signatures compiled (one plant, five) and saved
+    assert start() == (0, 1)  # one signature (one plant or five) compiled and saved
     (folder,) = tmp_path.iterdir()
-    assert start() == (2, 0)  # both loaded
+    assert start() == (1, 0)  # loaded
     from usv_companion import jit, model
 
     digest = jit.source_digest(backup.search.py_func)

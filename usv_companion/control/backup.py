@@ -45,10 +45,11 @@ import numpy as np
 
 from usv_companion.control.allocation import Actuation, actuate, limits
 from usv_companion.control.backup_flight import (
+    FLIGHT_SIZE,
+    PLANT_SIZE,
     Columns,
+    Constants,
     DragGap,
-    Flight,
-    Motion,
     Rows,
     search,
     settled_speed,
@@ -170,56 +171,54 @@ def _drag_gap(p: VesselParams, plant: VesselParams, full: float) -> DragGap:
     return plant.drag_u_quad - p.drag_u_quad, plant.drag_u_lin, p.drag_u_lin, full
 
 
-class _Setup(NamedTuple):
-    """What every check with model `p` and settings `cfg` shares (`_setup`)."""
-
-    flight: Flight
-    plants: tuple[Motion, ...]
-
-
-def _floats(values: Sequence[float]) -> tuple[float, ...]:
-    return tuple(float(value) for value in values)
+def _floats(values: Sequence[float]) -> list[float]:
+    return [float(value) for value in values]
 
 
 @lru_cache(maxsize=64)
-def _setup(p: VesselParams, cfg: SafetyConfig) -> _Setup:
-    """Every number a float (a setting read as an integer would compile the kernel again)."""
+def _setup(p: VesselParams, cfg: SafetyConfig) -> Constants:
+    """The kernel's `Constants` of model `p` and settings `cfg`: every number a float (a
+    setting read as an integer would compile the kernel again); an array when the kernel
+    is compiled."""
     fly = _flying(cfg)
     dt = float(cfg.backup_step_s)
-    flight = (
-        _floats(p.coefficients), _floats(limits(p)),
-        float(p.thruster_time_constant_s), _floats(heading_law(p, fly)),
-        float(p.m11 * fly.speed_gain), dt, math.ceil(cfg.backup_horizon_s / dt),
-        float(cfg.backup_growth_mps),
-    )  # fmt: skip
-    plants = tuple(_motion(p, plant) for plant in models(p, cfg.backup_mismatch))
-    return _Setup(flight, plants)  # type: ignore[arg-type]
+    constants = [
+        *_floats(p.coefficients), *_floats(limits(p)), float(p.thruster_time_constant_s),
+        *_floats(heading_law(p, fly)), float(p.m11 * fly.speed_gain), dt,
+        float(math.ceil(cfg.backup_horizon_s / dt)), float(cfg.backup_growth_mps),
+    ]  # fmt: skip
+    if len(constants) != FLIGHT_SIZE:
+        raise ValueError(f"a flight has {FLIGHT_SIZE} constants, not {len(constants)}")
+    for plant in models(p, cfg.backup_mismatch):
+        constants += _motion(p, plant)
+    return np.array(constants) if available() else constants
 
 
-def _motion(p: VesselParams, plant: VesselParams) -> Motion:
-    """`plant` as a flight needs it, with model `p`: its input columns are its rates at
-    rest under a unit tau_x and a unit tau_psi (eq. 15 is affine in the input)."""
+def _motion(p: VesselParams, plant: VesselParams) -> list[float]:
+    """`plant`'s row of the kernel's constants, with model `p`: its input columns are its
+    rates at rest under a unit tau_x and a unit tau_psi (eq. 15 is affine in the input)."""
     per_tau_x, per_tau_psi = (
         _floats(derivative(plant, VesselState(0, 0, 0, 0, 0, 0), *unit)[3:])
         for unit in ((1.0, 0.0), (0.0, 1.0))
     )
-    return (
-        _floats(plant.coefficients), per_tau_x, per_tau_psi, plant is p,
-        _floats(_drag_gap(p, plant, _full_speed(p, plant))),
-    )  # type: ignore[return-value]  # fmt: skip
+    row = [
+        *_floats(plant.coefficients), *per_tau_x, *per_tau_psi, float(plant is p),
+        *_floats(_drag_gap(p, plant, _full_speed(p, plant))),
+    ]  # fmt: skip
+    if len(row) != PLANT_SIZE:
+        raise ValueError(f"a plant has {PLANT_SIZE} constants, not {len(row)}")
+    return row
 
 
 @lru_cache(maxsize=1)
 def warm_up() -> None:
-    """Compile the check's kernel now (`jit.py`), for one plant and for five: the first
-    call of a compiled kernel takes seconds, so a controller calls this when it is built,
-    not in its loop. Nothing to do without numba."""
+    """Compile the check's kernel now (`jit.py`; one signature, for any number of plants
+    and circles): the first call of a compiled kernel takes seconds, so a controller calls
+    this when it is built, not in its loop. Nothing to do without numba."""
     cfg = SafetyConfig()
     s = VesselState(0.0, 0.0, 0.0, 1.0, 0.0, 0.0)
     circle = [TargetState(20.0, 0.0, 0.0, 0.0, 5.0)]
-    for mismatch in (0.0, 0.1):
-        best(VesselParams(), replace(cfg, backup_mismatch=mismatch), s, (0.0, 0.0), circle,
-             manoeuvres(cfg))  # fmt: skip
+    best(VesselParams(), cfg, s, (0.0, 0.0), circle, manoeuvres(cfg))
 
 
 @lru_cache(maxsize=64)
@@ -293,24 +292,26 @@ def _searched(
     numbers = (*s, *thrust, *(lead or ()), *(v for tg in circles for v in tg[:5]))
     if not all(map(math.isfinite, numbers)):
         return Check(-math.inf, 0)  # nothing is checked from a state nobody knows
-    (flight, plants), columns = _prepared(p, cfg, family)
+    constants, columns = _prepared(p, cfg, family)
     near = _Circles.around(s, circles)
     lead_of = (0.0, 0.0, 0.0) if lead is None else tuple(map(float, lead))
     start = (
         tuple(map(float, s)), (float(thrust[0]), float(thrust[1])), lead is not None,
         lead_of,
     )  # fmt: skip
-    margin, index = search(flight, plants, columns, start, tuple(near), float(spare))
+    margin, index = search(constants, columns, start, tuple(near), float(spare))
     return Check(margin, int(index))
 
 
-#: The last `_prepared`: (p, cfg, family, its setup, its columns).
-_last_prepared: list[tuple[VesselParams, SafetyConfig, tuple[Manoeuvre, ...], _Setup, Columns]] = []
+#: The last `_prepared`: (p, cfg, family, their constants, their columns).
+_last_prepared: list[
+    tuple[VesselParams, SafetyConfig, tuple[Manoeuvre, ...], Constants, Columns]
+] = []
 
 
 def _prepared(
     p: VesselParams, cfg: SafetyConfig, family: tuple[Manoeuvre, ...]
-) -> tuple[_Setup, Columns]:
+) -> tuple[Constants, Columns]:
     """`_setup(p, cfg)` and `_columns(family)`; the last call's again while the same
     objects come (a controller's, every step): their caches hash every field of `p`, `cfg`
     and the family at each call, some 25 µs a step in the service's loop (issue 26)."""

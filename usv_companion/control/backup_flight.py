@@ -18,8 +18,8 @@ import math
 
 import numpy as np
 
-from usv_companion.control.allocation import Limits, actuated
-from usv_companion.control.robust import HeadingLaw, heading_command
+from usv_companion.control.allocation import actuated
+from usv_companion.control.robust import heading_command
 from usv_companion.jit import jitable, kernel
 from usv_companion.model import rates, wrap_angle
 
@@ -50,19 +50,20 @@ _ROUNDING = 1e-6
 DragGap = tuple[float, float, float, float]
 
 
-#: A vessel's `model.Coefficients` as a plain tuple, in their order: every argument of the
-#: kernel is a plain tuple, whose types numba reads in C (a named tuple's, in Python, cost
-#: more than the search itself at every call).
-Constants = tuple[float, ...]
-#: A flight's model and settings (`_Setup`): the model's coefficients, actuator limits,
-#: thruster time constant, heading-stage constants, m11 x the speed gain (`settled_speed`),
-#: Euler step, steps and growth.
-Flight = tuple[Constants, Limits, float, HeadingLaw, float, float, int, float]
-#: A plant as a flight needs it (`_motion`): coefficients, input columns, whether it is
-#: the model, and its `_drag_gap`.
-Motion = tuple[
-    Constants, tuple[float, float, float], tuple[float, float, float], bool, DragGap
-]
+#: The numbers every flight of one check shares (`backup._setup`), in one flat sequence (an
+#: array when the kernel is compiled, a list when it runs as Python): numba unboxes an
+#: array at once, where the nested tuples of the same 161 numbers cost it some 20 µs a call
+#: with cold caches (issue 26). First the flight's: the model's coefficients
+#: (`model.Coefficients`, in their order), the actuator limits (`allocation.limits`), the
+#: thruster time constant, the heading stage's constants (`robust.heading_law`), m11 x the
+#: speed gain (`settled_speed`), the Euler step, the number of steps and the growth; then a
+#: row of `PLANT_SIZE` per plant: its coefficients, its rates at rest under a unit tau_x and
+#: under a unit tau_psi, 1.0 if it is the model itself (else 0.0), and its `_drag_gap`.
+Constants = list[float] | np.ndarray
+_MODEL, _LIMITS, _LAG, _LAW, _MK, _DT, _STEPS, _GROWTH = 0, 15, 19, 20, 27, 28, 29, 30
+FLIGHT_SIZE = 31
+_COEFFICIENTS, _PER_TAU_X, _PER_TAU_PSI, _NOMINAL, _DRAG_GAP = 0, 15, 18, 21, 22
+PLANT_SIZE = 26
 
 
 #: Circle rows (`_Circles.rows`): gap now, x, y, vx, vy, radius.
@@ -88,7 +89,7 @@ def closest_approach(px: float, py: float, vx: float, vy: float) -> float:
 
 
 @jitable
-def settled_speed(mk: float, gap: DragGap, speed: float) -> float:
+def settled_speed(mk: float, gap: DragGap | Constants, speed: float) -> float:
     """`held_speed` with mk = m11 x gain and the plant's `_drag_gap`."""
     quad, plant_lin, model_lin, full = gap
     lin = mk + plant_lin - model_lin
@@ -102,8 +103,7 @@ def settled_speed(mk: float, gap: DragGap, speed: float) -> float:
 
 @kernel
 def search(
-    flight: Flight,
-    plants: tuple[Motion, ...],
+    constants: Constants,
     family: Columns,
     start: Start,
     near: Near,
@@ -121,14 +121,16 @@ def search(
         keys[i] = -2.0 if brakes[i] else -math.cos(axes[i] - psi)
     order = np.argsort(keys, kind="mergesort")
     top_margin, top_index = -math.inf, order[0]
+    plants = (len(constants) - FLIGHT_SIZE) // PLANT_SIZE
     for i in order:
         margin = -math.inf
         if brakes[i] or abs(wrap_angle(axes[i] - psi)) <= _MAX_TURN:
             margin = math.inf
-            for plant in plants:
+            for j in range(plants):
+                at = FLIGHT_SIZE + j * PLANT_SIZE
                 margin = min(
                     margin,
-                    _flight(flight, plant, brakes[i], courses[i], speeds[i], axes[i], start, near),
+                    _flight(constants, at, brakes[i], courses[i], speeds[i], axes[i], start, near),
                 )
                 if margin < 0.0:
                     break
@@ -141,8 +143,8 @@ def search(
 
 @jitable
 def _flight(
-    flight: Flight,
-    motion: Motion,
+    constants: Constants,
+    at: int,
     brake: bool,
     course: float,
     speed: float,
@@ -150,9 +152,9 @@ def _flight(
     start: Start,
     near: Near,
 ) -> float:
-    """`check` on one plant (`motion`): the commands from the model of `flight` (the
-    heading stage holding `axis`, or the present heading for a `brake`, at signed bow
-    speed `speed`: `course` bow or stern first), the motion from the plant, from `start`
+    """`check` on the plant whose row starts at `at` in `constants`: the commands from the
+    model (the heading stage holding `axis`, or the present heading for a `brake`, at
+    signed bow speed `speed`: `course` bow or stern first), the motion from the plant, from `start`
     (the state, the thrust the thrusters make now, and a lead (tau_x, tau_psi, t) held
     first if there is one) against the circles of `near`. Settled, the plant holds
     `settled_speed`'s speed.
@@ -169,8 +171,14 @@ def _flight(
     less than the margin so far, neither is this circle's gap nor any farther one's, and
     the step stops looking (the same margin, to the bit, at a cost in the circles near).
     """
-    model, lim, lag, law, mk, dt, steps, growth = flight
-    plant, (gxu, gxv, gxr), (gpu, gpv, gpr), nominal, drag_gap = motion
+    model, lim, law = constants[_MODEL:_LIMITS], constants[_LIMITS:_LAG], constants[_LAW:_MK]
+    lag, mk, dt = constants[_LAG], constants[_MK], constants[_DT]
+    steps, growth = int(constants[_STEPS]), constants[_GROWTH]
+    plant = constants[at + _COEFFICIENTS : at + _PER_TAU_X]
+    gxu, gxv, gxr = constants[at + _PER_TAU_X : at + _PER_TAU_PSI]
+    gpu, gpv, gpr = constants[at + _PER_TAU_PSI : at + _NOMINAL]
+    nominal = constants[at + _NOMINAL] != 0.0
+    drag_gap = constants[at + _DRAG_GAP : at + PLANT_SIZE]
     (x, y, psi, u, v, r), (zx, zp), has_lead, lead = start
     rows, fastest, least_radius = near
     held = settled_speed(mk, drag_gap, speed)
