@@ -50,7 +50,7 @@ from usv_companion.control.backup_flight import (
     Columns,
     Constants,
     DragGap,
-    Rows,
+    Near,
     search,
     settled_speed,
 )
@@ -289,18 +289,38 @@ def _searched(
     takes (the same types at every call: a compiled kernel is not compiled again)."""
     if not family:
         raise ValueError("no manoeuvre to check")
-    numbers = (*s, *thrust, *(lead or ()), *(v for tg in circles for v in tg[:5]))
-    if not all(map(math.isfinite, numbers)):
-        return Check(-math.inf, 0)  # nothing is checked from a state nobody knows
-    constants, columns = _prepared(p, cfg, family)
-    near = _Circles.around(s, circles)
     lead_of = (0.0, 0.0, 0.0) if lead is None else tuple(map(float, lead))
     start = (
         tuple(map(float, s)), (float(thrust[0]), float(thrust[1])), lead is not None,
         lead_of,
     )  # fmt: skip
-    margin, index = search(constants, columns, start, tuple(near), float(spare))
+    near = _near(s, circles)
+    if near is None or not all(map(math.isfinite, (*start[0], *start[1], *lead_of))):
+        return Check(-math.inf, 0)  # nothing is checked from a state nobody knows
+    constants, columns = _prepared(p, cfg, family)
+    margin, index = search(constants, columns, start, near, float(spare))
     return Check(margin, int(index))
+
+
+def _gap(row: tuple[float, ...]) -> float:
+    return row[0]
+
+
+def _near(s: VesselState, circles: Sequence[TargetState]) -> Near | None:
+    """The circles of a check with what prunes them: rows (gap now, x, y, vx, vy, radius)
+    nearest first (an array when the kernel is compiled), the fastest target's speed (m/s)
+    and the least radius (m); None if a circle's position, velocity or radius is not
+    finite. One pass over the circles: this runs at every step."""
+    rows = []
+    fastest, least = 0.0, math.inf
+    for tg in circles:
+        tx, ty, tvx, tvy, radius = tg[:5]
+        if not all(map(math.isfinite, (tx, ty, tvx, tvy, radius))):
+            return None
+        rows.append((math.hypot(s.x - tx, s.y - ty) - radius, tx, ty, tvx, tvy, radius))
+        fastest, least = max(fastest, math.hypot(tvx, tvy)), min(least, radius)
+    rows.sort(key=_gap)
+    return _ROW_BUFFERS.hold(rows) if available() else rows, fastest, float(least)
 
 
 #: The last `_prepared`: (p, cfg, family, their constants, their columns).
@@ -322,29 +342,6 @@ def _prepared(
     setup, columns = _setup(p, cfg), _columns(family)
     _last_prepared[:] = [(p, cfg, family, setup, columns)]
     return setup, columns
-
-
-class _Circles(NamedTuple):
-    """The circles of a check with what prunes them: rows (gap now, x, y, vx, vy, radius)
-    nearest first (an array when the kernel is compiled), the fastest target's speed (m/s)
-    and the least radius (m)."""
-
-    rows: Rows
-    fastest: float
-    least_radius: float
-
-    @staticmethod
-    def around(s: VesselState, circles: Sequence[TargetState]) -> _Circles:
-        rows = [
-            (math.hypot(s.x - tg.x, s.y - tg.y) - tg.radius, tg.x, tg.y, tg.vx, tg.vy, tg.radius)
-            for tg in circles
-        ]
-        rows.sort(key=lambda row: row[0])
-        return _Circles(
-            _ROW_BUFFERS.hold(rows) if available() else rows,
-            float(max((math.hypot(tg.vx, tg.vy) for tg in circles), default=0.0)),
-            float(min((tg.radius for tg in circles), default=math.inf)),
-        )
 
 
 class _RowBuffers(threading.local):

@@ -66,7 +66,7 @@ _COEFFICIENTS, _PER_TAU_X, _PER_TAU_PSI, _NOMINAL, _DRAG_GAP = 0, 15, 18, 21, 22
 PLANT_SIZE = 26
 
 
-#: Circle rows (`_Circles.rows`): gap now, x, y, vx, vy, radius.
+#: Circle rows (`backup._near`): gap now, x, y, vx, vy, radius.
 Rows = list[tuple[float, float, float, float, float, float]] | np.ndarray
 #: Where a flight starts: the state, the thrust (tau_x, tau_psi) the thrusters make,
 #: whether a lead is held first, and the lead (tau_x, tau_psi, t).
@@ -74,7 +74,7 @@ Start = tuple[
     tuple[float, float, float, float, float, float], tuple[float, float], bool,
     tuple[float, float, float],
 ]  # fmt: skip
-#: The circles as a flight takes them (`_Circles`): rows, fastest speed, least radius.
+#: The circles as a flight takes them (`backup._near`): rows, fastest speed, least radius.
 Near = tuple[Rows, float, float]
 
 
@@ -261,7 +261,7 @@ def _terminal(
 ) -> float:
     """The least margin from time t on, the boat holding the manoeuvre's velocity (surge
     speed `held` along the bow on `axis`: |held| along `course`, NED) against each
-    target's constant velocity (the circles `rows` of `backup._Circles`): the closest approach
+    target's constant velocity (the circles `rows` of `backup._near`): the closest approach
     less the circle, the growth to t, and `_SETTLE_TIME_S` x the residual (the most the
     remaining transient can move the boat, at the model's slowest velocity time
     constant). Continuous in the state, so a margin does not jump where a manoeuvre is
