@@ -53,7 +53,7 @@ def _cases(seed: int, n: int) -> list[tuple[object, ...]]:
 def test_checks_in_threads_at_once_make_the_decisions_made_one_by_one(
     monkeypatch: pytest.MonkeyPatch,
 ) -> None:
-    """The kernel's circle rows are written in place (`backup._RowBuffers`): four threads
+    """The kernel's circle rows are written in place (`backup._RowArrays`): four threads
     checking different circles of the same count at once, switching every few bytecodes,
     choose what the same checks choose one after another."""
     cases = [c for c in _cases(12, 400) if len(c[4]) == 3]

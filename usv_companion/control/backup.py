@@ -35,7 +35,6 @@ The search over manoeuvres and plants is the compiled kernel of `backup_flight`.
 from __future__ import annotations
 
 import math
-import threading
 from collections.abc import Sequence
 from dataclasses import replace
 from functools import lru_cache
@@ -298,7 +297,15 @@ def _searched(
     if near is None or not all(map(math.isfinite, (*start[0], *start[1], *lead_of))):
         return Check(-math.inf, 0)  # nothing is checked from a state nobody knows
     constants, columns = _prepared(p, cfg, family)
-    margin, index = search(constants, columns, start, near, float(spare))
+    if not available():
+        margin, index = search(constants, columns, start, near, float(spare))
+        return Check(margin, int(index))
+    rows, fastest, least = near
+    held = _ROW_ARRAYS.take(rows)
+    try:
+        margin, index = search(constants, columns, start, (held[0], fastest, least), float(spare))
+    finally:
+        _ROW_ARRAYS.give(held)
     return Check(margin, int(index))
 
 
@@ -308,9 +315,9 @@ def _gap(row: tuple[float, ...]) -> float:
 
 def _near(s: VesselState, circles: Sequence[TargetState]) -> Near | None:
     """The circles of a check with what prunes them: rows (gap now, x, y, vx, vy, radius)
-    nearest first (an array when the kernel is compiled), the fastest target's speed (m/s)
-    and the least radius (m); None if a circle's position, velocity or radius is not
-    finite. One pass over the circles: this runs at every step."""
+    nearest first, the fastest target's speed (m/s) and the least radius (m); None if a
+    circle's position, velocity or radius is not finite. One pass over the circles: this
+    runs at every step."""
     rows = []
     fastest, least = 0.0, math.inf
     for tg in circles:
@@ -320,7 +327,7 @@ def _near(s: VesselState, circles: Sequence[TargetState]) -> Near | None:
         rows.append((math.hypot(s.x - tx, s.y - ty) - radius, tx, ty, tvx, tvy, radius))
         fastest, least = max(fastest, math.hypot(tvx, tvy)), min(least, radius)
     rows.sort(key=_gap)
-    return _ROW_BUFFERS.hold(rows) if available() else rows, fastest, float(least)
+    return rows, fastest, float(least)
 
 
 #: The last `_prepared`: (p, cfg, family, their constants, their columns).
@@ -344,31 +351,37 @@ def _prepared(
     return setup, columns
 
 
-class _RowBuffers(threading.local):
-    """The compiled kernel's circle rows: an array per number of circles, this thread's,
-    written in place through a memoryview. Building a new array every step runs numpy's
-    array construction, and a step in the service's loop runs with cold caches, where that
-    costs some 50 µs (issue 26); a memoryview's stores are the interpreter's own code."""
+class _RowArrays:
+    """The compiled kernel's circle rows, in arrays kept for reuse and written in place
+    through a memoryview. Building a new array every step runs numpy's array construction,
+    and a step in the service's loop runs with cold caches, where that costs some 50 µs
+    (issue 26); a memoryview's stores are the interpreter's own code. A check takes an
+    array of its count and gives it back when done, so checks running at once (threads)
+    never share one."""
 
     def __init__(self) -> None:
-        self.by_count: dict[int, tuple[np.ndarray, memoryview]] = {}
+        self._free: dict[int, list[tuple[np.ndarray, memoryview]]] = {}
 
-    def hold(self, rows: Sequence[tuple[float, ...]]) -> np.ndarray:
-        """`rows` in this thread's array of their count (valid until its next `hold`)."""
-        held = self.by_count.get(len(rows))
-        if held is None:
+    def take(self, rows: Sequence[tuple[float, ...]]) -> tuple[np.ndarray, memoryview]:
+        """An array (and its memoryview) of `len(rows)` rows, holding `rows`."""
+        try:
+            held = self._free.setdefault(len(rows), []).pop()
+        except IndexError:
             values = np.zeros(6 * len(rows))
-            held = self.by_count[len(rows)] = (values.reshape(-1, 6), memoryview(values))
-        array, flat = held
-        i = 0
+            held = (values.reshape(-1, 6), memoryview(values))
+        flat, i = held[1], 0
         for row in rows:
             for value in row:
                 flat[i] = value
                 i += 1
-        return array
+        return held
+
+    def give(self, held: tuple[np.ndarray, memoryview]) -> None:
+        """Back for the next check of its count."""
+        self._free[len(held[0])].append(held)
 
 
-_ROW_BUFFERS = _RowBuffers()
+_ROW_ARRAYS = _RowArrays()
 
 
 def escape_exists(
