@@ -9,6 +9,7 @@ import json
 from collections.abc import Callable
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 from usv_companion import benchmarks, jit
@@ -154,3 +155,30 @@ def test_profile_parts_split_the_event_loops_cpu_without_counting_twice() -> Non
     assert parts["the event loop"] == pytest.approx(0.1)
     shares = [q["share"] for q in p["parts"] if "of which" not in q["part"]]
     assert sum(shares) == pytest.approx(1.0)
+
+
+def test_pooled_runs_take_percentiles_over_every_sample_and_cpu_over_all_their_time() -> None:
+    from usv_companion.benchmarks.service_loop import pooled
+
+    def run(latency: list[float], controller: list[float], seconds: float, cpu_s: float) -> dict:
+        without = [a - b for a, b in zip(latency, controller, strict=False)]
+        samples = {"latency": latency, "processing": latency, "controller": controller,
+                   "without_controller": without}  # fmt: skip
+        return {
+            "measured": True, "event_loop": "asyncio", "seconds": seconds, "cpu_s": cpu_s,
+            "samples_ms": samples, "latency_ms": {"p50": float(np.median(latency))},
+            "latency_without_controller_ms": {}, "controller_ms": {},
+            "cpu_percent": 100 * cpu_s / seconds, "controller_cpu_percent": 0.0,
+        }  # fmt: skip
+
+    a = run([0.4] * 30, [0.1] * 30, 10.0, 0.3)  # 3 % of a core
+    b = run([0.6] * 10, [0.3] * 10, 5.0, 0.3)  # 6 %
+    p = pooled([a, b])
+    assert p["measured"] and p["runs"] == 2 and p["setpoints"] == 40
+    assert p["latency_ms"]["p50"] == 0.4  # 30 of the 40 samples, not the mean of two runs' 0.5
+    assert p["latency_without_controller_ms"]["p50"] == 0.3
+    assert p["cpu_percent"] == 4.0  # 0.6 s of CPU over 15 s
+    assert p["controller_cpu_percent"] == round(100 * (30 * 0.1 + 10 * 0.3) / 1e3 / 15, 2)
+    assert [r["latency_ms"]["p50"] for r in p["each_run"]] == [0.4, 0.6]
+    broken = {"measured": False, "note": "not measured (the service did not engage)"}
+    assert pooled([a, broken]) == {"measured": False, "note": broken["note"]}

@@ -5,8 +5,9 @@
    saturation, and the compute ratio MPC-CBF / rCBF.
 2. `steps`: one controller step against the number of targets (1, 3, 10, 20, 100).
 3. `simulator`: offline simulation speed (simulated seconds per wall second).
-4. `service_loop`: the service's state → setpoint latency and CPU over loopback against
-   the SITL; `service_profile`: where that CPU goes (cProfile of a second run).
+4. `service_loops`: the service's state → setpoint latency and CPU over loopback against
+   the SITL, three runs each in a new process, pooled; `service_profile`: where that CPU
+   goes (cProfile of another run).
 5. `campaign`: campaign throughput (scenarios per minute).
 6. `pi`: the step and the service loop on an emulated Raspberry Pi 4 core (not in quick runs).
 7. `startup`: a new process importing the service and warming the check up, cache cold and warm;
@@ -32,7 +33,7 @@ from usv_companion.benchmarks.machine import machine
 from usv_companion.benchmarks.missions import CONFIG_DIR
 from usv_companion.benchmarks.pi import pi_figures
 from usv_companion.benchmarks.report import TARGETS, document, report
-from usv_companion.benchmarks.service_loop import service_loop, service_profile
+from usv_companion.benchmarks.service_loop import service_loops, service_profile
 from usv_companion.benchmarks.simulator import offline_speed
 from usv_companion.benchmarks.startup import ready, startup
 from usv_companion.benchmarks.steps import step_scaling
@@ -61,7 +62,7 @@ def run(
     say("offline simulation speed")
     results["offline_speed"] = offline_speed(config_dir, 1 if quick else 3)
     say("service loop against the SITL")
-    results["service_loop"] = service_loop(config_dir, 2.0 if quick else 10.0)
+    results["service_loop"] = service_loops(config_dir, 2.0 if quick else 10.0, 1 if quick else 3)
     say("service loop profile")
     results["service_profile"] = service_profile(config_dir, 2.0 if quick else 10.0)
     say("campaign throughput")

@@ -24,6 +24,7 @@ TARGETS = {
     "loop_latency_p99_ms": 2.0,
     "loop_latency_p50_ms": 0.5,
     "service_cpu_percent_max": 3.0,
+    "service_cpu_with_controller_percent_max": 4.5,
     "campaign_2_workers_per_min": 300.0,
     "warm_start_s": 3.0,
 }
@@ -242,16 +243,29 @@ def _service_lines(s: dict[str, Any]) -> list[str]:
         ok = fig["p50"] <= p50 and fig["p99"] <= p99
         return f"p50 ≤ {p50:g}, p99 ≤ {p99:g}: {_verdict(ok)}"
 
-    def verdict_cpu(v: float) -> str:
-        return f"≤ {TARGETS['service_cpu_percent_max']:g}: " + _verdict(
-            v <= TARGETS["service_cpu_percent_max"]
-        )
+    def verdict_cpu(v: float, limit: str = "service_cpu_percent_max") -> str:
+        return f"≤ {TARGETS[limit]:g}: " + _verdict(v <= TARGETS[limit])
 
+    runs = s.get("each_run", [])
+    pooled = (
+        [
+            f"Pooled over {len(runs)} runs, each the service in a new process (as "
+            "`usv-companion run` is) against a new SITL; each run's state → setpoint p50 "
+            + ", ".join(f"{r['latency_ms']['p50']:.3f}" for r in runs)
+            + " ms, service CPU without the controller "
+            + ", ".join(f"{r['cpu_percent'] - r['controller_cpu_percent']:.2f}" for r in runs)
+            + " %.",
+            "",
+        ]
+        if runs
+        else []
+    )
     return [
         f"Case B, rCBF (robust), {s['setpoints']} setpoints in {s['seconds']:g} s "
         f"({s['rate_hz']:g} Hz: the step follows the SITL's state stream), engaged, on "
         f"{s.get('event_loop', 'asyncio')}'s event loop.",
         "",
+        *pooled,
         "| figure | p50 | p99 | target |",
         "|---|---|---|---|",
         f"| state arrival → setpoint sent, ms | {lat['p50']:.3f} | {lat['p99']:.3f} "
@@ -262,7 +276,8 @@ def _service_lines(s: dict[str, Any]) -> list[str]:
         f"| {ctrl['p99']:.3f} | |",
         f"| session call → setpoint sent, ms | {s['processing_ms']['p50']:.3f} "
         f"| {s['processing_ms']['p99']:.3f} | |",
-        f"| CPU, % of one core | {cpu:.2f} | | |",
+        f"| CPU, % of one core | {cpu:.2f} | | "
+        f"{verdict_cpu(cpu, 'service_cpu_with_controller_percent_max')} |",
         f"| of which the controller's step | {s['controller_cpu_percent']:.2f} | | |",
         f"| service CPU without the controller | {service_cpu:.2f} | | "
         f"{verdict_cpu(service_cpu)} |",

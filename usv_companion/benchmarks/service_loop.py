@@ -21,8 +21,10 @@ from __future__ import annotations
 
 import asyncio
 import cProfile
+import json
 import pstats
 import subprocess
+import sys
 import time
 from collections.abc import Callable
 from pathlib import Path
@@ -120,10 +122,13 @@ def service_loop(
     seconds: float = 10.0,
     on_sitl: Callable[[subprocess.Popen], None] | None = None,
     profiler: cProfile.Profile | None = None,
+    keep_samples: bool = False,
 ) -> dict[str, Any]:
     """Latency, processing (ms, p50 / p99) and CPU of the service over `seconds` engaged;
     `measured` is False, with a note, where the run could not be made. `on_sitl` is called
-    with the SITL's process once it runs; `profiler` is enabled while engaged."""
+    with the SITL's process once it runs; `profiler` is enabled while engaged;
+    `keep_samples` adds every sample (`samples_ms`) and the CPU time (`cpu_s`), for
+    `pooled`."""
     path = config_dir / "case_b.yaml"
     m = mission_variant(path, {})
     assert m is not None
@@ -177,27 +182,102 @@ def service_loop(
         for proc in procs:
             stop_sitl(proc)
     lat_ms, proc_ms = np.array(timer.latency_ns) / 1e6, np.array(timer.processing_ns) / 1e6
-    n = len(timer.controller_ns)
     ctrl_ms = np.array(timer.controller_ns) / 1e6
     engaged = not left
+    samples = {
+        "latency": lat_ms.tolist(),
+        "processing": proc_ms.tolist(),
+        "controller": ctrl_ms.tolist(),
+        "without_controller": (lat_ms[: len(ctrl_ms)] - ctrl_ms).tolist(),
+    }
     return {
         "measured": bool(engaged and len(lat_ms)),
         "engaged": engaged,
         "event_loop": event_loop.name(),
-        "seconds": round(wall, 2),
-        "setpoints": len(lat_ms),
-        "rate_hz": round(len(lat_ms) / wall, 1),
-        "latency_ms": {"p50": _pct(lat_ms, 50), "p99": _pct(lat_ms, 99)},
-        "processing_ms": {"p50": _pct(proc_ms, 50), "p99": _pct(proc_ms, 99)},
-        "controller_ms": {"p50": _pct(ctrl_ms, 50), "p99": _pct(ctrl_ms, 99)},
-        "latency_without_controller_ms": {
-            "p50": _pct(lat_ms[:n] - ctrl_ms, 50),
-            "p99": _pct(lat_ms[:n] - ctrl_ms, 99),
-        },
-        "cpu_percent": round(100.0 * cpu / wall, 2),
-        "controller_cpu_percent": round(100.0 * float(ctrl_ms.sum()) / 1e3 / wall, 2),
+        **_figures(samples, wall, cpu),
+        **({"samples_ms": samples, "cpu_s": cpu} if keep_samples else {}),
         "note": "" if engaged else f"not measured (the service stopped driving: {left})",
     }
+
+
+def _figures(samples: dict[str, list[float]], wall: float, cpu: float) -> dict[str, Any]:
+    """The loop's figures from its samples (ms, as `service_loop` keeps them), the wall
+    time engaged and the CPU time over it (s)."""
+    arrays = {k: np.asarray(v, dtype=float) for k, v in samples.items()}
+    lat, ctrl = arrays["latency"], arrays["controller"]
+    return {
+        "seconds": round(wall, 2),
+        "setpoints": len(lat),
+        "rate_hz": round(len(lat) / wall, 1),
+        "latency_ms": {"p50": _pct(lat, 50), "p99": _pct(lat, 99)},
+        "processing_ms": {"p50": _pct(arrays["processing"], 50),
+                          "p99": _pct(arrays["processing"], 99)},
+        "controller_ms": {"p50": _pct(ctrl, 50), "p99": _pct(ctrl, 99)},
+        "latency_without_controller_ms": {
+            "p50": _pct(arrays["without_controller"], 50),
+            "p99": _pct(arrays["without_controller"], 99),
+        },
+        "cpu_percent": round(100.0 * cpu / wall, 2),
+        "controller_cpu_percent": round(100.0 * float(ctrl.sum()) / 1e3 / wall, 2),
+    }  # fmt: skip
+
+
+#: A run's own figures that `pooled` keeps beside the pooled ones.
+_EACH_RUN = (
+    "latency_ms", "latency_without_controller_ms", "controller_ms", "cpu_percent",
+    "controller_cpu_percent",
+)  # fmt: skip
+
+
+def pooled(runs: list[dict[str, Any]]) -> dict[str, Any]:
+    """Runs of `service_loop` (with their samples) as one: the percentiles of all their
+    samples together, the CPU over all their engaged time, and each run's own figures."""
+    failed = [r for r in runs if not r["measured"]]
+    if failed or not runs:
+        return {"measured": False, "note": failed[0]["note"] if failed else "not measured"}
+    samples = {k: [v for r in runs for v in r["samples_ms"][k]] for k in runs[0]["samples_ms"]}
+    wall, cpu = sum(r["seconds"] for r in runs), sum(r["cpu_s"] for r in runs)
+    return {
+        "measured": True,
+        "engaged": True,
+        "event_loop": runs[0]["event_loop"],
+        "runs": len(runs),
+        **_figures(samples, wall, cpu),
+        "each_run": [{k: r[k] for k in _EACH_RUN} for r in runs],
+        "note": "",
+    }
+
+
+#: One `service_loop` in a process of its own, its figures and samples as JSON on stdout.
+_ONE_RUN = (
+    "import json, sys; from pathlib import Path; "
+    "from usv_companion.benchmarks.service_loop import service_loop; "
+    "print(json.dumps(service_loop(Path(sys.argv[1]), float(sys.argv[2]), keep_samples=True)))"
+)
+
+
+def service_loops(
+    config_dir: Path = CONFIG_DIR, seconds: float = 10.0, runs: int = 3
+) -> dict[str, Any]:
+    """`runs` service loops, each in a new process, as `usv-companion run` is (only the
+    service's modules loaded, a heap of its own), `pooled`. One run's figures move by
+    a tenth from run to run on this machine: pooled, a figure is the loop's, not the
+    run's."""
+    results = []
+    for _ in range(runs):
+        try:
+            done = subprocess.run(
+                [sys.executable, "-c", _ONE_RUN, str(config_dir), str(seconds)],
+                capture_output=True, text=True, timeout=120 + 2 * seconds, check=False,
+            )  # fmt: skip
+        except subprocess.TimeoutExpired:
+            return {"measured": False, "note": "not measured (a run did not finish in time)"}
+        lines = done.stdout.strip().splitlines()
+        if done.returncode != 0 or not lines:
+            why = (done.stderr.strip().splitlines() or ["no output"])[-1]
+            return {"measured": False, "note": f"not measured ({why})"}
+        results.append(json.loads(lines[-1]))
+    return pooled(results)
 
 
 def service_profile(config_dir: Path = CONFIG_DIR, seconds: float = 10.0) -> dict[str, Any]:
