@@ -360,7 +360,16 @@ offline simulator, divided by the simulated time; the min distance is checked at
   2), so most of it is each wake-up's cold caches; a datagram's decode 60 µs, the
   freshness check before the step 19 µs, the work after it 41 µs, the encode 35 µs. The
   setpoint now goes out before its CSV row and its tlog record are made (the same
-  content). The event loop is uvloop's where the `uvloop`
+  content). Session 15 (the same timing, in the loop) found the backup check's Python to
+  cost more cold than its kernel: 160 µs p50 a step, of which building the circles' array
+  with numpy 52 µs, hashing every field of the settings for two caches 26 µs, and numba
+  unboxing the kernel's 161 shared numbers from nested tuples some 20 µs. Now the rows are
+  written in place into arrays kept for reuse, the last call's settings are recognised by
+  identity, and the shared numbers are one flat array (`backup_flight.Constants`): the
+  check 160 -> 80 µs, the controller's step 0.33 -> 0.24 ms p50 in the loop, the same
+  decisions to the bit. The loop's figures are now three runs, each the service in a new
+  process, pooled: one run's p50 moves by a tenth from run to run here. The event loop is
+  uvloop's where the `uvloop`
   extra is installed (`service/event_loop.py`; the bench says which ran): a wake-up by a
   datagram costs the service about half the CPU on it, the latency no less (an earlier
   measurement, alternated in one process, had found no gain; each in a process of its own,
