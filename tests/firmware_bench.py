@@ -124,6 +124,7 @@ class Bench:
         self.sequence: list[str] = []  # the type of every message received, in order
         self.positions: list[tuple[float, int, int]] = []  # (t, lat, lon) of GLOBAL_POSITION_INT
         self.param_order: list[str] = []  # the names of the PARAM_VALUEs, as they came
+        self.intervals: dict[int, int] = {}  # message id -> interval_us of MESSAGE_INTERVALs
         self._last_override = -1.0
 
     # -- receiving -----------------------------------------------------------------------
@@ -156,6 +157,8 @@ class Bench:
             self.rc = msg
         elif kind == "GLOBAL_POSITION_INT":
             self.positions.append((self.t, msg.lat, msg.lon))
+        elif kind == "MESSAGE_INTERVAL":
+            self.intervals[msg.message_id] = msg.interval_us
 
     def pump(self, until: Callable[[], bool], sim_s: float, wall_s: float = 40.0) -> bool:
         """Receive (and override) until `until()` holds, at most `sim_s` simulated seconds
@@ -223,6 +226,14 @@ class Bench:
         got = self.pump(lambda: any(a[1] == cmd for a in self.acks[n:]), 3.0, 10.0)
         assert got, f"no COMMAND_ACK for {cmd}"
         return next(a[2] for a in self.acks[n:] if a[1] == cmd)
+
+    def message_interval(self, msg_id: int) -> int:
+        """MAV_CMD_GET_MESSAGE_INTERVAL: the MESSAGE_INTERVAL's interval_us (accepted)."""
+        self.intervals.pop(msg_id, None)
+        result = self.command(mavlink.MAV_CMD_GET_MESSAGE_INTERVAL, msg_id)
+        assert result == mavlink.MAV_RESULT_ACCEPTED, (msg_id, result)
+        assert self.pump(lambda: msg_id in self.intervals, 3.0, 10.0), f"no interval of {msg_id}"
+        return self.intervals[msg_id]
 
     def set_param(self, name: str, value: float) -> tuple[float, int]:
         """PARAM_SET; the PARAM_VALUE echoed (value, type)."""

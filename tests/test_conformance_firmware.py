@@ -71,6 +71,7 @@ class Side(Protocol):
     def send_override(self, channels: Mapping[int, int], sysid: int = GCS_SYSID) -> None: ...
     def send_heartbeat(self) -> None: ...
     def command(self, cmd: int, *params: float) -> int: ...
+    def message_interval(self, msg_id: int) -> int: ...
     def set_param(self, name: str, value: float) -> tuple[float, int]: ...
     def read_param(self, name: str) -> tuple[float, int] | None: ...
     def run_for(self, sim_s: float) -> None: ...
@@ -122,6 +123,15 @@ class BuiltIn:
         p = [*params, *[0.0] * (7 - len(params))]
         replies = self._send(mavlink.MAVLink_command_long_message(1, 1, cmd, 0, *p))
         return next(r.result for r in replies if r.get_type() == "COMMAND_ACK")
+
+    def message_interval(self, msg_id: int) -> int:
+        msg = mavlink.MAVLink_command_long_message(
+            1, 1, mavlink.MAV_CMD_GET_MESSAGE_INTERVAL, 0, msg_id, 0, 0, 0, 0, 0, 0
+        )
+        replies = self._send(msg)
+        (ack,) = (r for r in replies if r.get_type() == "COMMAND_ACK")
+        assert ack.result == ACCEPTED, (msg_id, ack.result)
+        return next(r.interval_us for r in replies if r.get_type() == "MESSAGE_INTERVAL")
 
     def set_param(self, name: str, value: float) -> tuple[float, int]:
         msg = mavlink.MAVLink_param_set_message(1, 1, name.encode(), value, 9)
@@ -460,6 +470,69 @@ def test_set_message_interval_rules(sides: tuple[Bench, BuiltIn]) -> None:
 
     fw, port = both(sides, probe)
     assert fw == port == [DENIED, DENIED, DENIED, DENIED, ACCEPTED, ACCEPTED, ACCEPTED, ACCEPTED]
+
+
+#: Ten messages the bench leaves at their streams' rates, each set to an interval of its
+#: own (510, 520, ... 600 ms), and an eleventh set to 513 ms.
+TEN = ("SYS_STATUS", "VFR_HUD", "GPS_RAW_INT", "SYSTEM_TIME", "LOCAL_POSITION_NED",
+       "EKF_STATUS_REPORT", "AHRS", "AHRS2", "VIBRATION", "BATTERY_STATUS")  # fmt: skip
+ELEVENTH = "RAW_IMU"
+
+
+def test_with_every_bucket_taken_an_interval_shares_the_closest(
+    sides: tuple[Bench, BuiltIn],
+) -> None:
+    """GCS_Common.cpp `set_ap_message_interval`: ten buckets; with none free a message
+    joins the bucket of the closest interval, and `get_ap_message_interval` reports the
+    bucket's interval (510 ms asked 513); once a bucket empties it is free again (513).
+    Whatever buckets the streams held before, ten new intervals fill all ten."""
+    interval = mavlink.MAV_CMD_SET_MESSAGE_INTERVAL
+    ids = [getattr(mavlink, f"MAVLINK_MSG_ID_{name}") for name in (*TEN, ELEVENTH)]
+    *ten, eleventh = ids
+
+    def probe(side: Side) -> tuple[int, int]:
+        try:
+            for k, msg_id in enumerate(ten):
+                assert side.command(interval, msg_id, (510 + 10 * k) * 1000) == ACCEPTED
+            assert side.command(interval, eleventh, 513_000) == ACCEPTED
+            shared = side.message_interval(eleventh)
+            assert side.command(interval, ten[0], -1) == ACCEPTED  # its bucket empties
+            assert side.command(interval, eleventh, 513_000) == ACCEPTED
+            return shared, side.message_interval(eleventh)
+        finally:
+            for msg_id in ids:  # back to the streams' rates
+                side.command(interval, msg_id, 0)
+
+    fw, port = both(sides, probe)
+    assert fw == port == (510_000, 513_000)
+
+
+def test_a_message_set_to_a_new_interval_first_goes_out_one_interval_later(
+    sides: tuple[Bench, BuiltIn],
+) -> None:
+    """GCS_Common.cpp `set_ap_message_interval`: a message set to an interval no bucket
+    has gets a free bucket last sent now, so it first goes out one interval later (VFR_HUD
+    at 2 s, stopped before), not at once."""
+    vfr, interval = mavlink.MAVLINK_MSG_ID_VFR_HUD, mavlink.MAV_CMD_SET_MESSAGE_INTERVAL
+    fw, port = sides
+    try:
+        assert fw.command(interval, vfr, -1) == ACCEPTED
+        fw.run_for(1.0)  # what was on its way has come
+        n = len(fw.sequence)
+        assert fw.command(interval, vfr, 2_000_000) == ACCEPTED
+        t_set = fw.t  # the firmware's time at the ACK: the set came no later
+        assert fw.pump(lambda: "VFR_HUD" in fw.sequence[n:], 4.0), "no VFR_HUD in 4 s"
+        fw_first = fw.t - t_set
+    finally:
+        fw.command(interval, vfr, 0)
+    ap = port.ap
+    for t, us in ((10.0, -1), (11.0, 2_000_000)):
+        ap.handle(decoded(mavlink.MAVLink_command_long_message(
+            1, 1, interval, 0, vfr, us, 0, 0, 0, 0, 0)), t)  # fmt: skip
+    port_first = next(k for k in range(1, 4000) if vfr in ap.due(11.0 + k * 0.001)) * 0.001
+    print(f"first VFR_HUD after the set: firmware {fw_first:.3f} s, port {port_first:.3f} s")
+    assert port_first == pytest.approx(2.0, abs=1e-6)
+    assert abs(fw_first - 2.0) <= STREAM_TOLERANCE_S, fw_first
 
 
 def test_heartbeat_fields(sides: tuple[Bench, BuiltIn]) -> None:
