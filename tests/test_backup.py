@@ -269,3 +269,40 @@ def test_the_layer_takes_over_where_the_guard_once_let_two_targets_in() -> None:
     assert res.series["backup"].sum() > 0
     assert res.min_clearance >= 0.0
     assert run_scenario(spec, draw(spec, 6, 609), 6).min_clearance >= 0.0
+
+
+def test_the_kernels_constants_hold_each_number_where_the_flight_reads_it(
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    """`backup_flight.Constants`: the model's coefficients, limits, lag, heading law, gain,
+    step, steps and growth at the offsets `_flight` reads, then one row per plant of
+    `backup.models` (the nominal last, flagged 1.0), each with its own coefficients."""
+    from usv_companion.control.allocation import limits
+    from usv_companion.control.robust import heading_law
+
+    monkeypatch.setattr(backup, "available", lambda: False)  # the list, not the array
+    backup._setup.cache_clear()
+    try:
+        p = replace(P, thruster_time_constant_s=0.15)
+        c = backup._setup(p, MISMATCH)
+    finally:
+        backup._setup.cache_clear()
+    f = backup_flight
+    fly = backup._flying(MISMATCH)
+    assert c[f._MODEL : f._LIMITS] == list(p.coefficients)
+    assert c[f._LIMITS : f._LAG] == list(limits(p))
+    assert c[f._LAG] == 0.15
+    assert c[f._LAW : f._MK] == list(heading_law(p, fly))
+    assert c[f._MK] == p.m11 * fly.speed_gain
+    assert c[f._DT] == MISMATCH.backup_step_s
+    assert c[f._STEPS] == math.ceil(MISMATCH.backup_horizon_s / MISMATCH.backup_step_s)
+    assert c[f._GROWTH] == MISMATCH.backup_growth_mps
+    plants = backup.models(p, MISMATCH.backup_mismatch)
+    assert len(c) == f.FLIGHT_SIZE + len(plants) * f.PLANT_SIZE and len(plants) == 5
+    for j, plant in enumerate(plants):
+        at = f.FLIGHT_SIZE + j * f.PLANT_SIZE
+        assert c[at + f._COEFFICIENTS : at + f._PER_TAU_X] == list(plant.coefficients)
+        assert c[at + f._NOMINAL] == (1.0 if plant is p else 0.0)
+        assert c[at + f._DRAG_GAP : at + f.PLANT_SIZE][:3] == [
+            plant.drag_u_quad - p.drag_u_quad, plant.drag_u_lin, p.drag_u_lin,
+        ]  # fmt: skip
