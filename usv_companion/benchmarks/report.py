@@ -368,7 +368,10 @@ offline simulator, divided by the simulated time; the min distance is checked at
   identity, and the shared numbers are one flat array (`backup_flight.Constants`): the
   check 160 -> 80 µs, the controller's step 0.33 -> 0.24 ms p50 in the loop, the same
   decisions to the bit. The loop's figures are now three runs, each the service in a new
-  process, pooled: one run's p50 moves by a tenth from run to run here. The event loop is
+  process, pooled: one run's p50 moves by a tenth from run to run here. They sit at their
+  targets, not below them: of six pooled runs of the same code in session 15, one met p50
+  and CPU (0.492 ms and 2.91 %), five missed them (0.512-0.548 ms, 3.08-3.33 %), and four
+  had a p99 over 2 ms (waits of the whole process, 2-54 ms, not work). The event loop is
   uvloop's where the `uvloop`
   extra is installed (`service/event_loop.py`; the bench says which ran): a wake-up by a
   datagram costs the service about half the CPU on it, the latency no less (an earlier
