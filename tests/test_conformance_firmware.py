@@ -31,7 +31,8 @@ from firmware_bench import (
     override_values,
 )
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
-from test_sitl_core import decoded
+from test_sitl_core import ack_result, decoded
+from test_sitl_core import command as command_long
 
 from sitl.autopilot import LOOP_HZ, Autopilot
 from sitl.rover.params import ParamTable
@@ -77,6 +78,11 @@ class Side(Protocol):
     def run_for(self, sim_s: float) -> None: ...
 
 
+def set_interval_at(ap: Autopilot, msg_id: int, interval_us: int, t: float) -> None:
+    """SET_MESSAGE_INTERVAL to the port's autopilot at its time t (s)."""
+    ap.handle(command_long(mavlink.MAV_CMD_SET_MESSAGE_INTERVAL, msg_id, interval_us), t)
+
+
 class BuiltIn:
     """The built-in SITL's autopilot (Rover 4.7) driven in-process with the Bench's API."""
 
@@ -101,7 +107,10 @@ class BuiltIn:
                 self.texts.append((self.t, r.text))
 
     def _send(self, msg: Any, sysid: int = GCS_SYSID) -> list[Any]:
-        replies = self.ap.handle(decoded(msg, sysid), self.t)
+        return self._handle(decoded(msg, sysid))
+
+    def _handle(self, msg: Any) -> list[Any]:
+        replies = self.ap.handle(msg, self.t)
         self._take(replies)
         return replies
 
@@ -120,17 +129,11 @@ class BuiltIn:
         self._send(mavlink.MAVLink_heartbeat_message(mavlink.MAV_TYPE_GCS, 8, 0, 0, 0, 3))
 
     def command(self, cmd: int, *params: float) -> int:
-        p = [*params, *[0.0] * (7 - len(params))]
-        replies = self._send(mavlink.MAVLink_command_long_message(1, 1, cmd, 0, *p))
-        return next(r.result for r in replies if r.get_type() == "COMMAND_ACK")
+        return ack_result(self._handle(command_long(cmd, *params)))
 
     def message_interval(self, msg_id: int) -> int:
-        msg = mavlink.MAVLink_command_long_message(
-            1, 1, mavlink.MAV_CMD_GET_MESSAGE_INTERVAL, 0, msg_id, 0, 0, 0, 0, 0, 0
-        )
-        replies = self._send(msg)
-        (ack,) = (r for r in replies if r.get_type() == "COMMAND_ACK")
-        assert ack.result == ACCEPTED, (msg_id, ack.result)
+        replies = self._handle(command_long(mavlink.MAV_CMD_GET_MESSAGE_INTERVAL, msg_id))
+        assert ack_result(replies) == ACCEPTED, (msg_id, ack_result(replies))
         return next(r.interval_us for r in replies if r.get_type() == "MESSAGE_INTERVAL")
 
     def set_param(self, name: str, value: float) -> tuple[float, int]:
@@ -526,9 +529,8 @@ def test_a_message_set_to_a_new_interval_first_goes_out_one_interval_later(
     finally:
         fw.command(interval, vfr, 0)
     ap = port.ap
-    for t, us in ((10.0, -1), (11.0, 2_000_000)):
-        ap.handle(decoded(mavlink.MAVLink_command_long_message(
-            1, 1, interval, 0, vfr, us, 0, 0, 0, 0, 0)), t)  # fmt: skip
+    set_interval_at(ap, vfr, -1, 10.0)
+    set_interval_at(ap, vfr, 2_000_000, 11.0)
     port_first = next(k for k in range(1, 4000) if vfr in ap.due(11.0 + k * 0.001)) * 0.001
     print(f"first VFR_HUD after the set: firmware {fw_first:.3f} s, port {port_first:.3f} s")
     assert port_first == pytest.approx(2.0, abs=1e-6)
@@ -652,10 +654,8 @@ def test_one_interval_goes_out_together_in_ap_message_order(sides: tuple[Bench, 
     for msg_id, us in ((mavlink.MAVLINK_MSG_ID_SERVO_OUTPUT_RAW, 25_000),
                        (mavlink.MAVLINK_MSG_ID_RC_CHANNELS, 100_000), (gpi, 200_000),
                        (att, 100_000)):  # fmt: skip
-        ap.handle(decoded(mavlink.MAVLink_command_long_message(
-            1, 1, interval, 0, msg_id, us, 0, 0, 0, 0, 0)), 10.0)  # fmt: skip
-    ap.handle(decoded(mavlink.MAVLink_command_long_message(
-        1, 1, interval, 0, gpi, 100_000, 0, 0, 0, 0, 0)), 10.037)  # fmt: skip
+        set_interval_at(ap, msg_id, us, 10.0)
+    set_interval_at(ap, gpi, 100_000, 10.037)
     for k in range(500, 3500):  # 10.5 to 13.5 s, at 1 kHz
         sequence += [mavlink.mavlink_map[m].msgname for m in ap.due(10.0 + k * 0.001)]
     port_n, port_together = pairs(sequence)

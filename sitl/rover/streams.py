@@ -346,7 +346,7 @@ class StreamSchedule:
         while True:
             used = [b for b in self._buckets if b.ids]
             nxt = min(used, key=lambda b: b.wait_ms(now_ms), default=None)
-            if nxt is None or now_ms - nxt.last_sent_ms < nxt.interval_ms:
+            if nxt is None or nxt.wait_ms(now_ms) > 0:
                 return own, streamed
             streamed += sorted((m for m in nxt.ids if m in sendable), key=_send_order)
             nxt.sent(now_ms)

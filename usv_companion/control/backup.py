@@ -364,9 +364,10 @@ class _RowArrays:
 
     def take(self, rows: Sequence[tuple[float, ...]]) -> tuple[np.ndarray, memoryview]:
         """An array (and its memoryview) of `len(rows)` rows, holding `rows`."""
-        try:
-            held = self._free.setdefault(len(rows), []).pop()
-        except IndexError:
+        try:  # one pop: atomic, so two threads never take the same array
+            held = self._free[len(rows)].pop()
+        except (KeyError, IndexError):  # a count not seen, or all its arrays in use
+            self._free.setdefault(len(rows), [])
             values = np.zeros(6 * len(rows))
             held = (values.reshape(-1, 6), memoryview(values))
         flat, i = held[1], 0
