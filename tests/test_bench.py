@@ -165,7 +165,7 @@ def test_pooled_runs_take_percentiles_over_every_sample_and_cpu_over_all_their_t
         samples = {"latency": latency, "processing": latency, "controller": controller,
                    "without_controller": without}  # fmt: skip
         return {
-            "measured": True, "event_loop": "asyncio", "seconds": seconds, "cpu_s": cpu_s,
+            "measured": True, "event_loop": "asyncio", "wall_s": seconds, "cpu_s": cpu_s,
             "samples_ms": samples, "latency_ms": {"p50": float(np.median(latency))},
             "latency_without_controller_ms": {}, "controller_ms": {},
             "cpu_percent": 100 * cpu_s / seconds, "controller_cpu_percent": 0.0,

@@ -127,8 +127,8 @@ def service_loop(
     """Latency, processing (ms, p50 / p99) and CPU of the service over `seconds` engaged;
     `measured` is False, with a note, where the run could not be made. `on_sitl` is called
     with the SITL's process once it runs; `profiler` is enabled while engaged;
-    `keep_samples` adds every sample (`samples_ms`) and the CPU time (`cpu_s`), for
-    `pooled`."""
+    `keep_samples` adds every sample (`samples_ms`), the CPU time and the wall time engaged
+    (`cpu_s`, `wall_s`: unrounded), for `pooled`."""
     path = config_dir / "case_b.yaml"
     m = mission_variant(path, {})
     assert m is not None
@@ -195,7 +195,7 @@ def service_loop(
         "engaged": engaged,
         "event_loop": event_loop.name(),
         **_figures(samples, wall, cpu),
-        **({"samples_ms": samples, "cpu_s": cpu} if keep_samples else {}),
+        **({"samples_ms": samples, "cpu_s": cpu, "wall_s": wall} if keep_samples else {}),
         "note": "" if engaged else f"not measured (the service stopped driving: {left})",
     }
 
@@ -236,7 +236,7 @@ def pooled(runs: list[dict[str, Any]]) -> dict[str, Any]:
     if failed or not runs:
         return {"measured": False, "note": failed[0]["note"] if failed else "not measured"}
     samples = {k: [v for r in runs for v in r["samples_ms"][k]] for k in runs[0]["samples_ms"]}
-    wall, cpu = sum(r["seconds"] for r in runs), sum(r["cpu_s"] for r in runs)
+    wall, cpu = sum(r["wall_s"] for r in runs), sum(r["cpu_s"] for r in runs)
     return {
         "measured": True,
         "engaged": True,
