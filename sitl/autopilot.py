@@ -135,6 +135,7 @@ class Autopilot:
         self.texts: list[Message] = []  # STATUSTEXT the loop produced, sent with the streams
         self._new_overrides = False
         self._loops = 0  # Rover's loops run since boot: loop k ends at k / LOOP_HZ s
+        self._sent_loop = -1  # the loop whose `update_send` last ran (`due`)
         self._outputs: dict[int, int] = {}
         self.handlers: dict[int, Callable[[Message, float], list[Message]]] = {
             mavlink.MAVLINK_MSG_ID_COMMAND_LONG: self._command,
@@ -460,11 +461,24 @@ class Autopilot:
     # -- streams -----------------------------------------------------------------------
 
     def due(self, t: float, sendable: frozenset[int] = SENT) -> list[int]:
-        """Ids of the messages of `sendable` to send at time t, in ``update_send``'s order:
-        the heartbeat when due, the requested ones, then the streams' buckets due
-        (`StreamSchedule.due`; the loop's STATUSTEXTs are in `texts`)."""
+        """Ids of the messages of `sendable` that the loop running at time t (since boot)
+        sends, in ``update_send``'s order: the heartbeat when due, the requested ones, then
+        the streams' buckets due (`StreamSchedule.due`; the loop's STATUSTEXTs are in
+        `texts`); nothing if that loop's were already given.
+
+        ``GCS::update_send`` is a task of Rover's scheduler (Rover/Rover.cpp,
+        ``scheduler_tasks``: asked for at 400 Hz, so ``AP_Scheduler::run`` runs it once a
+        loop at the 50 Hz SCHED_LOOP_RATE): a message goes out at the time of a loop, and
+        what falls due between two loops goes out together at the next one. So the state's
+        25 ms bucket goes out 20 or 40 ms apart, and the 10 Hz HEARTBEAT and a 5 Hz bucket
+        in the same burst as the state, as the firmware sends them
+        (`test_conformance_firmware.py::test_streams_go_out_on_the_loop`)."""
+        loop = math.floor(t * LOOP_HZ + 1e-9)
+        if loop <= self._sent_loop:
+            return []
+        self._sent_loop = loop
         requested, self.requested = self.requested, []
-        own, streamed = self.schedule.due(t, sendable)
+        own, streamed = self.schedule.due(loop / LOOP_HZ, sendable)
         return own + requested + streamed
 
     def heartbeat(self) -> Message:

@@ -123,6 +123,7 @@ class Bench:
         self.heartbeat: Any = None  # the last HEARTBEAT of the autopilot
         self.sequence: list[str] = []  # the type of every message received, in order
         self.positions: list[tuple[float, int, int]] = []  # (t, lat, lon) of GLOBAL_POSITION_INT
+        self.boot_ms: list[tuple[str, int]] = []  # (type, time_boot_ms) of ATTITUDE and GPI
         self.param_order: list[str] = []  # the names of the PARAM_VALUEs, as they came
         self.intervals: dict[int, int] = {}  # message id -> interval_us of MESSAGE_INTERVALs
         self._last_override = -1.0
@@ -157,6 +158,8 @@ class Bench:
             self.rc = msg
         elif kind == "GLOBAL_POSITION_INT":
             self.positions.append((self.t, msg.lat, msg.lon))
+        if kind in ("ATTITUDE", "GLOBAL_POSITION_INT"):
+            self.boot_ms.append((kind, msg.time_boot_ms))
         elif kind == "MESSAGE_INTERVAL":
             self.intervals[msg.message_id] = msg.interval_us
 

@@ -14,6 +14,7 @@ why.
 
 from __future__ import annotations
 
+from collections import Counter
 from collections.abc import Callable, Iterator, Mapping
 from itertools import pairwise
 from pathlib import Path
@@ -535,6 +536,57 @@ def test_a_message_set_to_a_new_interval_first_goes_out_one_interval_later(
     print(f"first VFR_HUD after the set: firmware {fw_first:.3f} s, port {port_first:.3f} s")
     assert port_first == pytest.approx(2.0, abs=1e-6)
     assert abs(fw_first - 2.0) <= STREAM_TOLERANCE_S, fw_first
+
+
+def test_streams_go_out_on_the_loop(sides: tuple[Bench, BuiltIn]) -> None:
+    """Rover/Rover.cpp runs `GCS::update_send` once a 50 Hz loop: ATTITUDE at 25 ms and
+    GLOBAL_POSITION_INT at 100 ms, set 13 ms apart, go out only at loop times (their
+    time_boot_ms 20 ms apart, whatever their own phase), ATTITUDE 20 or 40 ms apart, three
+    to one (every loop but one in five). Each bucket on a clock of its own, as the built-in
+    SITL had them, would send ATTITUDE every 25 ms and GLOBAL_POSITION_INT 13 ms off it."""
+    att, gpi = mavlink.MAVLINK_MSG_ID_ATTITUDE, mavlink.MAVLINK_MSG_ID_GLOBAL_POSITION_INT
+    fw, port = sides
+    interval = mavlink.MAV_CMD_SET_MESSAGE_INTERVAL
+    try:
+        assert fw.command(interval, att, 25_000) == ACCEPTED
+        fw.run_for(0.013)
+        assert fw.command(interval, gpi, 100_000) == ACCEPTED
+        fw.run_for(0.5)  # the moves settle
+        n = len(fw.boot_ms)
+        fw.run_for(3.0)
+        fw_stamps = fw.boot_ms[n:]
+    finally:
+        fw.command(interval, att, 0)  # back to the stream's default
+        fw.command(interval, gpi, 200_000)  # the bench's
+    ap, port_stamps = port.ap, []
+    set_interval_at(ap, att, 25_000, 10.0)
+    set_interval_at(ap, gpi, 100_000, 10.013)
+    for k in range(500, 3500):  # 10.5 to 13.5 s, at the port's 1 kHz physics
+        t = 10.0 + k * 0.001
+        port_stamps += [
+            (mavlink.mavlink_map[m].msgname, round(t * 1000)) for m in ap.due(t) if m in (att, gpi)
+        ]
+
+    def loop_phases(stamps: list[tuple[str, int]]) -> Counter[int]:
+        """How many stamps at each time modulo the 20 ms loop, off the commonest."""
+        mods = Counter(ms % 20 for _, ms in stamps)
+        phase = mods.most_common(1)[0][0]
+        return Counter((ms - phase + 10) % 20 - 10 for _, ms in stamps)
+
+    def gaps(stamps: list[tuple[str, int]]) -> Counter[int]:
+        """ATTITUDE's gaps, to the loop (ms)."""
+        times = [ms for kind, ms in stamps if kind == "ATTITUDE"]
+        return Counter(20 * round((b - a) / 20) for a, b in pairwise(times))
+
+    port_gaps, fw_gaps = gaps(port_stamps), gaps(fw_stamps)
+    fw_phases = loop_phases(fw_stamps)
+    print(f"ATTITUDE gaps: firmware {dict(fw_gaps)}, port {dict(port_gaps)}; "
+          f"firmware's stamps off the loop (ms): {dict(fw_phases)}")  # fmt: skip
+    assert set(loop_phases(port_stamps)) == {0}
+    assert sum(kind == "GLOBAL_POSITION_INT" for kind, _ in port_stamps) == 30
+    assert port_gaps == {20: 89, 40: 30}
+    assert len(fw_stamps) > 100 and sum(fw_phases[d] for d in (-1, 0, 1)) == len(fw_stamps)
+    assert set(fw_gaps) <= {20, 40} and 2.5 <= fw_gaps[20] / fw_gaps[40] <= 3.5, fw_gaps
 
 
 def test_heartbeat_fields(sides: tuple[Bench, BuiltIn]) -> None:

@@ -23,6 +23,7 @@ import pytest
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 from test_service_e2e import mission_file
 
+from sitl.autopilot import LOOP_HZ
 from sitl.faults import within
 from usv_companion.harness.lockstep import FROM_SERVICE, NOTICE, TO_SERVICE, Harness, Seen
 from usv_companion.mavlink.decode import NO_POSITION_YET
@@ -185,11 +186,11 @@ def test_duplicated_reordered_delayed_packets_keep_r_min(
     if "duplicate" in faults:
         # every copy of a state message with a fix is rejected as out of order, only those
         known = next(i for i, m in enumerate(msgs) if m.get_type() == "HEARTBEAT")
-        copies = sum(
-            a.get_msgbuf() == b.get_msgbuf() and not no_fix(a)
-            and a.get_type() in ("GLOBAL_POSITION_INT", "ATTITUDE")
-            for a, b in itertools.pairwise(msgs[known:])
-        )  # fmt: skip
+        states = [
+            bytes(m.get_msgbuf()) for m in msgs[known:]
+            if m.get_type() in ("GLOBAL_POSITION_INT", "ATTITUDE") and not no_fix(m)
+        ]  # fmt: skip
+        copies = len(states) - len(set(states))  # a copy may come after the loop's others
         assert copies > 100
         assert rejected == {"out of order": copies}
     if "reorder" in faults:
@@ -346,7 +347,9 @@ def test_autopilot_reboot_mid_run(tmp_path: Path) -> None:
     positions = [s.t for s in h.log if s.direction == TO_SERVICE and s.t > acks[-1].t + 0.1
                  and s.msg.get_type() == "GLOBAL_POSITION_INT"]  # fmt: skip
     gaps = np.diff(positions)
-    assert len(gaps) > 20 and np.all(np.abs(gaps - interval) <= 1.0 / PHYSICS_HZ + 1e-9)
+    # at the interval on average, each on one of Rover's 20 ms loops (Autopilot.due)
+    assert len(gaps) > 20 and abs(float(np.mean(gaps)) - interval) < 1e-3
+    assert set(np.round(gaps * LOOP_HZ, 6)) <= {1.0, 2.0}
     # the plant: disarmed from the reboot on, so no thrust
     g = truth(h)
     rebooted_on = g["t"] >= 12.0

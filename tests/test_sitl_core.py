@@ -267,7 +267,10 @@ def test_streams_as_rover_defaults_and_set_message_interval_rules() -> None:
         mavlink.MAV_RESULT_DENIED
     )
     ap.handle(command(mavlink.MAV_CMD_REQUEST_MESSAGE, mavlink.MAVLINK_MSG_ID_AUTOPILOT_VERSION), 0)
-    assert ap.due(11.5) == [mavlink.MAVLINK_MSG_ID_AUTOPILOT_VERSION]
+    # answered once, by the next loop, after its heartbeat and before the streams
+    version = mavlink.MAVLINK_MSG_ID_AUTOPILOT_VERSION
+    assert ap.due(14.0)[:2] == [mavlink.MAVLINK_MSG_ID_HEARTBEAT, version]
+    assert version not in ap.due(14.02)
 
 
 MISSION = {

@@ -17,6 +17,8 @@ ATTITUDE and GLOBAL_POSITION_INT of the same instant, back to back, as the firmw
 them. A bucket or a message set at time t first goes out one interval after t, then on a
 regular clock (``update_send``: ``last_sent_ms += interval``, caught up to now when it is
 more than an interval behind); the bucket due soonest goes first (``find_next_bucket_to_send``).
+`StreamSchedule.due` answers for any time; the autopilot asks it once a 50 Hz loop, at the
+loop's time, as Rover's scheduler runs ``update_send`` (`sitl.autopilot.Autopilot.due`).
 Not modelled: ``get_reschedule_interval_ms``'s slow-downs (parameter and mission transfers,
 ``stream_slowdown_ms``) and ``update_send``'s time budget.
 """
