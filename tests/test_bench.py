@@ -105,7 +105,7 @@ def test_setpoint_timer_times_setpoints_from_state_and_call_while_recording() ->
     from usv_companion.benchmarks.service_loop import SETPOINT_ID, STATE_IDS, SetpointTimer
     from usv_companion.mavlink.events import Sample
 
-    now = iter([100, 150, 400, 420, 460, 500])
+    now = iter([100, 150, 300, 400, 420, 460, 500])
     timer = SetpointTimer(clock=lambda: next(now))
     state, other = next(iter(STATE_IDS)), 0  # 0: HEARTBEAT, not a state message
     timer.sent(SETPOINT_ID)  # no state yet, not recording: ignored, no clock read
@@ -115,16 +115,20 @@ def test_setpoint_timer_times_setpoints_from_state_and_call_while_recording() ->
     timer.sent(SETPOINT_ID)  # 150
     timer.observe(Sample({"step_ns": 30.0}))
     timer.sent(other)  # not a setpoint: ignored
-    timer.tick()  # 400: the timer's step (a late state)
+    timer.received(state)  # 300: a state the spacing holds back
+    timer.tick()  # 400: the timer's step on it
     timer.sent(SETPOINT_ID)  # 420
     timer.observe(Sample({"step_ns": 10.0}))
-    timer.observe(Sample({"step_ns": 99.0}))  # a sample without a setpoint timed: ignored
+    timer.tick()  # 460: the watchdog's step, no new state
+    timer.sent(SETPOINT_ID)  # no state to time from: not timed, no clock read
+    timer.observe(Sample({"step_ns": 99.0}))  # its sample: a step, not a timed one
     timer.recording = False
-    timer.tick()  # 460
+    timer.tick()  # 500
     timer.sent(SETPOINT_ID)  # not recording: ignored
-    assert timer.latency_ns == [50, 320]
+    assert timer.latency_ns == [50, 120]
     assert timer.processing_ns == [50, 20]
     assert timer.controller_ns == [30, 10]
+    assert timer.every_step_ns == [30, 10, 99]
 
 
 def test_profile_parts_split_the_event_loops_cpu_without_counting_twice() -> None:
@@ -163,7 +167,7 @@ def test_pooled_runs_take_percentiles_over_every_sample_and_cpu_over_all_their_t
     def run(latency: list[float], controller: list[float], seconds: float, cpu_s: float) -> dict:
         without = [a - b for a, b in zip(latency, controller, strict=False)]
         samples = {"latency": latency, "processing": latency, "controller": controller,
-                   "without_controller": without}  # fmt: skip
+                   "without_controller": without, "every_step": controller}  # fmt: skip
         return {
             "measured": True, "event_loop": "asyncio", "wall_s": seconds, "cpu_s": cpu_s,
             "samples_ms": samples, "latency_ms": {"p50": float(np.median(latency))},

@@ -9,6 +9,7 @@ from __future__ import annotations
 from pathlib import Path
 from typing import Any
 
+import pytest
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 from test_faults import harness
 from test_session import Driver, attitude, heartbeat, make_session, position, sent
@@ -74,6 +75,34 @@ def test_a_new_state_sooner_than_the_spacing_waits_for_it() -> None:
     assert s.next_step_s() == t + MIN_SPACING_PERIODS * h
     assert s.timer(soon) == []
     assert len(sent(s.timer(t + MIN_SPACING_PERIODS * h), OVERRIDE)) == 1
+
+
+def test_after_a_watchdog_step_a_new_state_steps_at_once() -> None:
+    """Rover's 25 ms stream on its 20 ms loop leaves a 40 ms gap every 100 ms: at 50 Hz the
+    watchdog steps 30 ms into it, and the state that comes 10 ms later steps on arrival,
+    not a spacing after the watchdog's step; the next state, 20 ms on, too."""
+    s = make_session()
+    d = Driver(s)
+    d.engage()
+    t, h = d.t, s.h
+    s.receive(heartbeat(True), t)
+    s.receive(position(t, t - 10, t - 10), t)
+    s.receive(attitude(t), t)
+    assert len(sent(s.timer(t), OVERRIDE)) == 1
+    watchdog = t + WATCHDOG_PERIODS * h
+    assert len(sent(s.timer(watchdog), OVERRIDE)) == 1  # no new state: the watchdog's step
+    for late in (t + 2.0 * h, t + 3.0 * h):
+        assert s.timer(late) == []  # nothing new yet
+        s.receive(position(late, late - 10, late - 10), late)
+        s.receive(attitude(late), late)
+        assert s.next_step_s() <= late
+        assert len(sent(s.timer(late), OVERRIDE)) == 1
+    # and the spacing still holds between two steps on new states
+    soon = t + 3.5 * h
+    s.receive(position(soon, soon - 10, soon - 10), soon)
+    s.receive(attitude(soon), soon)
+    assert s.next_step_s() == pytest.approx(t + (3.0 + MIN_SPACING_PERIODS) * h)
+    assert s.timer(soon) == []
 
 
 def test_in_lock_step_each_setpoint_follows_a_complete_new_state(tmp_path: Path) -> None:

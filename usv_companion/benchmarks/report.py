@@ -261,9 +261,11 @@ def _service_lines(s: dict[str, Any]) -> list[str]:
         else []
     )
     return [
-        f"Case B, rCBF (robust), {s['setpoints']} setpoints in {s['seconds']:g} s "
-        f"({s['rate_hz']:g} Hz: the step follows the SITL's state stream), engaged, on "
-        f"{s.get('event_loop', 'asyncio')}'s event loop.",
+        f"Case B, rCBF (robust), {s.get('steps', s['setpoints'])} steps in {s['seconds']:g} s "
+        f"({s['rate_hz']:g} Hz: the step follows the SITL's state stream, Rover's 25 ms on "
+        f"its 20 ms loop, and the watchdog's steps fill its 40 ms gaps), engaged, on "
+        f"{s.get('event_loop', 'asyncio')}'s event loop; the {s['setpoints']} on a new "
+        "state are timed from it.",
         "",
         *pooled,
         "| figure | p50 | p99 | target |",

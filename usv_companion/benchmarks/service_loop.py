@@ -3,8 +3,11 @@ SITL (a child process, wall clock) over UDP at 50 Hz, Case B, once engaged, on t
 loop `usv-companion run` takes (`service.event_loop`: uvloop's where installed).
 
 Latency: from the arrival of the newest state message (GLOBAL_POSITION_INT or ATTITUDE,
-before the session sees it) to the RC override handed to the transport; processing: from
-the start of the session call that stepped (that message's, or the timer's) to that send.
+before the session sees it) to the RC override handed to the transport, once a state: the
+watchdog's steps, which stand in for a state late by Rover's loop (a 40 ms gap in its 25 ms
+stream, `step_clock`), have no new state to time from and are counted apart (`steps`);
+processing: from the start of the session call that stepped (that message's, or the
+timer's) to that send.
 Both are timed through the service's public `probe` hook
 (`usv_companion.service.companion.ServiceProbe`). The controller's own cost (`step_ns` of each
 control sample, through the service's `observers`) is shown apart: the latency without it, and its
@@ -63,9 +66,10 @@ IDLE_FUNCTION = "<method 'poll' of 'select.epoll' objects>"
 
 
 class SetpointTimer:
-    """A `ServiceProbe` that times each setpoint sent while `recording`: from the newest
-    state arrival (latency) and from the start of the session call that stepped
-    (processing), in ns; as a service observer, the controller's `step_ns` of each sample."""
+    """A `ServiceProbe` that times the first setpoint sent after each state arrival while
+    `recording`: from that arrival (latency) and from the start of the session call that
+    stepped (processing), in ns; as a service observer, the controller's `step_ns` of those
+    setpoints' samples (`controller_ns`) and of every step's (`every_step_ns`)."""
 
     def __init__(self, clock: Callable[[], int] = time.perf_counter_ns) -> None:
         self.clock = clock
@@ -75,6 +79,7 @@ class SetpointTimer:
         self.latency_ns: list[int] = []
         self.processing_ns: list[int] = []
         self.controller_ns: list[int] = []
+        self.every_step_ns: list[int] = []
 
     def received(self, msg_id: int) -> None:
         if msg_id in STATE_IDS:
@@ -88,15 +93,16 @@ class SetpointTimer:
             t = self.clock()
             self.latency_ns.append(t - self.state_ns)
             self.processing_ns.append(t - self.call_ns)
+            self.state_ns = 0  # timed once: the next setpoint waits for a new state
 
     def observe(self, event: Any) -> None:
         """A service observer: the controller's time of each control sample recorded."""
-        if (
-            isinstance(event, Sample)
-            and self.recording
-            and len(self.controller_ns) < len(self.latency_ns)
-        ):
-            self.controller_ns.append(int(event.row["step_ns"]))
+        if not (isinstance(event, Sample) and self.recording):
+            return
+        step_ns = int(event.row["step_ns"])
+        self.every_step_ns.append(step_ns)
+        if len(self.controller_ns) < len(self.latency_ns):
+            self.controller_ns.append(step_ns)
 
 
 async def engage(svc: Service, pilot: Pilot) -> None:
@@ -183,12 +189,14 @@ def service_loop(
             stop_sitl(proc)
     lat_ms, proc_ms = np.array(timer.latency_ns) / 1e6, np.array(timer.processing_ns) / 1e6
     ctrl_ms = np.array(timer.controller_ns) / 1e6
+    every_ms = np.array(timer.every_step_ns) / 1e6
     engaged = not left
     samples = {
         "latency": lat_ms.tolist(),
         "processing": proc_ms.tolist(),
         "controller": ctrl_ms.tolist(),
         "without_controller": (lat_ms[: len(ctrl_ms)] - ctrl_ms).tolist(),
+        "every_step": every_ms.tolist(),
     }
     return {
         "measured": bool(engaged and len(lat_ms)),
@@ -204,11 +212,12 @@ def _figures(samples: dict[str, list[float]], wall: float, cpu: float) -> dict[s
     """The loop's figures from its samples (ms, as `service_loop` keeps them), the wall
     time engaged and the CPU time over it (s)."""
     arrays = {k: np.asarray(v, dtype=float) for k, v in samples.items()}
-    lat, ctrl = arrays["latency"], arrays["controller"]
+    lat, ctrl, every = arrays["latency"], arrays["controller"], arrays["every_step"]
     return {
         "seconds": round(wall, 2),
         "setpoints": len(lat),
-        "rate_hz": round(len(lat) / wall, 1),
+        "steps": len(every),
+        "rate_hz": round(len(every) / wall, 1),
         "latency_ms": {"p50": _pct(lat, 50), "p99": _pct(lat, 99)},
         "processing_ms": {"p50": _pct(arrays["processing"], 50),
                           "p99": _pct(arrays["processing"], 99)},
@@ -218,7 +227,7 @@ def _figures(samples: dict[str, list[float]], wall: float, cpu: float) -> dict[s
             "p99": _pct(arrays["without_controller"], 99),
         },
         "cpu_percent": round(100.0 * cpu / wall, 2),
-        "controller_cpu_percent": round(100.0 * float(ctrl.sum()) / 1e3 / wall, 2),
+        "controller_cpu_percent": round(100.0 * float(every.sum()) / 1e3 / wall, 2),
     }  # fmt: skip
 
 

@@ -276,7 +276,7 @@ class Session:
 
     def tick(self, now: float) -> list[SessionEvent]:
         """One step at `now`, due or not: housekeeping, engagement, one controller step."""
-        self.clock.stepped(now)
+        self.clock.stepped(now, self.decoder.state_s)
         if self._t0 is None:
             self._t0 = now
         queued, self._queued = self._queued, []
