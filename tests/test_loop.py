@@ -250,7 +250,10 @@ def test_a_steps_row_is_made_when_read_after_its_setpoint(monkeypatch: Any) -> N
     first = next(i for i, e in enumerate(events) if isinstance(e, Sample))
     assert isinstance(events[first - 1], Send) and events[first - 1].msg.get_type() == OVERRIDE
     assert len(made) == n  # not made by the step
+    step_ns = events[first].step_ns
+    assert step_ns > 0 and len(made) == n  # nor by reading the step's time
     row = events[first].row
+    assert row["step_ns"] == step_ns
     assert list(row) == list(SAMPLE_COLUMNS) and row["t"] == s.last_sample["t"]
     assert events[first].row is row and len(made) == n + 1  # made once
     assert Sample(dict(row)) == events[first]

@@ -99,7 +99,7 @@ class SetpointTimer:
         """A service observer: the controller's time of each control sample recorded."""
         if not (isinstance(event, Sample) and self.recording):
             return
-        step_ns = int(event.row["step_ns"])
+        step_ns = event.step_ns  # the row is not made: a service without logs makes none
         self.every_step_ns.append(step_ns)
         if len(self.controller_ns) < len(self.latency_ns):
             self.controller_ns.append(step_ns)

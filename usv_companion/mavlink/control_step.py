@@ -80,7 +80,7 @@ class ControlStep:
         left, right = self.encoder.normalised(out.t_left, out.t_right)
         row = partial(sample_row, t, now, cur, position_boot_s, targets, out, left, right, step_ns)
         setpoint = self.encoder.setpoint(sysid, left, right)
-        return StepOutput(setpoint, Sample(build=row), out.outpaced)
+        return StepOutput(setpoint, Sample(build=row, step_ns=step_ns), out.outpaced)
 
 
 def sample_row(

@@ -42,19 +42,27 @@ class Notice(NamedTuple):
 class Sample:
     """The controller internals of one control period (one CSV row): the `row` given, or
     made by `build` when first read, once (so that a step's setpoint goes out before its
-    row is made)."""
+    row is made); the controller's time `step_ns` without making it."""
 
-    __slots__ = ("_build", "_row")
+    __slots__ = ("_build", "_row", "_step_ns")
 
     def __init__(
         self,
         row: dict[str, float] | None = None,
         build: Callable[[], dict[str, float]] | None = None,
+        step_ns: int | None = None,
     ) -> None:
         if (row is None) == (build is None):
             raise ValueError("a Sample takes a row or a build, one of them")
         self._row = row
         self._build = build
+        self._step_ns = step_ns
+
+    @property
+    def step_ns(self) -> int:
+        """The controller's step time (ns): the row's, read without making the row when it
+        was given."""
+        return int(self.row["step_ns"]) if self._step_ns is None else self._step_ns
 
     @property
     def row(self) -> dict[str, float]:
