@@ -373,7 +373,22 @@ offline simulator, divided by the simulated time; the min distance is checked at
   process, pooled: one run's p50 moves by a tenth from run to run here. They sit at their
   targets, not below them: of six pooled runs of the same code in session 15, one met p50
   and CPU (0.492 ms and 2.91 %), five missed them (0.512-0.548 ms, 3.08-3.33 %), and four
-  had a p99 over 2 ms (waits of the whole process, 2-54 ms, not work). The event loop is
+  had a p99 over 2 ms (waits of the whole process, 2-54 ms, not work). Session 16 put the
+  built-in SITL's sends on Rover's 50 Hz loop, as the firmware sends them (measured on its
+  SERIAL1: one message a datagram, ATTITUDE 20 or 40 ms apart, and the 10 Hz HEARTBEAT and
+  the 5 Hz EKF_STATUS_REPORT and GPS_RAW_INT in the state's burst, where the port had sent
+  each bucket at its own millisecond: the service had woken 15 more times a second for
+  them). The 40 ms gap that loop leaves every 100 ms is a late state for a 50 Hz mission:
+  the watchdog steps 30 ms into it, and the state after it now steps on arrival (counted
+  from the watchdog's step, the spacing had held it 8 ms and the steps drifted onto the
+  timer, 10 ms from state to setpoint). So the loop now runs at its mission's 50 Hz, 1500
+  steps in 30 s, where before it ran at the stream's 40 Hz: the service CPU is that of 50
+  steps a second, the latency that of the 40 on a new state. It wakes about 63 times a
+  second: 40 state bursts, 10 watchdog steps, and 8 timer callbacks that came early
+  (uvloop's clock counts milliseconds) and are set again. The setpoint's `sendto` is about
+  80 µs of its latency: a first `sendto` after 20 ms asleep takes 80 µs on this machine,
+  a second one right after it 7 µs (a plain socket, no receiver woken), the kernel's send
+  path gone cold. The event loop is
   uvloop's where the `uvloop`
   extra is installed (`service/event_loop.py`; the bench says which ran): a wake-up by a
   datagram costs the service about half the CPU on it, the latency no less (an earlier
