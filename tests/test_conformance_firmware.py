@@ -84,6 +84,17 @@ def set_interval_at(ap: Autopilot, msg_id: int, interval_us: int, t: float) -> N
     ap.handle(command_long(mavlink.MAV_CMD_SET_MESSAGE_INTERVAL, msg_id, interval_us), t)
 
 
+def set_two_intervals(fw: Bench, attitude_us: int, gap_s: float, position_us: int) -> None:
+    """On the firmware: ATTITUDE to `attitude_us`, GLOBAL_POSITION_INT to `position_us`
+    `gap_s` later, then half a second for the buckets to settle."""
+    interval = mavlink.MAV_CMD_SET_MESSAGE_INTERVAL
+    assert fw.command(interval, mavlink.MAVLINK_MSG_ID_ATTITUDE, attitude_us) == ACCEPTED
+    fw.run_for(gap_s)
+    gpi = mavlink.MAVLINK_MSG_ID_GLOBAL_POSITION_INT
+    assert fw.command(interval, gpi, position_us) == ACCEPTED
+    fw.run_for(0.5)
+
+
 class BuiltIn:
     """The built-in SITL's autopilot (Rover 4.7) driven in-process with the Bench's API."""
 
@@ -548,10 +559,7 @@ def test_streams_go_out_on_the_loop(sides: tuple[Bench, BuiltIn]) -> None:
     fw, port = sides
     interval = mavlink.MAV_CMD_SET_MESSAGE_INTERVAL
     try:
-        assert fw.command(interval, att, 25_000) == ACCEPTED
-        fw.run_for(0.013)
-        assert fw.command(interval, gpi, 100_000) == ACCEPTED
-        fw.run_for(0.5)  # the moves settle
+        set_two_intervals(fw, 25_000, 0.013, 100_000)
         n = len(fw.boot_ms)
         fw.run_for(3.0)
         fw_stamps = fw.boot_ms[n:]
@@ -693,10 +701,7 @@ def test_one_interval_goes_out_together_in_ap_message_order(sides: tuple[Bench, 
         after = [a for a, b in pairwise(kinds) if b == "GLOBAL_POSITION_INT"]
         return len(after), sum(a == "ATTITUDE" for a in after)
 
-    assert fw.command(interval, att, 100_000) == ACCEPTED
-    fw.run_for(0.037)
-    assert fw.command(interval, gpi, 100_000) == ACCEPTED
-    fw.run_for(0.5)  # the move settles
+    set_two_intervals(fw, 100_000, 0.037, 100_000)
     n = len(fw.sequence)
     fw.run_for(3.0)
     fw_n, fw_together = pairs(fw.sequence[n:])

@@ -60,7 +60,8 @@ def test_one_setpoint_per_new_state_none_on_a_repeated_or_half_one() -> None:
     assert s.timer(due) == []
 
 
-def test_a_new_state_sooner_than_the_spacing_waits_for_it() -> None:
+def stepped_on_a_state() -> tuple[Any, float, float]:
+    """An engaged session that has just stepped on a new state: (session, that time, h)."""
     s = make_session()
     d = Driver(s)
     d.engage()
@@ -69,6 +70,11 @@ def test_a_new_state_sooner_than_the_spacing_waits_for_it() -> None:
     s.receive(position(t, t - 10, t - 10), t)
     s.receive(attitude(t), t)
     assert len(sent(s.timer(t), OVERRIDE)) == 1
+    return s, t, h
+
+
+def test_a_new_state_sooner_than_the_spacing_waits_for_it() -> None:
+    s, t, h = stepped_on_a_state()
     soon = t + 0.2 * h
     s.receive(position(soon, soon - 10, soon - 10), soon)
     s.receive(attitude(soon), soon)
@@ -81,14 +87,7 @@ def test_after_a_watchdog_step_a_new_state_steps_at_once() -> None:
     """Rover's 25 ms stream on its 20 ms loop leaves a 40 ms gap every 100 ms: at 50 Hz the
     watchdog steps 30 ms into it, and the state that comes 10 ms later steps on arrival,
     not a spacing after the watchdog's step; the next state, 20 ms on, too."""
-    s = make_session()
-    d = Driver(s)
-    d.engage()
-    t, h = d.t, s.h
-    s.receive(heartbeat(True), t)
-    s.receive(position(t, t - 10, t - 10), t)
-    s.receive(attitude(t), t)
-    assert len(sent(s.timer(t), OVERRIDE)) == 1
+    s, t, h = stepped_on_a_state()
     watchdog = t + WATCHDOG_PERIODS * h
     assert len(sent(s.timer(watchdog), OVERRIDE)) == 1  # no new state: the watchdog's step
     for late in (t + 2.0 * h, t + 3.0 * h):
