@@ -90,9 +90,6 @@ class UdpLink:
     def _reject(self, reason: str) -> None:
         self.rejected[reason] += 1
 
-    def fileno(self) -> int:
-        return self.sock.fileno()
-
     def destinations(self, now: float) -> list[Address]:
         """Where a datagram goes: the fixed udpout address and the live peers."""
         out = [a for a, heard in self.peers.items() if now - heard <= PEER_TIMEOUT_S]

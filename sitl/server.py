@@ -2,11 +2,18 @@
 
 Step k of the physics ends at wall time `start + (k + 1) / (physics_hz * speedup)`: deadlines
 come from the step count, never from accumulated sleeps, so the simulated clock does not
-drift from the wall clock. The loop wakes at least every millisecond of wall time (or at the
-next deadline, whichever is later), reads every socket, applies the messages at the current
-simulated time, runs every step that is due (at most 20 ms of wall time's worth at once,
-so packets keep flowing when the CPU falls behind) and sends what became due. Physics steps
-are never skipped: a slow machine runs late and catches up, and the largest lag is reported.
+drift from the wall clock. The loop sleeps until the next deadline (at least a millisecond of
+wall time), reads every socket, applies the messages at the current simulated time, runs
+every step that is due (at most 20 ms of wall time's worth at once, so packets keep flowing
+when the CPU falls behind) and sends what became due. Physics steps are never skipped: a slow
+machine runs late and catches up, and the largest lag is reported.
+
+The sockets are polled, not waited on, as the firmware does: ArduPilot's SITL sleeps on its
+clock (AP_HAL_SITL SITL_State `wait_clock`, clock_nanosleep under strace) and reads each
+serial port with a select of zero timeout from its timer (UARTDriver.cpp `_select_check`,
+`_timer_tick`). So a datagram to the SITL wakes nobody: its sender pays for a send, not for
+waking the SITL's process (on loopback that cost the service's setpoint some 60 µs of CPU a
+send), and it is read at the next loop, within a millisecond, as the firmware reads it.
 """
 
 from __future__ import annotations
@@ -14,7 +21,6 @@ from __future__ import annotations
 import dataclasses
 import math
 import random
-import selectors
 import sys
 import time
 from collections import Counter
@@ -101,9 +107,6 @@ def serve(
     if log_dir is not None:
         meta = ground_truth_meta(mission, sim.physics_hz, sim.plant, speedup, seed)
         writer = GroundTruthWriter(log_dir, sim.columns, meta)
-    selector = selectors.DefaultSelector()
-    for link in links:
-        selector.register(link, selectors.EVENT_READ)
     h_wall = sim.h / speedup
     max_batch = max(1, int(MAX_BATCH_WALL_S / h_wall))
     n_end = None if duration_s is None else round(duration_s * sim.physics_hz)
@@ -133,7 +136,7 @@ def serve(
             max_lag_steps = max(max_lag_steps, due - sim.k)
             wait = wall0 + (sim.k + 1) * h_wall - time.monotonic()
             if wait > 0:
-                selector.select(max(wait, MIN_WAIT_S))
+                time.sleep(max(wait, MIN_WAIT_S))
     finally:
         wall = time.monotonic() - wall0
         rejected = sum((link.rejected for link in links), Counter())
@@ -146,7 +149,6 @@ def serve(
                 wall_time_s=round(wall, 3),
                 max_lag_s=stats.max_lag_s,
             )
-        selector.close()
         for link in links:
             link.close()
     return stats
