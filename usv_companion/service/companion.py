@@ -64,7 +64,10 @@ path ran it; a step on a state that comes after the timer was due counts as the 
 
 The event loop is the caller's (`service.event_loop`: uvloop's where installed). A timer
 callback that comes before the step is due, by no more than `EARLY_TIMER_S` (uvloop's
-timers can), is set again once for just after the due time, without calling the session.
+timers can), is set again once for just after the due time, without calling the session;
+from then on the timer is set `EARLY_TIMER_S` after each due time still ahead, so that it
+does not come early again (each early callback was a wake-up of its own, five or more a
+second on uvloop: the watchdog's steps in Rover's 40 ms gaps came early).
 """
 
 from __future__ import annotations
@@ -201,6 +204,7 @@ class Service:
         self._armed_s = math.inf  # when the timer is due, service clock
         self._armed_wall = 0.0  # and on the event loop's clock
         self._early_due = math.nan  # the due time a timer callback came early for
+        self._pad_s = 0.0  # after a due time ahead, once a callback came early: EARLY_TIMER_S
         self._served_wall = math.inf  # the last step or timer callback, event loop's clock
         self._notify: Notifier | None = None
 
@@ -365,13 +369,16 @@ class Service:
 
     def _arm(self, min_wait_s: float = 0.0) -> None:
         """(Re)schedule the timer for `Session.next_step_s()` (at least `min_wait_s` of wall
-        time away). A due time already past keeps its place on the wall clock, so that the
-        callback's lateness counts from it."""
+        time away; a due time ahead `_pad_s` later, once a callback came early). A due time
+        already past keeps its place on the wall clock, so that the callback's lateness
+        counts from it."""
         loop = asyncio.get_running_loop()
         if self._timer is not None:
             self._timer.cancel()
         self._armed_s = due = self.session.next_step_s()
         ahead = (due - self.clock.now()) / self.clock.scale if math.isfinite(due) else 0.0
+        if ahead > 0.0:
+            ahead += self._pad_s
         self._armed_wall = loop.time() + (max(min_wait_s, ahead) if min_wait_s else ahead)
         if self._keepalive_pending():  # loop.time() is time.monotonic(), the keep-alive's
             keepalive = max(self._next_keepalive, loop.time() + min_wait_s)
@@ -404,6 +411,7 @@ class Service:
         if DUE_SLACK_S < ahead <= EARLY_TIMER_S and due != self._early_due:
             # come early (uvloop's clock counts milliseconds): once more, just after the due
             self._early_due = due
+            self._pad_s = EARLY_TIMER_S
             self._timer = loop.call_later(ahead + EARLY_TIMER_S, self._on_timer)
             return
         late = self._lateness(loop.time())
