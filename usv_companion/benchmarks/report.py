@@ -388,7 +388,18 @@ offline simulator, divided by the simulated time; the min distance is checked at
   (uvloop's clock counts milliseconds) and are set again. The setpoint's `sendto` is about
   80 µs of its latency: a first `sendto` after 20 ms asleep takes 80 µs on this machine,
   a second one right after it 7 µs (a plain socket, no receiver woken), the kernel's send
-  path gone cold. The event loop is
+  path gone cold. Session 17: the built-in SITL waited on its sockets (`select`), so each
+  datagram the service sent woke the SITL's process and the service's `sendto` paid for
+  it; the firmware sleeps on its clock and polls its serial ports (strace: only
+  `clock_nanosleep` and zero-timeout `pselect6`), and the port now does too: `sendto` 64-70
+  -> 44 µs a send on average. Once a timer callback has come early, the timer is set 2 ms
+  after each due time: timer callbacks 15-16.6 -> 10.5 a second. What is left is this
+  machine's floor and each wake-up's cold caches: a receiver that only takes the same
+  bursts (40 a second, 90 datagrams), answers each with one datagram and runs the same
+  timer costs 0.9-1.0 % of a core on uvloop here; and what runs first after a wake-up pays
+  for the caches (a burst's first decode 107 µs p50, the next one 23 µs; the controller's
+  step 232 µs on a first call, 89 µs called again at once on a copy), so fewer instructions
+  gain little. The event loop is
   uvloop's where the `uvloop`
   extra is installed (`service/event_loop.py`; the bench says which ran): a wake-up by a
   datagram costs the service about half the CPU on it, the latency no less (an earlier
