@@ -43,11 +43,17 @@ FIRMWARE_READY_S = 45.0
 
 
 class StatusLine:
-    """One live line on stderr: time, distance to the nearest target, error, filter."""
+    """The run's status on stderr: time, distance to the nearest target, error, filter. On a
+    terminal one line, rewritten every `period_s`; elsewhere (a log file, a pipe) a line of
+    its own every `log_period_s`, so that a log holds lines, not one line of carriage
+    returns."""
 
-    def __init__(self, stream: Any = sys.stderr, period_s: float = 0.25) -> None:
+    def __init__(
+        self, stream: Any = sys.stderr, period_s: float = 0.25, log_period_s: float = 5.0
+    ) -> None:
         self.stream = stream
-        self.period = period_s
+        self.tty = bool(getattr(stream, "isatty", lambda: False)())
+        self.period = period_s if self.tty else log_period_s
         self._next = 0.0
 
     def __call__(self, session: Session, now: float) -> None:
@@ -56,19 +62,20 @@ class StatusLine:
         if wall < self._next or row is None:
             return
         self._next = wall + self.period
-        self.stream.write(
-            f"\r  t {row['t']:6.1f} s   distance {row['nearest_distance']:6.2f} m   "
+        text = (
+            f"  t {row['t']:6.1f} s   distance {row['nearest_distance']:6.2f} m   "
             f"tracking error {row['tracking_error']:5.2f} m   "
             f"filter {'ON ' if row['filter_active'] else 'off'}   [{session.phase}]"
         )
+        self.stream.write(f"\r{text}" if self.tty else f"{text}\n")
         self.stream.flush()
 
     def end(self) -> None:
-        """Finish the line (once: later calls write nothing)."""
-        if self._next > 0.0:
+        """Finish the terminal's line (once: later calls write nothing)."""
+        if self._next > 0.0 and self.tty:
             self.stream.write("\n")
             self.stream.flush()
-            self._next = 0.0
+        self._next = 0.0
 
 
 def nearest_rows(times: np.ndarray, at: np.ndarray) -> np.ndarray:
