@@ -204,7 +204,6 @@ class Service:
         self._armed_s = math.inf  # when the timer is due, service clock
         self._armed_wall = 0.0  # and on the event loop's clock
         self._early_due = math.nan  # the due time a timer callback came early for
-        self._pad_s = 0.0  # after a due time ahead, once a callback came early: EARLY_TIMER_S
         self._served_wall = math.inf  # the last step or timer callback, event loop's clock
         self._notify: Notifier | None = None
 
@@ -369,16 +368,16 @@ class Service:
 
     def _arm(self, min_wait_s: float = 0.0) -> None:
         """(Re)schedule the timer for `Session.next_step_s()` (at least `min_wait_s` of wall
-        time away; a due time ahead `_pad_s` later, once a callback came early). A due time
-        already past keeps its place on the wall clock, so that the callback's lateness
-        counts from it."""
+        time away; a due time ahead `EARLY_TIMER_S` later once a callback came early, that
+        is once `_early_due` is set). A due time already past keeps its place on the wall
+        clock, so that the callback's lateness counts from it."""
         loop = asyncio.get_running_loop()
         if self._timer is not None:
             self._timer.cancel()
         self._armed_s = due = self.session.next_step_s()
         ahead = (due - self.clock.now()) / self.clock.scale if math.isfinite(due) else 0.0
-        if ahead > 0.0:
-            ahead += self._pad_s
+        if ahead > 0.0 and not math.isnan(self._early_due):
+            ahead += EARLY_TIMER_S
         self._armed_wall = loop.time() + (max(min_wait_s, ahead) if min_wait_s else ahead)
         if self._keepalive_pending():  # loop.time() is time.monotonic(), the keep-alive's
             keepalive = max(self._next_keepalive, loop.time() + min_wait_s)
@@ -411,7 +410,6 @@ class Service:
         if DUE_SLACK_S < ahead <= EARLY_TIMER_S and due != self._early_due:
             # come early (uvloop's clock counts milliseconds): once more, just after the due
             self._early_due = due
-            self._pad_s = EARLY_TIMER_S
             self._timer = loop.call_later(ahead + EARLY_TIMER_S, self._on_timer)
             return
         late = self._lateness(loop.time())
