@@ -649,6 +649,27 @@ def test_reads_are_answered_in_order_and_a_name_it_lacks_not_at_all(
     ]  # fmt: skip
 
 
+def test_packets_sent_in_one_datagram_are_each_read(firmware: Bench) -> None:
+    """What the service's held sends rest on (`Transport.send`'s `hold`: a step's telemetry
+    in one datagram): the firmware reads a datagram of several packets as it reads them one
+    a datagram. Four PARAM_REQUEST_READs in one datagram are each answered, in order."""
+    names = ["RC1_MIN", "RC1_MAX", "RC3_MIN", "RC3_MAX"]
+    mav = firmware.conn.mav
+    packets = []
+    for name in names:
+        packets.append(bytes(mavlink.MAVLink_param_request_read_message(
+            1, 1, name.encode(), -1).pack(mav)))  # fmt: skip
+        mav.seq = (mav.seq + 1) % 256
+    start = len(firmware.param_order)
+    firmware.conn.write(b"".join(packets))
+
+    def answered() -> list[str]:
+        return [n for n in firmware.param_order[start:] if n in names]
+
+    assert firmware.pump(lambda: len(answered()) >= len(names), 3.0, 20.0)
+    assert answered() == names
+
+
 def test_parameter_defaults_types_and_rounding(sides: tuple[Bench, BuiltIn]) -> None:
     """Every parameter the port serves, read from both (the shipped file loaded on both);
     PARAM_SET of an integer rounds as AP_Param::set_float."""

@@ -21,10 +21,11 @@ from usv_companion.mavlink.events import Sample, Send
 from usv_companion.mavlink.session_settings import RECEIVED_IDS
 from usv_companion.mavlink.signing import Signing
 from usv_companion.mavlink.step_clock import MIN_SPACING_PERIODS, WATCHDOG_PERIODS
-from usv_companion.mavlink.transport import TlogWriter, UdpTransport
+from usv_companion.mavlink.transport import MAX_HELD_BYTES, TlogWriter, UdpTransport
 from usv_companion.mavlink.wire import BAD_PACKET, Wire
 from usv_companion.results.replay import tlog_records
 from usv_companion.service.clock import LEAD_S, ServiceClock
+from usv_companion.service.companion import Service
 
 OVERRIDE = "RC_CHANNELS_OVERRIDE"
 STATE = ("GLOBAL_POSITION_INT", "ATTITUDE")
@@ -273,3 +274,94 @@ def test_the_soak_clock_keeps_the_simulated_time_of_the_sitl() -> None:
     plain = ServiceClock(10.0, monotonic=lambda: wall[0])
     wall[0] = 3.0
     assert plain.heard(1.0) == 10_000_000  # without `follow`: the scaled monotonic clock
+
+
+class _Socket:
+    """A UDP socket that keeps what is written to it."""
+
+    def __init__(self) -> None:
+        self.datagrams: list[bytes] = []
+
+    def sendto(self, buf: bytes, addr: Any) -> None:
+        self.datagrams.append(buf)
+
+    def close(self) -> None:
+        pass
+
+
+def _udp(tmp_path: Path) -> tuple[UdpTransport, _Socket]:
+    tr = UdpTransport(lambda msg: None, TlogWriter(tmp_path / "t.tlog"), Wire(255, 190))
+    sock = _Socket()
+    tr._udp, tr.peer = sock, ("127.0.0.1", 9)  # type: ignore[assignment]
+    return tr, sock
+
+
+def _named(i: int) -> Any:
+    return mavlink.MAVLink_named_value_float_message(i, f"v{i}".encode(), float(i))
+
+
+def test_held_packets_go_out_in_one_datagram_that_parses_as_each(tmp_path: Path) -> None:
+    tr, sock = _udp(tmp_path)
+    for i in range(6):
+        tr.send(_named(i), 10 + i, hold=True)
+    assert sock.datagrams == []
+    tr.flush()
+    ((datagram,),) = [sock.datagrams]
+    parsed = mavlink.MAVLink(None).parse_buffer(datagram)
+    assert [(m.name, m.value) for m in parsed] == [(f"v{i}", float(i)) for i in range(6)]
+    tr.flush()  # nothing held: nothing written
+    assert len(sock.datagrams) == 1
+    # a packet sent at once goes after those held before it
+    tr.send(_named(6), hold=True)
+    tr.send(_named(7))
+    assert [m.name for d in sock.datagrams[1:] for m in mavlink.MAVLink(None).parse_buffer(d)] \
+        == ["v6", "v7"] and len(sock.datagrams) == 3  # fmt: skip
+    tr.close()
+    assert len(tlog_records((tmp_path / "t.tlog").read_bytes())) == 8  # each packet logged
+
+
+def test_held_packets_never_make_a_datagram_over_the_cap(tmp_path: Path) -> None:
+    tr, sock = _udp(tmp_path)
+    n = 3 * MAX_HELD_BYTES // len(tr.wire.encode(_named(0))) + 5
+    for i in range(n):
+        tr.send(_named(i), hold=True)
+    tr.flush()
+    assert len(sock.datagrams) >= 3
+    assert max(len(d) for d in sock.datagrams) <= MAX_HELD_BYTES
+    got = [m.value for d in sock.datagrams for m in mavlink.MAVLink(None).parse_buffer(d)]
+    assert got == [float(i) for i in range(n)]  # none lost, in order
+    tr.close()
+
+
+def test_a_steps_setpoint_goes_alone_and_its_telemetry_in_one_datagram(tmp_path: Path) -> None:
+    s = make_session()
+    d = Driver(s)
+    d.engage()
+    t = d.t + 1.0  # the telemetry is due
+    s.receive(position(t, t - 10, t - 10), t)
+    s.receive(attitude(t), t)
+    events = s.timer(t)
+    kinds = [e.msg.get_type() for e in events if isinstance(e, Send)]
+    assert kinds[0] == OVERRIDE and kinds.count("NAMED_VALUE_FLOAT") == 6
+    assert isinstance(events[0], Send) and not isinstance(events[1], Send)
+    assert all(isinstance(e, Send) for e in events[2:])  # the rest, the heartbeat among them
+
+    told: list[tuple[int, int]] = []  # (message id, datagrams written when told)
+
+    class Probe:
+        def received(self, msg_id: int) -> None: ...
+
+        def tick(self) -> None: ...
+
+        def sent(self, msg_id: int) -> None:
+            told.append((msg_id, len(sock.datagrams)))
+
+    svc = Service(s, "udpin:127.0.0.1:0", probe=Probe())
+    svc.transport, sock = _udp(tmp_path)
+    svc._dispatch(events)
+    parsed = [[m.get_type() for m in mavlink.MAVLink(None).parse_buffer(x)] for x in sock.datagrams]
+    assert parsed == [[OVERRIDE], kinds[1:]]
+    # the probe hears of each message once it is written, not before
+    assert told[0] == (mavlink.MAVLINK_MSG_ID_RC_CHANNELS_OVERRIDE, 1)
+    assert told[1:] == [(e.msg.get_msgId(), 2) for e in events[2:]]
+    svc.transport.close()

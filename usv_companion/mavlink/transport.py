@@ -7,6 +7,11 @@ read back with `mavlogdump.py`. The time of each record is the transport's `stam
 default the UNIX time): for a received packet, called with its message (None for a packet
 the wire did not decode) before it is handed on, and kept as `last_us`; for a sent one, the
 `t_us` given to `send`, else `stamp(None)`.
+
+A packet sent with `hold` waits for `flush`, which writes the packets held in one write (one
+datagram over UDP, as many as `MAX_HELD_BYTES` allows): a step's telemetry goes out as one
+datagram, not six. ArduPilot and pymavlink read a datagram as a byte stream, any number of
+packets in it (`AP_HAL_SITL/UARTDriver.cpp` `_read_fd`; `MAVLink.parse_buffer`).
 """
 
 from __future__ import annotations
@@ -30,6 +35,9 @@ from usv_companion.schema import SetupError
 #: The UDP receive buffer asked for (the kernel caps it at net.core.rmem_max): a loaded
 #: machine may not schedule the service for a while, and datagrams should queue, not drop.
 UDP_RECEIVE_BUFFER_BYTES = 4 * 2**20
+#: The most bytes of held packets one write takes (a datagram within an Ethernet MTU's 1472
+#: bytes of UDP payload, so that no IP fragment can be lost alone).
+MAX_HELD_BYTES = 1200
 #: Called with each decoded message.
 OnMessage = Callable[[Any], None]
 #: The tlog time (µs) of a packet received now (its message, or None) or sent now.
@@ -94,20 +102,39 @@ class Transport:
         self.last_record = -1  # its tlog record (-1: none)
         self.sent = 0
         self.received = 0
+        self._held: list[bytes] = []
+        self._held_bytes = 0
 
     def set_identity(self, system: int, component: int) -> None:
         """Source system and component of the packets we send."""
         self.wire.set_identity(system, component)
 
-    def send(self, msg: Any, t_us: int | None = None) -> int:
+    def send(self, msg: Any, t_us: int | None = None, hold: bool = False) -> int:
         """Pack (MAVLink 2, signed if signing is on) and send one message, then log it (the
-        message does not wait for the log); its tlog record (-1: none)."""
+        message does not wait for the log); with `hold`, the packet waits for `flush` (the
+        packets held before go first if it would not fit with them); its tlog record (-1:
+        none)."""
         buf = self.wire.encode(msg)
         if self.tlog is not None and t_us is None:
             t_us = self.stamp(None)
         self.sent += 1
-        self._write(buf)
+        if not hold:
+            self.flush()
+            self._write(buf)
+        else:
+            if self._held_bytes + len(buf) > MAX_HELD_BYTES:
+                self.flush()
+            self._held.append(buf)
+            self._held_bytes += len(buf)
         return -1 if self.tlog is None else self.tlog.write(for_log(buf), t_us)
+
+    def flush(self) -> None:
+        """Write the packets held (`send`'s `hold`), in one write."""
+        if self._held:
+            buf = self._held[0] if len(self._held) == 1 else b"".join(self._held)
+            self._held.clear()
+            self._held_bytes = 0
+            self._write(buf)
 
     def deliver(self, msgs: list[Any]) -> None:
         """Log and hand on accepted messages (log only the raw packets not decoded)."""

@@ -196,6 +196,7 @@ class Service:
         self._status_sent = ""
         self._next_keepalive = -math.inf
         self.transport: Transport | None = None
+        self._held_ids: list[int] = []  # of the messages the transport holds (`_dispatch`)
         self.signing: Signing | None = None
         self._files = RunLogs()
         self._start_unix_us = int(time.time() * 1e6)
@@ -221,32 +222,54 @@ class Service:
         self._files.close()
 
     def _dispatch(self, events: list[Any]) -> None:
-        tr, probe = self.transport, self.probe
-        for ev in events:
-            for observe in self.observers:
-                observe(ev)
-            if isinstance(ev, Send):
-                if tr is not None and self.session.sysid is not None:
-                    tr.set_identity(ev.system or self.session.sysid, COMPONENT_ID)
-                    record = tr.send(ev.msg, self._start_unix_us + self._call_us)
-                    if probe is not None:
-                        probe.sent(ev.msg.get_msgId())
-                    self._record(session_record.SENT, record)
-            elif isinstance(ev, Notice):
-                level = logging.WARNING if ev.severity <= WARNING else logging.INFO
-                if ev.severity <= CRITICAL:
-                    level = logging.ERROR
-                log.log(level, ev.text)
-            elif isinstance(ev, Sample) and self._files.controller is not None:
-                row = ev.row
-                self._files.controller.writerow([f"{row[c]:.6g}" for c in SAMPLE_COLUMNS])
-            elif isinstance(ev, ParamsChanged) and self.params_path is not None:
-                try:
-                    param_store.save(self.params_path, ev.values)
-                except OSError as e:
-                    self._dispatch(
-                        self.session.announce(WARNING, f"parameters not saved: {e.strerror}")
-                    )
+        """Carry out the session's events in order; the messages of consecutive `Send`s go
+        out together (`Transport.send`'s `hold`), before the next other event: a step's
+        setpoint, followed by its sample, alone and at once, its telemetry as one datagram."""
+        tr, held = self.transport, self._held_ids
+        try:
+            for ev in events:
+                for observe in self.observers:
+                    observe(ev)
+                if isinstance(ev, Send):
+                    if tr is not None and self.session.sysid is not None:
+                        tr.set_identity(ev.system or self.session.sysid, COMPONENT_ID)
+                        record = tr.send(ev.msg, self._start_unix_us + self._call_us, True)
+                        held.append(ev.msg.get_msgId())
+                        self._record(session_record.SENT, record)
+                    continue
+                if held:
+                    self._flush()
+                self._carry_out(ev)
+        finally:
+            if held:
+                self._flush()
+
+    def _flush(self) -> None:
+        """Write the messages held, then tell the probe of each."""
+        assert self.transport is not None
+        self.transport.flush()
+        if self.probe is not None:
+            for msg_id in self._held_ids:
+                self.probe.sent(msg_id)
+        self._held_ids.clear()
+
+    def _carry_out(self, ev: Any) -> None:
+        """One event other than a `Send`."""
+        if isinstance(ev, Notice):
+            level = logging.WARNING if ev.severity <= WARNING else logging.INFO
+            if ev.severity <= CRITICAL:
+                level = logging.ERROR
+            log.log(level, ev.text)
+        elif isinstance(ev, Sample) and self._files.controller is not None:
+            row = ev.row
+            self._files.controller.writerow([f"{row[c]:.6g}" for c in SAMPLE_COLUMNS])
+        elif isinstance(ev, ParamsChanged) and self.params_path is not None:
+            try:
+                param_store.save(self.params_path, ev.values)
+            except OSError as e:
+                self._dispatch(
+                    self.session.announce(WARNING, f"parameters not saved: {e.strerror}")
+                )
 
     def _record(self, call: str, arg: object = "") -> None:
         """One row of `inputs.csv` at the current call's instant."""
