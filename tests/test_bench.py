@@ -5,6 +5,7 @@ No test here asserts a time: the figures are whatever the machine gives.
 
 from __future__ import annotations
 
+import asyncio
 import json
 from collections.abc import Callable
 from pathlib import Path
@@ -35,6 +36,7 @@ def test_quick_bench_writes_json_and_prints_every_part(
     assert r["offline_speed"]["realtime_factor"] > 0
     loop = r["service_loop"]
     assert loop["measured"] and loop["engaged"] and loop["setpoints"] > 0
+    assert loop["floor_cpu_percent"] > 0  # the floor's receiver answered the SITL's states
     assert r["campaign"]["measured"] and set(r["campaign"]["per_minute"]) == {"1", "2"}
     start = r["startup"]
     assert start["warm_s"] > 0 and start["cold_s"] > 0 and start["warm_runs"] == 1
@@ -177,7 +179,12 @@ def test_pooled_runs_take_percentiles_over_every_sample_and_cpu_over_all_their_t
 
     a = run([0.4] * 30, [0.1] * 30, 10.0, 0.3)  # 3 % of a core
     b = run([0.6] * 10, [0.3] * 10, 5.0, 0.3)  # 6 %
+    assert "floor_cpu_percent" not in pooled([a, b])  # runs without a floor
+    a.update(floor_wall_s=10.0, floor_cpu_s=0.1, floor_cpu_percent=1.0)
+    b.update(floor_wall_s=5.0, floor_cpu_s=0.2, floor_cpu_percent=4.0)
     p = pooled([a, b])
+    assert p["floor_cpu_percent"] == 2.0  # 0.3 s of CPU over 15 s
+    assert [r["floor_cpu_percent"] for r in p["each_run"]] == [1.0, 4.0]
     assert p["measured"] and p["runs"] == 2 and p["setpoints"] == 40
     assert p["latency_ms"]["p50"] == 0.4  # 30 of the 40 samples, not the mean of two runs' 0.5
     assert p["latency_without_controller_ms"]["p50"] == 0.3
@@ -186,3 +193,70 @@ def test_pooled_runs_take_percentiles_over_every_sample_and_cpu_over_all_their_t
     assert [r["latency_ms"]["p50"] for r in p["each_run"]] == [0.4, 0.6]
     broken = {"measured": False, "note": "not measured (the service did not engage)"}
     assert pooled([a, broken]) == {"measured": False, "note": broken["note"]}
+
+
+async def test_the_floor_answers_each_complete_state_and_a_late_one_as_the_watchdog() -> None:
+    """The floor's receiver makes the service's wake-ups and sends: one answer per complete
+    state (both messages, in either order, whatever else the burst holds), and one more
+    when none came for WATCHDOG_PERIODS periods. The order of the loop's timers makes the
+    count exact, however late the loop runs."""
+    from pymavlink.dialects.v20 import ardupilotmega as mav
+
+    from usv_companion.benchmarks.floor import FloorReceiver
+    from usv_companion.mavlink.step_clock import WATCHDOG_PERIODS
+    from usv_companion.mavlink.wire import Wire
+
+    sent: list[tuple[bytes, object]] = []
+
+    class Socket:
+        def sendto(self, buf: bytes, addr: object) -> None:
+            sent.append((buf, addr))
+
+        def close(self) -> None:
+            pass
+
+    wire = Wire(1, 1)
+    att = wire.encode(mav.MAVLink_attitude_message(0, 0, 0, 0, 0, 0, 0))
+    pos = wire.encode(mav.MAVLink_global_position_int_message(0, 0, 0, 0, 0, 0, 0, 0, 0))
+    beat = wire.encode(mav.MAVLink_heartbeat_message(10, 3, 0, 0, 0, 3))
+    period = 0.02
+    floor = FloorReceiver(b"answer", period)
+    floor.connection_made(Socket())
+    addr = ("127.0.0.1", 9)
+    for data in (att, beat, b""):
+        floor.datagram_received(data, addr)
+    assert sent == []  # half a state, a heartbeat, an empty datagram: no answer
+    floor.datagram_received(pos, addr)
+    assert sent == [(b"answer", addr)]
+    floor.datagram_received(pos, addr)
+    assert len(sent) == 1  # a position alone again
+    await asyncio.sleep(1.5 * WATCHDOG_PERIODS * period)  # the watchdog's answer comes first
+    assert len(sent) == 2
+    floor.datagram_received(att, addr)  # the position came before the watchdog's answer
+    assert len(sent) == 2
+    floor.datagram_received(pos, addr)
+    assert len(sent) == 3 and floor.datagrams == 7 and floor.answers == 3
+    floor.close()
+    assert floor.timer is None
+
+
+def test_the_loops_report_shows_the_floor_and_the_service_above_it() -> None:
+    from usv_companion.benchmarks.report import _service_lines
+
+    fig = {"p50": 0.4, "p99": 0.9}
+    run = {"latency_ms": fig, "cpu_percent": 4.0, "controller_cpu_percent": 1.0}
+    loop = {
+        "measured": True, "seconds": 30.0, "setpoints": 1200, "steps": 1500, "rate_hz": 50.0,
+        "latency_ms": fig, "latency_without_controller_ms": fig, "controller_ms": fig,
+        "processing_ms": fig, "cpu_percent": 4.0, "controller_cpu_percent": 1.0,
+        "each_run": [run, run],
+    }  # fmt: skip
+    text = "\n".join(_service_lines(loop))
+    assert "service CPU without the controller | 3.00 | | ≤ 3: met |" in text
+    assert "floor" not in text  # not measured: no row
+    loop["floor_cpu_percent"] = 1.25
+    loop["each_run"] = [dict(run, floor_cpu_percent=1.0), dict(run, floor_cpu_percent=1.5)]
+    text = "\n".join(_service_lines(loop))
+    assert "nothing else (`benchmarks/floor.py`) | 1.25 | | |" in text
+    assert "| service CPU without the controller, above that floor | 1.75 | | |" in text
+    assert "without the controller 3.00, 3.00 %, the machine's floor 1.00, 1.50 %." in text

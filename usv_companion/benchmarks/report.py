@@ -254,7 +254,14 @@ def _service_lines(s: dict[str, Any]) -> list[str]:
             + ", ".join(f"{r['latency_ms']['p50']:.3f}" for r in runs)
             + " ms, service CPU without the controller "
             + ", ".join(f"{r['cpu_percent'] - r['controller_cpu_percent']:.2f}" for r in runs)
-            + " %.",
+            + " %"
+            + (
+                ", the machine's floor "
+                + ", ".join(f"{r['floor_cpu_percent']:.2f}" for r in runs)
+                + " %."
+                if all("floor_cpu_percent" in r for r in runs)
+                else "."
+            ),
             "",
         ]
         if runs
@@ -283,6 +290,19 @@ def _service_lines(s: dict[str, Any]) -> list[str]:
         f"| of which the controller's step | {s['controller_cpu_percent']:.2f} | | |",
         f"| service CPU without the controller | {service_cpu:.2f} | | "
         f"{verdict_cpu(service_cpu)} |",
+        *_floor_rows(s.get("floor_cpu_percent"), service_cpu),
+    ]
+
+
+def _floor_rows(floor: float | None, service_cpu: float) -> list[str]:
+    """The machine's floor (`benchmarks.floor`), and the service above it, where measured."""
+    if floor is None:
+        return []
+    return [
+        f"| the machine's floor: the same datagrams taken and answered, nothing else "
+        f"(`benchmarks/floor.py`) | {floor:.2f} | | |",
+        f"| service CPU without the controller, above that floor | {service_cpu - floor:.2f} "
+        "| | |",
     ]
 
 

@@ -12,7 +12,8 @@ Both are timed through the service's public `probe` hook
 (`usv_companion.service.companion.ServiceProbe`). The controller's own cost (`step_ns` of each
 control sample, through the service's `observers`) is shown apart: the latency without it, and its
 share of the CPU. CPU: this process's CPU time over wall time while engaged (the service is
-all it runs then).
+all it runs then). The machine's floor is measured next, on the same SITL, for as long
+(`benchmarks.floor`): the same datagrams taken and answered, nothing else.
 
 `service_profile` runs the same loop under cProfile while engaged and splits the CPU of the
 event loop (all but its wait in epoll) by where it goes (`PROFILE_PARTS`, each the
@@ -38,14 +39,13 @@ from pymavlink.dialects.v20 import ardupilotmega as mav
 
 from sitl.launch import shipped_params, start_sitl, stop_sitl
 from usv_companion import assemble
+from usv_companion.benchmarks.floor import STATE_IDS, floor_run
 from usv_companion.benchmarks.missions import CONFIG_DIR, mission_variant
 from usv_companion.harness.pilot import Pilot, free_udp_port, until_bound
 from usv_companion.mavlink.events import Sample
 from usv_companion.service import event_loop
 from usv_companion.service.companion import Service
 
-#: The state messages whose arrival starts the latency.
-STATE_IDS = frozenset({mav.MAVLINK_MSG_ID_GLOBAL_POSITION_INT, mav.MAVLINK_MSG_ID_ATTITUDE})
 #: The setpoint whose send ends it.
 SETPOINT_ID = mav.MAVLINK_MSG_ID_RC_CHANNELS_OVERRIDE
 #: Where the service's CPU goes: (part, file, function) whose cumulative time is the part's.
@@ -129,12 +129,15 @@ def service_loop(
     on_sitl: Callable[[subprocess.Popen], None] | None = None,
     profiler: cProfile.Profile | None = None,
     keep_samples: bool = False,
+    floor: bool = False,
 ) -> dict[str, Any]:
     """Latency, processing (ms, p50 / p99) and CPU of the service over `seconds` engaged;
     `measured` is False, with a note, where the run could not be made. `on_sitl` is called
     with the SITL's process once it runs; `profiler` is enabled while engaged;
     `keep_samples` adds every sample (`samples_ms`), the CPU time and the wall time engaged
-    (`cpu_s`, `wall_s`: unrounded), for `pooled`."""
+    (`cpu_s`, `wall_s`: unrounded), for `pooled`; `floor` then measures the machine's floor
+    for as long on the same SITL (`benchmarks.floor`: `floor_cpu_percent`, and with
+    `keep_samples` `floor_cpu_s`, `floor_wall_s`)."""
     path = config_dir / "case_b.yaml"
     m = mission_variant(path, {})
     assert m is not None
@@ -144,6 +147,8 @@ def service_loop(
     timer = SetpointTimer()
     svc = Service(assemble.session(m), f"udpin:127.0.0.1:{p_service}", probe=timer,
                   observers=(timer.observe,))  # fmt: skip
+
+    floor_s: list[float] = []  # the floor's wall and CPU time
 
     async def serve() -> tuple[float, float, str]:
         stop = asyncio.Event()
@@ -178,6 +183,8 @@ def service_loop(
         finally:
             stop.set()
             await task
+        if floor and not left:
+            floor_s.extend(await floor_run(p_service, svc.session.h, seconds))
         return w1 - w0, c1 - c0, left
 
     try:
@@ -198,11 +205,17 @@ def service_loop(
         "without_controller": (lat_ms[: len(ctrl_ms)] - ctrl_ms).tolist(),
         "every_step": every_ms.tolist(),
     }
+    floor_figures = {}
+    if floor_s:
+        floor_figures = {"floor_cpu_percent": round(100.0 * floor_s[1] / floor_s[0], 2)}
+        if keep_samples:
+            floor_figures.update(floor_wall_s=floor_s[0], floor_cpu_s=floor_s[1])
     return {
         "measured": bool(engaged and len(lat_ms)),
         "engaged": engaged,
         "event_loop": event_loop.name(),
         **_figures(samples, wall, cpu),
+        **floor_figures,
         **({"samples_ms": samples, "cpu_s": cpu, "wall_s": wall} if keep_samples else {}),
         "note": "" if engaged else f"not measured (the service stopped driving: {left})",
     }
@@ -234,7 +247,7 @@ def _figures(samples: dict[str, list[float]], wall: float, cpu: float) -> dict[s
 #: A run's own figures that `pooled` keeps beside the pooled ones.
 _EACH_RUN = (
     "latency_ms", "latency_without_controller_ms", "controller_ms", "cpu_percent",
-    "controller_cpu_percent",
+    "controller_cpu_percent", "floor_cpu_percent",
 )  # fmt: skip
 
 
@@ -246,13 +259,18 @@ def pooled(runs: list[dict[str, Any]]) -> dict[str, Any]:
         return {"measured": False, "note": failed[0]["note"] if failed else "not measured"}
     samples = {k: [v for r in runs for v in r["samples_ms"][k]] for k in runs[0]["samples_ms"]}
     wall, cpu = sum(r["wall_s"] for r in runs), sum(r["cpu_s"] for r in runs)
+    floor = {}
+    if all("floor_cpu_s" in r for r in runs):
+        floor_cpu, floor_wall = (sum(r[k] for r in runs) for k in ("floor_cpu_s", "floor_wall_s"))
+        floor = {"floor_cpu_percent": round(100.0 * floor_cpu / floor_wall, 2)}
     return {
         "measured": True,
         "engaged": True,
         "event_loop": runs[0]["event_loop"],
         "runs": len(runs),
         **_figures(samples, wall, cpu),
-        "each_run": [{k: r[k] for k in _EACH_RUN} for r in runs],
+        **floor,
+        "each_run": [{k: r[k] for k in _EACH_RUN if k in r} for r in runs],
         "note": "",
     }
 
@@ -261,7 +279,8 @@ def pooled(runs: list[dict[str, Any]]) -> dict[str, Any]:
 _ONE_RUN = (
     "import json, sys; from pathlib import Path; "
     "from usv_companion.benchmarks.service_loop import service_loop; "
-    "print(json.dumps(service_loop(Path(sys.argv[1]), float(sys.argv[2]), keep_samples=True)))"
+    "print(json.dumps(service_loop(Path(sys.argv[1]), float(sys.argv[2]), keep_samples=True, "
+    "floor=True)))"
 )
 
 
