@@ -419,7 +419,20 @@ offline simulator, divided by the simulated time; the min distance is checked at
   timer costs 0.9-1.0 % of a core on uvloop here; and what runs first after a wake-up pays
   for the caches (a burst's first decode 107 µs p50, the next one 23 µs; the controller's
   step 232 µs on a first call, 89 µs called again at once on a copy), so fewer instructions
-  gain little. The event loop is
+  gain little. Session 18: the messages of consecutive sends go out in one write, so a
+  step's telemetry (six NAMED_VALUE_FLOAT, 4 Hz) and the heartbeat leave as one datagram,
+  the setpoint still alone and at once: 74 -> 55 datagrams a second (without any telemetry
+  the service's CPU was 0.23 % of a core lower, medians of 8 interleaved runs; the batching
+  takes off less than the noise shows). The loop's figures move with the machine more than
+  with such changes: the same code gave 3.17 % without the controller at 08:05 and 3.88 %
+  at 08:30 (medians of 8 and 5 runs), so each run now measures the machine's floor right
+  after the service, on the same SITL and port (`benchmarks/floor.py`: a receiver that
+  only answers each complete state, and a late one as the watchdog does, with the
+  service's setpoint): read the service above it as well as against the target. A wake-up
+  itself costs what runs first after it about 50 µs here: a compiled loop of 12 µs took
+  58-60 µs as the first thing after a 20 ms sleep, 37 µs after 20 ms of spinning instead,
+  12 µs run again at once; this machine's idle driver (cpuidle haltpoll with
+  guest_halt_poll_ns=0) hands an idle virtual CPU to the host at once. The event loop is
   uvloop's where the `uvloop`
   extra is installed (`service/event_loop.py`; the bench says which ran): a wake-up by a
   datagram costs the service about half the CPU on it, the latency no less (an earlier
