@@ -3,7 +3,7 @@ SITL (a child process, wall clock) over UDP at 50 Hz, Case B, once engaged, on t
 loop `usv-companion run` takes (`service.event_loop`: uvloop's where installed).
 
 Latency: from the arrival of the newest state message (GLOBAL_POSITION_INT or ATTITUDE,
-before the session sees it) to the RC override handed to the transport, once a state: the
+before the session sees it) to the RC override written to the socket, once a state: the
 watchdog's steps, which stand in for a state late by Rover's loop (a 40 ms gap in its 25 ms
 stream, `step_clock`), have no new state to time from and are counted apart (`steps`);
 processing: from the start of the session call that stepped (that message's, or the

@@ -111,9 +111,9 @@ class Transport:
 
     def send(self, msg: Any, t_us: int | None = None, hold: bool = False) -> int:
         """Pack (MAVLink 2, signed if signing is on) and send one message, then log it (the
-        message does not wait for the log); with `hold`, the packet waits for `flush` (the
-        packets held before go first if it would not fit with them); its tlog record (-1:
-        none)."""
+        message does not wait for the log); with `hold`, the packet is logged and waits for
+        `flush` (the packets held before go first if it would not fit with them); its tlog
+        record (-1: none)."""
         buf = self.wire.encode(msg)
         if self.tlog is not None and t_us is None:
             t_us = self.stamp(None)

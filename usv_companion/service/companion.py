@@ -152,7 +152,8 @@ class ServiceProbe(Protocol):
         """A timer callback starts: the session's tick comes next."""
 
     def sent(self, msg_id: int) -> None:
-        """A message with this MAVLink id has just been handed to the transport."""
+        """A message with this MAVLink id has just been written to the link (with the
+        others of its datagram: `Service._dispatch`)."""
 
 
 class Service:
