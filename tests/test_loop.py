@@ -356,9 +356,15 @@ def test_a_steps_setpoint_goes_alone_and_its_telemetry_in_one_datagram(tmp_path:
         def sent(self, msg_id: int) -> None:
             told.append((msg_id, len(sock.datagrams)))
 
-    svc = Service(s, "udpin:127.0.0.1:0", probe=Probe())
+    seen: list[tuple[str, int]] = []  # (event, datagrams written when observed)
+
+    def observe(ev: Any) -> None:
+        seen.append((type(ev).__name__, len(sock.datagrams)))
+
+    svc = Service(s, "udpin:127.0.0.1:0", probe=Probe(), observers=(observe,))
     svc.transport, sock = _udp(tmp_path)
     svc._dispatch(events)
+    assert seen[:2] == [("Send", 0), ("Sample", 1)]  # the setpoint is out before the sample
     parsed = [[m.get_type() for m in mavlink.MAVLink(None).parse_buffer(x)] for x in sock.datagrams]
     assert parsed == [[OVERRIDE], kinds[1:]]
     # the probe hears of each message once it is written, not before

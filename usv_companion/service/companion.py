@@ -224,23 +224,24 @@ class Service:
 
     def _dispatch(self, events: list[Any]) -> None:
         """Carry out the session's events in order; the messages of consecutive `Send`s go
-        out together (`Transport.send`'s `hold`), before the next other event: a step's
-        setpoint, followed by its sample, alone and at once, its telemetry as one datagram."""
+        out together (`Transport.send`'s `hold`), before the next other event reaches the
+        observers: a step's setpoint, followed by its sample, alone and at once, its
+        telemetry as one datagram."""
         tr, held = self.transport, self._held_ids
         try:
             for ev in events:
+                is_send = isinstance(ev, Send)
+                if held and not is_send:
+                    self._flush()
                 for observe in self.observers:
                     observe(ev)
-                if isinstance(ev, Send):
-                    if tr is not None and self.session.sysid is not None:
-                        tr.set_identity(ev.system or self.session.sysid, COMPONENT_ID)
-                        record = tr.send(ev.msg, self._start_unix_us + self._call_us, True)
-                        held.append(ev.msg.get_msgId())
-                        self._record(session_record.SENT, record)
-                    continue
-                if held:
-                    self._flush()
-                self._carry_out(ev)
+                if not is_send:
+                    self._carry_out(ev)
+                elif tr is not None and self.session.sysid is not None:
+                    tr.set_identity(ev.system or self.session.sysid, COMPONENT_ID)
+                    record = tr.send(ev.msg, self._start_unix_us + self._call_us, True)
+                    held.append(ev.msg.get_msgId())
+                    self._record(session_record.SENT, record)
         finally:
             if held:
                 self._flush()
