@@ -181,6 +181,9 @@ def test_pooled_runs_take_percentiles_over_every_sample_and_cpu_over_all_their_t
     b = run([0.6] * 10, [0.3] * 10, 5.0, 0.3)  # 6 %
     assert "floor_cpu_percent" not in pooled([a, b])  # runs without a floor
     a.update(floor_wall_s=10.0, floor_cpu_s=0.1, floor_cpu_percent=1.0)
+    failed = dict(b, floor_note="not measured (the floor's receiver got no state)")
+    assert pooled([a, failed])["floor_note"] == failed["floor_note"]  # said, not dropped
+    assert "floor_cpu_percent" not in pooled([a, failed])
     b.update(floor_wall_s=5.0, floor_cpu_s=0.2, floor_cpu_percent=4.0)
     p = pooled([a, b])
     assert p["floor_cpu_percent"] == 2.0  # 0.3 s of CPU over 15 s
@@ -253,7 +256,12 @@ def test_the_loops_report_shows_the_floor_and_the_service_above_it() -> None:
     }  # fmt: skip
     text = "\n".join(_service_lines(loop))
     assert "service CPU without the controller | 3.00 | | ≤ 3: met |" in text
-    assert "floor" not in text  # not measured: no row
+    assert "floor" not in text  # not asked for: no row
+    loop["floor_note"] = "not measured (UDP port 9 is still taken after the service stopped)"
+    assert "| the machine's floor | not measured (UDP port 9 is still taken" in "\n".join(
+        _service_lines(loop)
+    )
+    del loop["floor_note"]
     loop["floor_cpu_percent"] = 1.25
     loop["each_run"] = [dict(run, floor_cpu_percent=1.0), dict(run, floor_cpu_percent=1.5)]
     text = "\n".join(_service_lines(loop))

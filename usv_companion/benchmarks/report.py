@@ -290,14 +290,17 @@ def _service_lines(s: dict[str, Any]) -> list[str]:
         f"| of which the controller's step | {s['controller_cpu_percent']:.2f} | | |",
         f"| service CPU without the controller | {service_cpu:.2f} | | "
         f"{verdict_cpu(service_cpu)} |",
-        *_floor_rows(s.get("floor_cpu_percent"), service_cpu),
+        *_floor_rows(s, service_cpu),
     ]
 
 
-def _floor_rows(floor: float | None, service_cpu: float) -> list[str]:
-    """The machine's floor (`benchmarks.floor`), and the service above it, where measured."""
+def _floor_rows(s: dict[str, Any], service_cpu: float) -> list[str]:
+    """The machine's floor (`benchmarks.floor`), and the service above it, where measured;
+    why not, where it failed."""
+    floor = s.get("floor_cpu_percent")
     if floor is None:
-        return []
+        note = s.get("floor_note")
+        return [] if note is None else [f"| the machine's floor | {note} | | |"]
     return [
         f"| the machine's floor: the same datagrams taken and answered, nothing else "
         f"(`benchmarks/floor.py`) | {floor:.2f} | | |",

@@ -149,6 +149,7 @@ def service_loop(
                   observers=(timer.observe,))  # fmt: skip
 
     floor_s: list[float] = []  # the floor's wall and CPU time
+    floor_figures: dict[str, Any] = {}
 
     async def serve() -> tuple[float, float, str]:
         stop = asyncio.Event()
@@ -184,7 +185,10 @@ def service_loop(
             stop.set()
             await task
         if floor and not left:
-            floor_s.extend(await floor_run(p_service, svc.session.h, seconds))
+            try:
+                floor_s.extend(await floor_run(p_service, svc.session.h, seconds))
+            except OSError as e:  # the service's figures stand without it
+                floor_figures["floor_note"] = f"not measured ({e})"
         return w1 - w0, c1 - c0, left
 
     try:
@@ -205,9 +209,8 @@ def service_loop(
         "without_controller": (lat_ms[: len(ctrl_ms)] - ctrl_ms).tolist(),
         "every_step": every_ms.tolist(),
     }
-    floor_figures = {}
     if floor_s:
-        floor_figures = {"floor_cpu_percent": round(100.0 * floor_s[1] / floor_s[0], 2)}
+        floor_figures["floor_cpu_percent"] = round(100.0 * floor_s[1] / floor_s[0], 2)
         if keep_samples:
             floor_figures.update(floor_wall_s=floor_s[0], floor_cpu_s=floor_s[1])
     return {
@@ -259,10 +262,12 @@ def pooled(runs: list[dict[str, Any]]) -> dict[str, Any]:
         return {"measured": False, "note": failed[0]["note"] if failed else "not measured"}
     samples = {k: [v for r in runs for v in r["samples_ms"][k]] for k in runs[0]["samples_ms"]}
     wall, cpu = sum(r["wall_s"] for r in runs), sum(r["cpu_s"] for r in runs)
-    floor = {}
+    floor: dict[str, Any] = {}
     if all("floor_cpu_s" in r for r in runs):
         floor_cpu, floor_wall = (sum(r[k] for r in runs) for k in ("floor_cpu_s", "floor_wall_s"))
         floor = {"floor_cpu_percent": round(100.0 * floor_cpu / floor_wall, 2)}
+    elif notes := [r["floor_note"] for r in runs if "floor_note" in r]:
+        floor = {"floor_note": notes[0]}
     return {
         "measured": True,
         "engaged": True,
