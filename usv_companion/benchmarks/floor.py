@@ -6,7 +6,7 @@ virtual CPU is handed back to the host, and each wake-up then costs more), so th
 measures the floor in the same run, right after the service: a `FloorReceiver` takes the
 very datagrams the service took (the same SITL, its streams as the service asked for them,
 on the port the service listened on), answers each complete state (an ATTITUDE and a
-GLOBAL_POSITION_INT both since the last answer) with one datagram of the service's setpoint,
+GLOBAL_POSITION_INT both since the last answer) with one datagram, the service's setpoint,
 and, as the service's watchdog does (`step_clock.WATCHDOG_PERIODS`), answers once more when
 none came for that many periods: the service's wake-ups and sends, without its work.
 Nothing is decoded: a packet's message id is read from its header (`wire.packet_size`).
@@ -21,7 +21,7 @@ from typing import Any
 from pymavlink.dialects.v20 import ardupilotmega as mav
 
 from usv_companion.mavlink.step_clock import WATCHDOG_PERIODS
-from usv_companion.mavlink.wire import Wire, packet_size
+from usv_companion.mavlink.wire import packet_size
 
 #: How many times, 10 ms apart, the floor tries to bind the port the service listened on.
 BIND_TRIES = 100
@@ -75,18 +75,14 @@ class FloorReceiver(asyncio.DatagramProtocol):
             self.transport.close()
 
 
-def setpoint_packet() -> bytes:
-    """A neutral RC_CHANNELS_OVERRIDE from the ground station's id, as the service sends
-    its setpoint (MAVLink 2, the same message)."""
-    msg = mav.MAVLink_rc_channels_override_message(1, 1, *[1500] * 8)
-    return Wire(255, 191).encode(msg)
-
-
-async def floor_run(port: int, period_s: float, seconds: float) -> tuple[float, float]:
-    """A `FloorReceiver` on UDP `port` of 127.0.0.1 (once the service's socket there has
-    closed) for `seconds` after half a second's settling: (wall s, CPU s) of this process."""
+async def floor_run(
+    port: int, answer: bytes, period_s: float, seconds: float
+) -> tuple[float, float]:
+    """A `FloorReceiver` answering `answer` on UDP `port` of 127.0.0.1 (once the service's
+    socket there has closed) for `seconds` after half a second's settling: (wall s, CPU s)
+    of this process."""
     loop = asyncio.get_running_loop()
-    floor = FloorReceiver(setpoint_packet(), period_s)
+    floor = FloorReceiver(answer, period_s)
     for _ in range(BIND_TRIES):  # the service's socket closes on the loop's next turns
         try:
             await loop.create_datagram_endpoint(lambda: floor, local_addr=("127.0.0.1", port))

@@ -42,7 +42,8 @@ from usv_companion import assemble
 from usv_companion.benchmarks.floor import STATE_IDS, floor_run
 from usv_companion.benchmarks.missions import CONFIG_DIR, mission_variant
 from usv_companion.harness.pilot import Pilot, free_udp_port, until_bound
-from usv_companion.mavlink.events import Sample
+from usv_companion.mavlink.events import COMPONENT_ID, Sample
+from usv_companion.mavlink.wire import Wire
 from usv_companion.service import event_loop
 from usv_companion.service.companion import Service
 
@@ -105,6 +106,15 @@ class SetpointTimer:
             self.controller_ns.append(step_ns)
 
 
+def neutral_packet(svc: Service) -> bytes:
+    """The service's own neutral setpoint (`Outputs.neutral`), packed as it sends it: what
+    the floor answers with."""
+    sysid = svc.session.sysid
+    assert sysid is not None
+    neutral = svc.session.out.neutral(sysid)
+    return Wire(neutral.system or sysid, COMPONENT_ID).encode(neutral.msg)
+
+
 async def engage(svc: Service, pilot: Pilot) -> None:
     """The demo's pilot arms and sets the mode, then leaves: only the service runs."""
     pilot_stop = asyncio.Event()
@@ -148,7 +158,6 @@ def service_loop(
     svc = Service(assemble.session(m), f"udpin:127.0.0.1:{p_service}", probe=timer,
                   observers=(timer.observe,))  # fmt: skip
 
-    floor_s: list[float] = []  # the floor's wall and CPU time
     floor_figures: dict[str, Any] = {}
 
     async def serve() -> tuple[float, float, str]:
@@ -186,9 +195,15 @@ def service_loop(
             await task
         if floor and not left:
             try:
-                floor_s.extend(await floor_run(p_service, svc.session.h, seconds))
+                floor_wall, floor_cpu = await floor_run(
+                    p_service, neutral_packet(svc), svc.session.h, seconds
+                )
             except OSError as e:  # the service's figures stand without it
                 floor_figures["floor_note"] = f"not measured ({e})"
+            else:
+                floor_figures["floor_cpu_percent"] = round(100.0 * floor_cpu / floor_wall, 2)
+                if keep_samples:
+                    floor_figures.update(floor_wall_s=floor_wall, floor_cpu_s=floor_cpu)
         return w1 - w0, c1 - c0, left
 
     try:
@@ -209,10 +224,6 @@ def service_loop(
         "without_controller": (lat_ms[: len(ctrl_ms)] - ctrl_ms).tolist(),
         "every_step": every_ms.tolist(),
     }
-    if floor_s:
-        floor_figures["floor_cpu_percent"] = round(100.0 * floor_s[1] / floor_s[0], 2)
-        if keep_samples:
-            floor_figures.update(floor_wall_s=floor_s[0], floor_cpu_s=floor_s[1])
     return {
         "measured": bool(engaged and len(lat_ms)),
         "engaged": engaged,

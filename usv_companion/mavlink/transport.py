@@ -103,7 +103,6 @@ class Transport:
         self.sent = 0
         self.received = 0
         self._held: list[bytes] = []
-        self._held_bytes = 0
 
     def set_identity(self, system: int, component: int) -> None:
         """Source system and component of the packets we send."""
@@ -122,18 +121,16 @@ class Transport:
             self.flush()
             self._write(buf)
         else:
-            if self._held_bytes + len(buf) > MAX_HELD_BYTES:
+            if sum(map(len, self._held)) + len(buf) > MAX_HELD_BYTES:
                 self.flush()
             self._held.append(buf)
-            self._held_bytes += len(buf)
         return -1 if self.tlog is None else self.tlog.write(for_log(buf), t_us)
 
     def flush(self) -> None:
         """Write the packets held (`send`'s `hold`), in one write."""
         if self._held:
-            buf = self._held[0] if len(self._held) == 1 else b"".join(self._held)
+            buf = b"".join(self._held)
             self._held.clear()
-            self._held_bytes = 0
             self._write(buf)
 
     def deliver(self, msgs: list[Any]) -> None:

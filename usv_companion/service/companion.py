@@ -197,7 +197,6 @@ class Service:
         self._status_sent = ""
         self._next_keepalive = -math.inf
         self.transport: Transport | None = None
-        self._held_ids: list[int] = []  # of the messages the transport holds (`_dispatch`)
         self.signing: Signing | None = None
         self._files = RunLogs()
         self._start_unix_us = int(time.time() * 1e6)
@@ -227,12 +226,13 @@ class Service:
         out together (`Transport.send`'s `hold`), before the next other event reaches the
         observers: a step's setpoint, followed by its sample, alone and at once, its
         telemetry as one datagram."""
-        tr, held = self.transport, self._held_ids
+        tr = self.transport
+        held: list[int] = []  # the ids of the messages the transport holds
         try:
             for ev in events:
                 is_send = isinstance(ev, Send)
                 if held and not is_send:
-                    self._flush()
+                    self._flush(held)
                 for observe in self.observers:
                     observe(ev)
                 if not is_send:
@@ -244,16 +244,16 @@ class Service:
                     self._record(session_record.SENT, record)
         finally:
             if held:
-                self._flush()
+                self._flush(held)
 
-    def _flush(self) -> None:
-        """Write the messages held, then tell the probe of each."""
+    def _flush(self, held: list[int]) -> None:
+        """Write the messages held (their ids `held`), then tell the probe of each."""
         assert self.transport is not None
         self.transport.flush()
         if self.probe is not None:
-            for msg_id in self._held_ids:
+            for msg_id in held:
                 self.probe.sent(msg_id)
-        self._held_ids.clear()
+        held.clear()
 
     def _carry_out(self, ev: Any) -> None:
         """One event other than a `Send`."""
