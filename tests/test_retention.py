@@ -15,6 +15,8 @@ from test_service_e2e import mission_file
 
 from usv_companion import assemble
 from usv_companion.commands.run import new_run_dir, run_dir
+from usv_companion.mavlink.control_step import SAMPLE_COLUMNS
+from usv_companion.mavlink.events import Sample
 from usv_companion.service import retention
 from usv_companion.service.companion import Service
 from usv_companion.service.retention import MB, RunFolder, parse_run_folder, plan, run_folder_name
@@ -186,8 +188,9 @@ def test_the_service_caps_its_tlog_csv_and_log(
         assert tlog is not None
         for _ in range(200):
             tlog.write(b"\xfd" + bytes(40))  # 49 bytes a record
+        assert svc._files.controller is not None
         for _ in range(200):
-            svc._files.controller.writerow(["1.0"] * 10)
+            svc._files.controller.writerow(Sample({c: 1.0 for c in SAMPLE_COLUMNS}))
         for i in range(400):
             logging.getLogger("usv_companion.service").info("line %d of the service log", i)
         tlog.close()

@@ -1,6 +1,7 @@
 """The service loop over loopback: the service (in this process, rCBF robust) against the
 SITL (a child process, wall clock) over UDP at 50 Hz, Case B, once engaged, on the event
-loop `usv-companion run` takes (`service.event_loop`: uvloop's where installed).
+loop `usv-companion run` takes (`service.event_loop`: uvloop's where installed), writing its
+run folder as that command does (in a temporary folder, removed after).
 
 Latency: from the arrival of the newest state message (GLOBAL_POSITION_INT or ATTITUDE,
 before the session sees it) to the RC override written to the socket, once a state: the
@@ -27,8 +28,10 @@ import asyncio
 import cProfile
 import json
 import pstats
+import shutil
 import subprocess
 import sys
+import tempfile
 import time
 from collections.abc import Callable
 from pathlib import Path
@@ -155,8 +158,10 @@ def service_loop(
     outs = [f"udpout:127.0.0.1:{p_service}", f"udpout:127.0.0.1:{p_pilot}"]
     procs: list[Any] = []
     timer = SetpointTimer()
-    svc = Service(assemble.session(m), f"udpin:127.0.0.1:{p_service}", probe=timer,
-                  observers=(timer.observe,))  # fmt: skip
+    # the run folder `usv-companion run` writes (tlog, inputs.csv, controller.csv), as on the boat
+    run_dir = Path(tempfile.mkdtemp(prefix="usv-bench-run-"))
+    svc = Service(assemble.session(m), f"udpin:127.0.0.1:{p_service}", run_dir, probe=timer,
+                  logs=m.logs, observers=(timer.observe,), mission=m)  # fmt: skip
 
     floor_figures: dict[str, Any] = {}
 
@@ -213,6 +218,7 @@ def service_loop(
     finally:
         for proc in procs:
             stop_sitl(proc)
+        shutil.rmtree(run_dir, ignore_errors=True)
     lat_ms, proc_ms = np.array(timer.latency_ns) / 1e6, np.array(timer.processing_ns) / 1e6
     ctrl_ms = np.array(timer.controller_ns) / 1e6
     every_ms = np.array(timer.every_step_ns) / 1e6

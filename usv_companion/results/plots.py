@@ -38,6 +38,7 @@ def plot_trajectory(
     if len(sw):
         ax.plot(s["y"][sw], s["x"][sw], "o", color="C2", ms=5, label="filter on/off")
     t = s["t"]
+    squares: str | None = "USV at the circles' times"  # one legend entry for them all
     for name, path in target_paths.items():
         seen = np.flatnonzero(np.isfinite(path).all(axis=1))  # NaN: not known at that sample
         if len(seen) == 0:
@@ -55,7 +56,8 @@ def plot_trajectory(
             ax.add_patch(c)
             ax.plot(path[i, 1], path[i, 0], ".", color="C3")
             if moving:
-                ax.plot(s["y"][i], s["x"][i], "s", color="C3", ms=3)
+                ax.plot(s["y"][i], s["x"][i], "s", color="C3", ms=3, label=squares)
+                squares = None
                 ax.annotate(
                     f"{t[i]:.0f}s",
                     (path[i, 1], path[i, 0]),

@@ -86,7 +86,6 @@ from typing import Any, Protocol
 
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
-from usv_companion.mavlink.control_step import SAMPLE_COLUMNS
 from usv_companion.mavlink.events import COMPONENT_ID, CRITICAL, WARNING, Notice, Sample, Send
 from usv_companion.mavlink.params import ParamsChanged
 from usv_companion.mavlink.session import Session
@@ -263,8 +262,7 @@ class Service:
                 level = logging.ERROR
             log.log(level, ev.text)
         elif isinstance(ev, Sample) and self._files.controller is not None:
-            row = ev.row
-            self._files.controller.writerow([f"{row[c]:.6g}" for c in SAMPLE_COLUMNS])
+            self._files.controller.writerow(ev)
         elif isinstance(ev, ParamsChanged) and self.params_path is not None:
             try:
                 param_store.save(self.params_path, ev.values)

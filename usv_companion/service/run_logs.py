@@ -10,6 +10,9 @@
   start (`record`), up to `logs.tlog_max_mb` likewise;
 - `controller.csv`: one row of controller internals per engaged control period, up to
   `logs.csv_max_mb` likewise;
+
+controller.csv keeps its rows and writes them a batch at a time (`BatchedRows`), and
+all at `close`;
 - `service.log`: the log lines (each session notice is one line), rotated at
   `logs.service_log_mb` into `logs.service_log_backups` copies;
 - `status.json`: at the end, the session's `status()` and the packet counts;
@@ -30,6 +33,7 @@ import yaml
 
 from usv_companion import schema
 from usv_companion.mavlink.control_step import SAMPLE_COLUMNS
+from usv_companion.mavlink.events import Sample
 from usv_companion.mavlink.transport import TlogWriter
 from usv_companion.service import record as session_record
 from usv_companion.service.retention import MB
@@ -37,6 +41,12 @@ from usv_companion.settings.mission import Mission
 from usv_companion.settings.service import LogsConfig
 
 log = logging.getLogger("usv_companion.service")
+#: The control samples controller.csv keeps before it makes their rows, writes them and
+#: flushes its file: half a second at 50 Hz, about 7.5 kB, no more than the 8 kB its file's
+#: own buffer held unwritten before, so that a crash loses no more than it did. Made
+#: together, warm, after the step's setpoint has gone, a row costs about half what it did
+#: made alone after the loop's wait (38 against 78 µs, measured in the service loop).
+CONTROLLER_ROWS_PER_WRITE = 25
 
 
 class CappedTlog(TlogWriter):
@@ -83,12 +93,44 @@ class CappedText:
         return self._f.write(text)
 
 
+def controller_row(sample: Sample) -> list[str]:
+    """The controller.csv row of one control sample (`SAMPLE_COLUMNS`, 6 significant digits)."""
+    row = sample.row
+    return [f"{row[c]:.6g}" for c in SAMPLE_COLUMNS]
+
+
+class BatchedRows:
+    """A CSV log whose rows wait, `per_write` of them, then are made by `render` of what
+    `writerow` was given, go to its writer together and its file is flushed; `flush`
+    writes what waits."""
+
+    def __init__(self, writer: Any, f: TextIO, per_write: int,
+                 render: Callable[[Any], Sequence[Any]]) -> None:  # fmt: skip
+        self._writer = writer
+        self._f = f
+        self._per_write = per_write
+        self._render = render
+        self._rows: list[Any] = []
+
+    def writerow(self, row: Any) -> None:
+        self._rows.append(row)
+        if len(self._rows) >= self._per_write:
+            self.flush()
+
+    def flush(self) -> None:
+        if self._rows:
+            rows, self._rows = self._rows, []
+            self._writer.writerows(map(self._render, rows))
+            self._f.flush()
+
+
 class RunLogs:
-    """The open files of one run: `controller` and `inputs` (csv writers, None while closed),
-    the service log's handler and the tlog `open` returns."""
+    """The open files of one run: `controller` (`BatchedRows` of control `Sample`s) and
+    `inputs` (a csv writer), None while closed, the service log's handler and the tlog
+    `open` returns."""
 
     def __init__(self) -> None:
-        self.controller: Any = None
+        self.controller: BatchedRows | None = None
         self.inputs: Any = None
         self._files: list[TextIO] = []
         self._handler: logging.Handler | None = None
@@ -122,11 +164,14 @@ class RunLogs:
         controller = (out_dir / "controller.csv").open("w", newline="")
         inputs = (out_dir / session_record.INPUTS_NAME).open("w", newline="")
         self._files = [controller, inputs]
-        self.controller = csv.writer(CappedText(
+        controller_csv = csv.writer(CappedText(
             controller, int(cfg.csv_max_mb * MB),
             full("controller.csv", cfg.csv_max_mb, "csv_max_mb"),
         ))  # fmt: skip
-        self.controller.writerow(SAMPLE_COLUMNS)
+        controller_csv.writerow(SAMPLE_COLUMNS)
+        controller.flush()  # the columns are there at once, the rows a batch at a time
+        self.controller = BatchedRows(controller_csv, controller, CONTROLLER_ROWS_PER_WRITE,
+                                      controller_row)  # fmt: skip
         self.inputs = csv.writer(CappedText(
             inputs, int(cfg.tlog_max_mb * MB),
             full(session_record.INPUTS_NAME, cfg.tlog_max_mb, "tlog_max_mb"),
@@ -136,7 +181,10 @@ class RunLogs:
                           full("mavlink.tlog", cfg.tlog_max_mb, "tlog_max_mb"))  # fmt: skip
 
     def close(self) -> None:
-        """Close the files and remove the log handler (the tlog is the transport's)."""
+        """Write the rows waiting, close the files and remove the log handler (the tlog is the
+        transport's)."""
+        if self.controller is not None:
+            self.controller.flush()
         for f in self._files:
             f.close()
         self._files = []
