@@ -302,30 +302,43 @@ def _named(i: int) -> Any:
 
 def test_held_packets_go_out_in_one_datagram_that_parses_as_each(tmp_path: Path) -> None:
     tr, sock = _udp(tmp_path)
+    logged_after: list[int] = []  # datagrams written when each record was logged
+    assert tr.tlog is not None
+    log_write = tr.tlog.write
+
+    def write(packet: bytes, t_us: int | None = None) -> int:
+        logged_after.append(len(sock.datagrams))
+        return log_write(packet, t_us)
+
+    tr.tlog.write = write  # type: ignore[method-assign]
     for i in range(6):
-        tr.send(_named(i), 10 + i, hold=True)
-    assert sock.datagrams == []
-    tr.flush()
+        tr.hold(_named(i), 10 + i)
+    assert sock.datagrams == [] and logged_after == []  # logged once written, not before
+    assert tr.flush() == list(range(6))  # their tlog records
+    assert logged_after == [1] * 6
     ((datagram,),) = [sock.datagrams]
     parsed = mavlink.MAVLink(None).parse_buffer(datagram)
     assert [(m.name, m.value) for m in parsed] == [(f"v{i}", float(i)) for i in range(6)]
-    tr.flush()  # nothing held: nothing written
+    assert tr.flush() == []  # nothing held: nothing written
     assert len(sock.datagrams) == 1
-    # a packet sent at once goes after those held before it
-    tr.send(_named(6), hold=True)
-    tr.send(_named(7))
+    # a packet sent at once goes after those held before it; flush tells of those
+    tr.hold(_named(6))
+    assert tr.send(_named(7)) == 7
     assert [m.name for d in sock.datagrams[1:] for m in mavlink.MAVLink(None).parse_buffer(d)] \
         == ["v6", "v7"] and len(sock.datagrams) == 3  # fmt: skip
+    assert tr.flush() == [6]
     tr.close()
-    assert len(tlog_records((tmp_path / "t.tlog").read_bytes())) == 8  # each packet logged
+    records = tlog_records((tmp_path / "t.tlog").read_bytes())
+    assert len(records) == 8  # each packet logged, the held ones with the time given
+    assert [t for t, _ in records[:6]] == [10 + i for i in range(6)]
 
 
 def test_held_packets_never_make_a_datagram_over_the_cap(tmp_path: Path) -> None:
     tr, sock = _udp(tmp_path)
     n = 3 * MAX_HELD_BYTES // len(tr.wire.encode(_named(0))) + 5
     for i in range(n):
-        tr.send(_named(i), hold=True)
-    tr.flush()
+        tr.hold(_named(i))
+    assert tr.flush() == list(range(n))  # those written on the way too
     assert len(sock.datagrams) >= 3
     assert max(len(d) for d in sock.datagrams) <= MAX_HELD_BYTES
     got = [m.value for d in sock.datagrams for m in mavlink.MAVLink(None).parse_buffer(d)]

@@ -6,12 +6,13 @@ format (an 8-byte big-endian microsecond UNIX time, then the raw packet), so the
 read back with `mavlogdump.py`. The time of each record is the transport's `stamp` (by
 default the UNIX time): for a received packet, called with its message (None for a packet
 the wire did not decode) before it is handed on, and kept as `last_us`; for a sent one, the
-`t_us` given to `send`, else `stamp(None)`.
+`t_us` given to `send` or `hold`, else `stamp(None)` then.
 
-A packet sent with `hold` waits for `flush`, which writes the packets held in one write (one
-datagram over UDP, as many as `MAX_HELD_BYTES` allows): a step's telemetry goes out as one
-datagram, not six. ArduPilot and pymavlink read a datagram as a byte stream, any number of
-packets in it (`AP_HAL_SITL/UARTDriver.cpp` `_read_fd`; `MAVLink.parse_buffer`).
+A packet given to `hold` waits for `flush`, which writes the packets held in one write (one
+datagram over UDP, as many as `MAX_HELD_BYTES` allows), then logs them: a step's telemetry
+goes out as one datagram, not six, and its setpoint does not wait for its log. ArduPilot
+and pymavlink read a datagram as a byte stream, any number of packets in it
+(`AP_HAL_SITL/UARTDriver.cpp` `_read_fd`; `MAVLink.parse_buffer`).
 """
 
 from __future__ import annotations
@@ -102,36 +103,55 @@ class Transport:
         self.last_record = -1  # its tlog record (-1: none)
         self.sent = 0
         self.received = 0
-        self._held: list[bytes] = []
+        self._held: list[bytes] = []  # packets held
+        self._held_us: list[int | None] = []  # their tlog times
+        self._records: list[int] = []  # tlog records of held packets written, for `flush`
 
     def set_identity(self, system: int, component: int) -> None:
         """Source system and component of the packets we send."""
         self.wire.set_identity(system, component)
 
-    def send(self, msg: Any, t_us: int | None = None, hold: bool = False) -> int:
-        """Pack (MAVLink 2, signed if signing is on) and send one message, then log it (the
-        message does not wait for the log); with `hold`, the packet is logged and waits for
-        `flush` (the packets held before go first if it would not fit with them); its tlog
-        record (-1: none)."""
+    def send(self, msg: Any, t_us: int | None = None) -> int:
+        """Pack (MAVLink 2, signed if signing is on) and send one message at once, after the
+        packets held (`hold`), then log it (the message does not wait for the log); its
+        tlog record (-1: none)."""
         buf = self.wire.encode(msg)
-        if self.tlog is not None and t_us is None:
-            t_us = self.stamp(None)
+        t_us = self._log_time(t_us)
         self.sent += 1
-        if not hold:
-            self.flush()
-            self._write(buf)
-        else:
-            if sum(map(len, self._held)) + len(buf) > MAX_HELD_BYTES:
-                self.flush()
-            self._held.append(buf)
-        return -1 if self.tlog is None else self.tlog.write(for_log(buf), t_us)
+        self._write_held()
+        self._write(buf)
+        return self._log(buf, t_us)
 
-    def flush(self) -> None:
-        """Write the packets held (`send`'s `hold`), in one write."""
+    def hold(self, msg: Any, t_us: int | None = None) -> None:
+        """Pack one message as `send` does and keep it for `flush` (the packets held before
+        go first if it would not fit with them); it is logged once written."""
+        buf = self.wire.encode(msg)
+        if sum(map(len, self._held)) + len(buf) > MAX_HELD_BYTES:
+            self._write_held()
+        self._held.append(buf)
+        self._held_us.append(self._log_time(t_us))
+        self.sent += 1
+
+    def flush(self) -> list[int]:
+        """Write the packets held in one write, then log them; the tlog records (-1: none)
+        of every held packet written since the last flush, in order."""
+        self._write_held()
+        records, self._records = self._records, []
+        return records
+
+    def _write_held(self) -> None:
         if self._held:
-            buf = b"".join(self._held)
-            self._held.clear()
-            self._write(buf)
+            held, times = self._held, self._held_us
+            self._held, self._held_us = [], []
+            self._write(b"".join(held))
+            self._records += map(self._log, held, times)
+
+    def _log_time(self, t_us: int | None) -> int | None:
+        """The tlog time of a packet sent now: `t_us`, else `stamp(None)` (with a tlog)."""
+        return self.stamp(None) if t_us is None and self.tlog is not None else t_us
+
+    def _log(self, buf: bytes, t_us: int | None) -> int:
+        return -1 if self.tlog is None else self.tlog.write(for_log(buf), t_us)
 
     def deliver(self, msgs: list[Any]) -> None:
         """Log and hand on accepted messages (log only the raw packets not decoded)."""

@@ -222,9 +222,9 @@ class Service:
 
     def _dispatch(self, events: list[Any]) -> None:
         """Carry out the session's events in order; the messages of consecutive `Send`s go
-        out together (`Transport.send`'s `hold`), before the next other event reaches the
-        observers: a step's setpoint, followed by its sample, alone and at once, its
-        telemetry as one datagram."""
+        out together (`Transport.hold`), before the next other event reaches the observers:
+        a step's setpoint, followed by its sample, alone and at once, its telemetry as one
+        datagram; each is logged once written."""
         tr = self.transport
         held: list[int] = []  # the ids of the messages the transport holds
         try:
@@ -238,21 +238,23 @@ class Service:
                     self._carry_out(ev)
                 elif tr is not None and self.session.sysid is not None:
                     tr.set_identity(ev.system or self.session.sysid, COMPONENT_ID)
-                    record = tr.send(ev.msg, self._start_unix_us + self._call_us, True)
+                    tr.hold(ev.msg, self._start_unix_us + self._call_us)
                     held.append(ev.msg.get_msgId())
-                    self._record(session_record.SENT, record)
         finally:
             if held:
                 self._flush(held)
 
     def _flush(self, held: list[int]) -> None:
-        """Write the messages held (their ids `held`), then tell the probe of each."""
+        """Write the messages held (their ids `held`), then tell the probe of each, then
+        record each (`inputs.csv`: its tlog record)."""
         assert self.transport is not None
-        self.transport.flush()
+        records = self.transport.flush()
         if self.probe is not None:
             for msg_id in held:
                 self.probe.sent(msg_id)
         held.clear()
+        for record in records:
+            self._record(session_record.SENT, record)
 
     def _carry_out(self, ev: Any) -> None:
         """One event other than a `Send`."""
