@@ -376,7 +376,19 @@ def test_a_steps_setpoint_goes_alone_and_its_telemetry_in_one_datagram(tmp_path:
 
     svc = Service(s, "udpin:127.0.0.1:0", probe=Probe(), observers=(observe,))
     svc.transport, sock = _udp(tmp_path)
+    told_when_logged: list[int] = []
+    assert svc.transport.tlog is not None
+    log_write = svc.transport.tlog.write
+
+    def write(packet: bytes, t_us: int | None = None) -> int:
+        told_when_logged.append(len(told))
+        return log_write(packet, t_us)
+
+    svc.transport.tlog.write = write  # type: ignore[method-assign]
     svc._dispatch(events)
+    # each datagram's messages are logged once the probe has heard of them (its latency
+    # ends at the write, not after the log)
+    assert told_when_logged == [1] + [len(events) - 1] * (len(events) - 2)
     assert seen[:2] == [("Send", 0), ("Sample", 1)]  # the setpoint is out before the sample
     parsed = [[m.get_type() for m in mavlink.MAVLink(None).parse_buffer(x)] for x in sock.datagrams]
     assert parsed == [[OVERRIDE], kinds[1:]]

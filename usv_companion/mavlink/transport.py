@@ -132,18 +132,20 @@ class Transport:
         self._held_us.append(self._log_time(t_us))
         self.sent += 1
 
-    def flush(self) -> list[int]:
-        """Write the packets held in one write, then log them; the tlog records (-1: none)
-        of every held packet written since the last flush, in order."""
-        self._write_held()
+    def flush(self, written: Callable[[], None] | None = None) -> list[int]:
+        """Write the packets held in one write, call `written`, then log them; the tlog
+        records (-1: none) of every held packet written since the last flush, in order."""
+        self._write_held(written)
         records, self._records = self._records, []
         return records
 
-    def _write_held(self) -> None:
+    def _write_held(self, written: Callable[[], None] | None = None) -> None:
         if self._held:
             held, times = self._held, self._held_us
             self._held, self._held_us = [], []
             self._write(b"".join(held))
+            if written is not None:
+                written()
             self._records += map(self._log, held, times)
 
     def _log_time(self, t_us: int | None) -> int | None:

@@ -245,13 +245,17 @@ class Service:
                 self._flush(held)
 
     def _flush(self, held: list[int]) -> None:
-        """Write the messages held (their ids `held`), then tell the probe of each, then
+        """Write the messages held (their ids `held`), tell the probe of each, then log and
         record each (`inputs.csv`: its tlog record)."""
         assert self.transport is not None
-        records = self.transport.flush()
-        if self.probe is not None:
+        probe = self.probe
+
+        def written() -> None:
+            assert probe is not None
             for msg_id in held:
-                self.probe.sent(msg_id)
+                probe.sent(msg_id)
+
+        records = self.transport.flush(None if probe is None else written)
         held.clear()
         for record in records:
             self._record(session_record.SENT, record)
