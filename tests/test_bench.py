@@ -149,7 +149,8 @@ def test_profile_parts_split_the_event_loops_cpu_without_counting_twice() -> Non
         (root + "mavlink/wire.py", 101, "decode"): entry(0.05, 0.2),
         (root + "mavlink/session.py", 251, "receive"): entry(0.1, 0.1),
         (root + "mavlink/session.py", 506, "timer"): entry(0.0, 0.5),  # holds the controller
-        (root + "mavlink/transport.py", 82, "send"): entry(0.05, 0.1),
+        (root + "mavlink/transport.py", 82, "hold"): entry(0.02, 0.04),
+        (root + "mavlink/transport.py", 92, "flush"): entry(0.03, 0.06),
         ("/lib/asyncio/base_events.py", 1845, "_run_once"): entry(0.65, 10.0),
     })  # fmt: skip
     p = profile_parts(stats)  # type: ignore[arg-type]
@@ -157,7 +158,8 @@ def test_profile_parts_split_the_event_loops_cpu_without_counting_twice() -> Non
     parts = {q["part"].split(" (")[0].split(",")[0]: q["s"] for q in p["parts"]}
     assert parts["the controller's step"] == 0.3
     assert parts["the session's `timer`"] == 0.2  # 0.5 less the controller's 0.3
-    # the rest: 1.0 - 0.3 - 0.2 - 0.1 - 0.2 - 0.1 (the backup is within the controller)
+    assert parts["sending: pack"] == 0.04 and parts["sending: sendto"] == 0.06
+    # the rest: 1.0 - 0.3 - 0.2 - 0.1 - 0.2 - 0.04 - 0.06 (the backup is within the controller)
     assert parts["the event loop"] == pytest.approx(0.1)
     shares = [q["share"] for q in p["parts"] if "of which" not in q["part"]]
     assert sum(shares) == pytest.approx(1.0)

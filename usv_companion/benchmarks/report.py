@@ -270,9 +270,10 @@ def _service_lines(s: dict[str, Any]) -> list[str]:
     return [
         f"Case B, rCBF (robust), {s.get('steps', s['setpoints'])} steps in {s['seconds']:g} s "
         f"({s['rate_hz']:g} Hz: the step follows the SITL's state stream, Rover's 25 ms on "
-        f"its 20 ms loop, and the watchdog's steps fill its 40 ms gaps), engaged, on "
-        f"{s.get('event_loop', 'asyncio')}'s event loop; the {s['setpoints']} on a new "
-        "state are timed from it.",
+        f"its 20 ms loop, and the watchdog's steps fill its 40 ms gaps), engaged, writing "
+        "its run folder as `usv-companion run` does (mavlink.tlog, inputs.csv, "
+        f"controller.csv), on {s.get('event_loop', 'asyncio')}'s event loop; the "
+        f"{s['setpoints']} on a new state are timed from it.",
         "",
         *pooled,
         "| figure | p50 | p99 | target |",
@@ -435,12 +436,20 @@ offline simulator, divided by the simulated time; the min distance is checked at
   itself costs what runs first after it about 50 µs here: a compiled loop of 12 µs took
   58-60 µs as the first thing after a 20 ms sleep, 37 µs after 20 ms of spinning instead,
   12 µs run again at once; this machine's idle driver (cpuidle haltpoll with
-  guest_halt_poll_ns=0) hands an idle virtual CPU to the host at once. The event loop is
-  uvloop's where the `uvloop`
-  extra is installed (`service/event_loop.py`; the bench says which ran): a wake-up by a
-  datagram costs the service about half the CPU on it, the latency no less (an earlier
-  measurement, alternated in one process, had found no gain; each in a process of its own,
-  uvloop's took about a fifth of the service's CPU off). What would help: a compiled
+  guest_halt_poll_ns=0) hands an idle virtual CPU to the host at once. Session 19: the
+  loop writes its run folder, as the service on the boat always does; before, it wrote
+  none, and the logs cost about a point of a core (4.0 -> 5.2 %, medians of 4
+  interleaved runs). controller.csv's rows are now made 25 at a time after the step's
+  setpoint (78 -> 38 µs a row in the loop) and a sent message is logged after its write.
+  Timed inside the loop, the step's path outside the controller is about 20 parts of
+  3-35 µs each (the target feed's prediction 33 µs, the setpoint's message 28 µs, the
+  state 12 µs), each paying for cold caches: the setpoint's pymavlink constructor takes
+  1.9 µs called again at once and 28 µs in the loop, so there is no one part to cut.
+  The event loop is uvloop's where the `uvloop` extra is installed
+  (`service/event_loop.py`; the bench says which ran): a wake-up by a datagram costs the
+  service about half the CPU on it, the latency no less (an earlier measurement,
+  alternated in one process, had found no gain; each in a process of its own, uvloop's
+  took about a fifth of the service's CPU off). What would help: a compiled
   MAVLink codec, which the core's three dependencies exclude; one state message instead of
   two (the autopilot's link batching them into one datagram, or a single message carrying
   position and attitude); or a controller step compiled whole, not only its backup check.

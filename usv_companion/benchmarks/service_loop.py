@@ -62,8 +62,9 @@ PROFILE_PARTS = (
     ("the session's `receive`", "usv_companion/mavlink/session.py", "receive"),
     ("the session's `timer`, without the controller's step", "usv_companion/mavlink/session.py",
      "timer"),
-    ("sending (`Transport.send`: pack, tlog, sendto)", "usv_companion/mavlink/transport.py",
-     "send"),
+    ("sending: pack (`Transport.hold`)", "usv_companion/mavlink/transport.py", "hold"),
+    ("sending: sendto, tlog (`Transport.flush`)", "usv_companion/mavlink/transport.py",
+     "flush"),
 )  # fmt: skip
 #: The event loop's wait, not work.
 IDLE_FUNCTION = "<method 'poll' of 'select.epoll' objects>"
@@ -350,7 +351,7 @@ def profile_parts(stats: pstats.Stats) -> dict[str, Any]:
         for part, suffix, function in PROFILE_PARTS:
             if name == function and path.replace("\\", "/").endswith(suffix):
                 cum[part] += ct
-    (controller, _, _), (backup, _, _), _, _, (timer, _, _), _ = PROFILE_PARTS
+    (controller, _, _), (backup, _, _), _, _, (timer, _, _), *_ = PROFILE_PARTS
     cum[timer] = max(0.0, cum[timer] - cum[controller])
     cum["the event loop, the service's callbacks and dispatch"] = max(
         0.0, cpu - sum(v for k, v in cum.items() if k != backup)
