@@ -206,6 +206,9 @@ class Service:
         self._early_due = math.nan  # the due time a timer callback came early for
         self._served_wall = math.inf  # the last step or timer callback, event loop's clock
         self._notify: Notifier | None = None
+        # the loop `run` serves on: asyncio.get_running_loop() costs a getpid() system call
+        # each time (its fork check), two a step
+        self._loop: asyncio.AbstractEventLoop | None = None
 
     # ------------------------------------------------------------ plumbing
 
@@ -302,7 +305,7 @@ class Service:
             self._dispatch(events)
         due = self.session.next_step_s()
         if due <= now + DUE_SLACK_S:  # a new state: step now, and the timer waits from it
-            self._lateness(asyncio.get_running_loop().time())
+            self._lateness(self._event_loop().time())
             self._timer_call()
             self._arm()
         elif due < self._armed_s:
@@ -343,7 +346,7 @@ class Service:
     async def run(self, stop: asyncio.Event | None = None) -> int:
         """Serve until `stop` is set (or SIGINT/SIGTERM); neutral, flush, return 0."""
         stop = stop or asyncio.Event()
-        loop = asyncio.get_running_loop()
+        loop = self._loop = asyncio.get_running_loop()
         installed = []
         for sig in (signal.SIGINT, signal.SIGTERM):
             try:
@@ -381,6 +384,7 @@ class Service:
             self._shutdown()
             for sig in installed:
                 loop.remove_signal_handler(sig)
+            self._loop = None
         return 0
 
     async def _control_loop(self, stop: asyncio.Event) -> None:
@@ -400,7 +404,7 @@ class Service:
         time away; a due time ahead `EARLY_TIMER_S` later once a callback came early, that
         is once `_early_due` is set). A due time already past keeps its place on the wall
         clock, so that the callback's lateness counts from it."""
-        loop = asyncio.get_running_loop()
+        loop = self._event_loop()
         if self._timer is not None:
             self._timer.cancel()
         self._armed_s = due = self.session.next_step_s()
@@ -412,6 +416,10 @@ class Service:
             keepalive = max(self._next_keepalive, loop.time() + min_wait_s)
             self._armed_wall = min(self._armed_wall, keepalive)
         self._timer = loop.call_at(self._armed_wall, self._on_timer)
+
+    def _event_loop(self) -> asyncio.AbstractEventLoop:
+        """The loop `run` serves on (the running one outside `run`)."""
+        return self._loop or asyncio.get_running_loop()
 
     def _lateness(self, wall: float) -> bool:
         """Record how late the timer's work is at `wall` (event loop's clock): after the
@@ -433,7 +441,7 @@ class Service:
     def _on_timer(self) -> None:
         self._timer = None
         h = self.session.h
-        loop = asyncio.get_running_loop()
+        loop = self._event_loop()
         due, now = self.session.next_step_s(), self.clock.now()
         ahead = (due - now) / self.clock.scale
         if DUE_SLACK_S < ahead <= EARLY_TIMER_S and due != self._early_due:
