@@ -4,7 +4,10 @@ write flushed, nothing left unwritten at close."""
 from __future__ import annotations
 
 import csv
+import logging
 from pathlib import Path
+
+import pytest
 
 from usv_companion.mavlink.control_step import SAMPLE_COLUMNS
 from usv_companion.mavlink.events import Sample
@@ -41,3 +44,23 @@ def test_controller_rows_go_out_a_batch_at_a_time_and_all_at_close(tmp_path: Pat
     for i, row in enumerate(got[1:]):
         expected = [i + k / 7.0 for k in range(len(SAMPLE_COLUMNS))]
         assert [float(x) for x in row] == [float(f"{v:.6g}") for v in expected]
+
+
+def test_a_write_failing_at_close_still_closes_the_files_and_is_raised(tmp_path: Path) -> None:
+    logs = RunLogs()
+    tlog = logs.open(tmp_path, LogsConfig(), None, ["start", "0", "{}"])
+    files = list(logs._files)
+    handler = logs._handler
+    assert logs.controller is not None
+
+    class FullDisk:
+        def writerows(self, rows: object) -> None:
+            raise OSError(28, "No space left on device")
+
+    logs.controller._writer = FullDisk()
+    logs.controller.writerow(sample(0))
+    with pytest.raises(OSError, match="No space"):
+        logs.close()
+    tlog.close()
+    assert all(f.closed for f in files) and logs.controller is None
+    assert handler not in logging.getLogger("usv_companion.service").handlers

@@ -8,11 +8,9 @@
   `timer` as `tick`, whether it stepped or not, `shutdown`) with its instant, and the tlog
   record of each message sent, after a start row with the parameter values in force at the
   start (`record`), up to `logs.tlog_max_mb` likewise;
-- `controller.csv`: one row of controller internals per engaged control period, up to
-  `logs.csv_max_mb` likewise;
-
-controller.csv keeps its rows and writes them a batch at a time (`BatchedRows`), and
-all at `close`;
+- `controller.csv`: one row of controller internals per engaged control period, written
+  a batch at a time (`BatchedRows`) and the rest at `close`, up to `logs.csv_max_mb`
+  likewise;
 - `service.log`: the log lines (each session notice is one line), rotated at
   `logs.service_log_mb` into `logs.service_log_backups` copies;
 - `status.json`: at the end, the session's `status()` and the packet counts;
@@ -183,13 +181,15 @@ class RunLogs:
     def close(self) -> None:
         """Write the rows waiting, close the files and remove the log handler (the tlog is the
         transport's)."""
-        if self.controller is not None:
-            self.controller.flush()
-        for f in self._files:
-            f.close()
-        self._files = []
-        self.controller = self.inputs = None
-        if self._handler is not None:
-            log.removeHandler(self._handler)
-            self._handler.close()
-            self._handler = None
+        try:
+            if self.controller is not None:
+                self.controller.flush()
+        finally:  # a write that fails (a full disk) still closes the files
+            for f in self._files:
+                f.close()
+            self._files = []
+            self.controller = self.inputs = None
+            if self._handler is not None:
+                log.removeHandler(self._handler)
+                self._handler.close()
+                self._handler = None
